@@ -1,0 +1,1 @@
+"""Device drivers (cameras, robots, grippers) behind typed Protocols, selected by URL."""

@@ -1,0 +1,106 @@
+"""One exception tree for SinRef Studio.
+
+Every expected failure is a :class:`SinrefError`; the command line turns it into a one-line
+message on stderr and exit code 2. Bad *arguments* from programmers stay ``ValueError`` /
+``TypeError``. Foreign errors are wrapped with ``raise ... from e`` so the cause is kept.
+
+Tree::
+
+    SinrefError
+    ├── InputError            bad or unreadable user input (files, images, JSON)
+    │   ├── MissingFileError
+    │   ├── CorruptFileError
+    │   ├── InvalidDepthError   depth all zero / NaN / wrong shape
+    │   ├── InvalidMaskError    mask empty, too few points, wrong shape
+    │   └── IntrinsicsError     intrinsics that do not fit the image
+    ├── DatasetError          malformed BOP dataset / refs.json / results CSV
+    ├── EstimationError       estimator could not run (unknown estimator, ...)
+    ├── CalibrationError      calibration inputs or results refused
+    ├── ModelError            learned model / checkpoint problems
+    ├── SimulationError       simulated cell failures
+    └── DriverError           device IO
+        ├── DeviceConnectionError
+        ├── DeviceTimeoutError
+        ├── ProtocolError
+        ├── DeviceFaultError
+        ├── MissingExtraError  optional package not installed (names the extra)
+        └── SafetyViolation    motion refused or stopped by the safety layer
+"""
+
+from __future__ import annotations
+
+
+class SinrefError(Exception):
+    """Base of every expected SinRef Studio failure; ``str(e)`` is a message for the operator."""
+
+
+class InputError(SinrefError):
+    """User input that cannot be used."""
+
+
+class MissingFileError(InputError):
+    """A required file or folder does not exist."""
+
+
+class CorruptFileError(InputError):
+    """A file exists but cannot be read or parsed."""
+
+
+class InvalidDepthError(InputError):
+    """A depth image is all zero, NaN, negative or of the wrong shape."""
+
+
+class InvalidMaskError(InputError):
+    """A mask is empty, has too few valid depth pixels, or has the wrong shape."""
+
+
+class IntrinsicsError(InputError):
+    """Camera intrinsics are invalid or do not fit the image size."""
+
+
+class DatasetError(SinrefError):
+    """A BOP dataset, refs.json or results file is malformed."""
+
+
+class EstimationError(SinrefError):
+    """A pose estimator could not run (unknown name, bad configuration)."""
+
+
+class CalibrationError(SinrefError):
+    """Calibration inputs are insufficient or the result fails its checks."""
+
+
+class ModelError(SinrefError):
+    """A learned model or checkpoint cannot be built or loaded."""
+
+
+class SimulationError(SinrefError):
+    """The simulated cell failed (bad object file, unreachable pose, ...)."""
+
+
+class DriverError(SinrefError):
+    """Any device IO failure."""
+
+
+class DeviceConnectionError(DriverError):
+    """The device cannot be reached; check cable, address and power."""
+
+
+class DeviceTimeoutError(DriverError):
+    """The device did not answer or finish in time."""
+
+
+class ProtocolError(DriverError):
+    """The device answered with a malformed, truncated or unexpected message."""
+
+
+class DeviceFaultError(DriverError):
+    """The device reports a fault or alarm."""
+
+
+class MissingExtraError(DriverError):
+    """An optional package is missing; the message names the extra to install."""
+
+
+class SafetyViolation(DriverError):
+    """A motion was refused or stopped by the safety layer; the message gives the reason."""
