@@ -1,0 +1,153 @@
+"""Typed device interfaces (``typing.Protocol``): RGB-D camera, robot (state + motion), gripper.
+
+Backends need no inheritance; they are chosen by URL (see ``sinref_app.drivers.registry``).
+Conventions: metres, radians, seconds; ``T_flange2base`` maps flange-frame points into the robot
+base frame; speeds in m/s (linear) or rad/s (joint); accelerations in m/s^2 or rad/s^2; gripper
+position/force/speed as fractions in [0, 1] of the device's range unless a name says otherwise
+(``_mm``, ``_n``). Every call may raise :class:`sinref_app.errors.DriverError` subclasses.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from sinref_app.geometry.camera import CameraIntrinsics
+
+
+@dataclass(frozen=True)
+class RGBDFrame:
+    """One aligned RGB-D frame.
+
+    ``rgb``: (H, W, 3) uint8 RGB; ``depth_raw``: (H, W) uint16 (or float) raw depth aligned to the
+    colour camera, ``depth_m = depth_raw * depth_scale_m``; ``intrinsics``: the colour camera's;
+    ``timestamp``: seconds (device or host clock); ``serial``: the device's serial number.
+    """
+
+    rgb: np.ndarray
+    depth_raw: np.ndarray
+    depth_scale_m: float
+    intrinsics: CameraIntrinsics
+    timestamp: float
+    serial: str
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        from sinref_app.geometry.camera import depth_to_metres
+
+        return depth_to_metres(self.depth_raw, self.depth_scale_m)
+
+
+@runtime_checkable
+class RGBDCamera(Protocol):
+    """An RGB-D camera delivering depth aligned to colour."""
+
+    @property
+    def serial(self) -> str: ...
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics: ...
+
+    def start(self) -> None: ...
+
+    def get_frame(self, timeout_s: float = 2.0) -> RGBDFrame: ...
+
+    def stop(self) -> None: ...
+
+
+class RobotMode(enum.Enum):
+    """Controller mode: TEACH (pendant), PLAY (program/remote execution), REMOTE, UNKNOWN."""
+
+    TEACH = "teach"
+    PLAY = "play"
+    REMOTE = "remote"
+    UNKNOWN = "unknown"
+
+
+@dataclass(frozen=True)
+class RobotStatus:
+    """Snapshot of the robot's state."""
+
+    T_flange2base: np.ndarray
+    joints_rad: np.ndarray
+    mode: RobotMode
+    servo_on: bool
+    moving: bool
+    alarms: tuple[str, ...] = ()
+    extra: dict = field(default_factory=dict)
+
+
+@runtime_checkable
+class RobotState(Protocol):
+    """Read-only robot state (never interferes with motion)."""
+
+    def status(self) -> RobotStatus: ...
+
+    def T_flange2base(self) -> np.ndarray: ...
+
+    def joints(self) -> np.ndarray: ...
+
+
+@runtime_checkable
+class RobotMotion(Protocol):
+    """Robot motion commands. Moves block until arrival or ``timeout_s`` unless ``wait=False``."""
+
+    def move_linear(
+        self, T_flange2base: np.ndarray, speed: float, accel: float, *, wait: bool = True, timeout_s: float = 60.0
+    ) -> None: ...
+
+    def move_joints(
+        self, joints_rad: np.ndarray, speed: float, accel: float, *, wait: bool = True, timeout_s: float = 60.0
+    ) -> None: ...
+
+    def stop(self) -> None:
+        """Stop / hold immediately (safe to call at any time, from any thread)."""
+        ...
+
+    def set_servo(self, on: bool) -> None: ...
+
+    def reset_alarms(self) -> None: ...
+
+
+@runtime_checkable
+class Robot(RobotState, RobotMotion, Protocol):
+    """A robot offering both state and motion."""
+
+
+class GripState(enum.Enum):
+    """Gripper motion / grip state (DH-Robotics naming)."""
+
+    MOVING = "moving"
+    ARRIVED = "arrived"  # reached the target position without touching anything
+    OBJECT_CAUGHT = "object_caught"
+    OBJECT_DROPPED = "object_dropped"
+
+
+@dataclass(frozen=True)
+class GripperStatus:
+    initialized: bool
+    position: float  # 0 = closed, 1 = fully open (fraction of stroke)
+    state: GripState
+    position_mm: float | None = None
+
+
+@runtime_checkable
+class Gripper(Protocol):
+    """A parallel gripper. ``force``/``speed``/``position`` are fractions in [0, 1]."""
+
+    def initialize(self, timeout_s: float = 10.0) -> None: ...
+
+    def open(self, speed: float = 0.5, *, wait: bool = True, timeout_s: float = 5.0) -> GripperStatus: ...
+
+    def close(
+        self, force: float = 0.3, speed: float = 0.5, *, wait: bool = True, timeout_s: float = 5.0
+    ) -> GripperStatus: ...
+
+    def move_to(
+        self, position: float, force: float = 0.3, speed: float = 0.5, *, wait: bool = True, timeout_s: float = 5.0
+    ) -> GripperStatus: ...
+
+    def status(self) -> GripperStatus: ...

@@ -1,0 +1,157 @@
+"""The reference record: everything SinRef Studio knows about one onboarded object.
+
+One folder per object::
+
+    <name>/record.json   format_version, name, created (ISO 8601 UTC), intrinsics, T_obj2cam
+                         (metres), box_size_m, depth file scale, optional obj_id / symmetry hint
+    <name>/rgb.png       (H, W, 3) colour image of the reference view
+    <name>/depth.png     uint16 depth, ``depth_m = raw * depth_scale_m`` (record.json)
+    <name>/mask.png      object mask (255 = object)
+
+``T_obj2cam`` maps object-frame points into the reference camera frame; the object frame's
+origin is the centre of the annotated box and ``box_size_m`` its full side lengths along the
+object's x, y, z axes. Every file is written atomically (temp + fsync + rename) and record.json
+last, so a folder with a valid record.json is always complete; an existing record is copied to a
+timestamped ``.bak`` folder before it is replaced.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sinref_app.errors import CorruptFileError, InvalidMaskError, MissingFileError
+from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
+from sinref_app.geometry.transforms import apply_T, check_T, invert_T, orthonormalize
+from sinref_app.io.atomic import atomic_write_image, atomic_write_json, backup_existing
+from sinref_app.io.bop import load_json
+from sinref_app.io.images import read_depth_raw, read_mask, read_rgb
+
+FORMAT_VERSION = 1
+#: depth is stored with 0.1 mm per unit: 0-6.5 m range at sub-millimetre resolution
+DEPTH_SCALE_M = 1e-4
+MIN_REFERENCE_POINTS = 50
+
+
+@dataclass
+class ReferenceRecord:
+    """One annotated reference view of an object (see module docstring for frames and units)."""
+
+    name: str
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    mask: np.ndarray
+    intrinsics: CameraIntrinsics
+    T_obj2cam: np.ndarray
+    box_size_m: np.ndarray
+    obj_id: int | None = None
+    symmetric: bool = False
+    created: str = field(default_factory=lambda: _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+    format_version: int = FORMAT_VERSION
+    notes: str = ""
+
+    def validate(self) -> None:
+        """Raise a typed :class:`sinref_app.errors.InputError` if the record cannot be used."""
+        if not self.name or "/" in self.name or self.name.startswith("."):
+            raise CorruptFileError(f"invalid reference name {self.name!r}")
+        self.intrinsics.check_image(self.rgb, "reference rgb")
+        self.intrinsics.check_image(self.depth_m, "reference depth")
+        self.intrinsics.check_image(self.mask, "reference mask")
+        try:
+            check_T(self.T_obj2cam, atol=1e-4)
+        except ValueError as e:
+            raise CorruptFileError(f"reference pose T_obj2cam is invalid: {e}") from e
+        box = np.asarray(self.box_size_m, dtype=float)
+        if box.shape != (3,) or not np.all(np.isfinite(box)) or np.any(box <= 0):
+            raise CorruptFileError(f"box size must be 3 positive lengths in metres, got {self.box_size_m}")
+        check_depth_valid(self.depth_m, "reference depth")
+        if not np.any(self.mask):
+            raise InvalidMaskError("reference mask is empty")
+        self.cloud_cam(min_points=MIN_REFERENCE_POINTS)
+
+    def cloud_cam(self, min_points: int = 1, erode_px: int = 0):
+        """Masked coloured cloud of the reference in its camera frame (metres)."""
+        return masked_point_cloud(self.depth_m, self.mask, self.intrinsics, self.rgb, min_points=min_points, erode_px=erode_px)
+
+    def cloud_obj(self, min_points: int = 1, erode_px: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Focalised reference: points in the object frame ``P_r^o = R_r^T (P_r - t_r)`` and colours."""
+        c = self.cloud_cam(min_points=min_points, erode_px=erode_px)
+        return apply_T(invert_T(self.T_obj2cam), c.points), c.colors
+
+    @property
+    def diameter_m(self) -> float:
+        """Diagonal of the annotated box, metres (the object's size for thresholds)."""
+        return float(np.linalg.norm(self.box_size_m))
+
+
+def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_previous: bool = True) -> Path:
+    """Validate and write ``record`` into ``folder`` (created); returns the folder."""
+    record.validate()
+    folder = Path(folder)
+    if keep_previous and (folder / "record.json").exists():
+        backup_existing(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_image(folder / "rgb.png", np.asarray(record.rgb, np.uint8))
+    raw = np.clip(np.round(np.nan_to_num(record.depth_m) / DEPTH_SCALE_M), 0, 65535).astype(np.uint16)
+    atomic_write_image(folder / "depth.png", raw)
+    atomic_write_image(folder / "mask.png", (np.asarray(record.mask) > 0).astype(np.uint8) * 255)
+    meta = {
+        "format_version": record.format_version,
+        "name": record.name,
+        "created": record.created,
+        "obj_id": record.obj_id,
+        "symmetric": bool(record.symmetric),
+        "intrinsics": record.intrinsics.to_dict(),
+        "T_obj2cam": np.asarray(record.T_obj2cam, float).tolist(),
+        "box_size_m": np.asarray(record.box_size_m, float).tolist(),
+        "depth_scale_m": DEPTH_SCALE_M,
+        "files": {"rgb": "rgb.png", "depth": "depth.png", "mask": "mask.png"},
+        "units": "metres; T_obj2cam maps object-frame points into the reference camera frame",
+        "notes": record.notes,
+    }
+    atomic_write_json(folder / "record.json", meta)  # last: marks the record complete
+    return folder
+
+
+def load_reference(folder: str | os.PathLike) -> ReferenceRecord:
+    """Load and validate a reference record folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise MissingFileError(f"reference folder not found: {folder}")
+    meta = load_json(folder / "record.json")
+    if not isinstance(meta, dict):
+        raise CorruptFileError(f"{folder / 'record.json'} must hold a JSON object")
+    version = meta.get("format_version")
+    if version != FORMAT_VERSION:
+        raise CorruptFileError(f"{folder} has reference format version {version!r}; this SinRef Studio reads {FORMAT_VERSION}")
+    try:
+        files = meta.get("files", {})
+        rgb = read_rgb(folder / files.get("rgb", "rgb.png"))
+        depth_raw = read_depth_raw(folder / files.get("depth", "depth.png"))
+        mask = read_mask(folder / files.get("mask", "mask.png"))
+        T = np.asarray(meta["T_obj2cam"], dtype=np.float64)
+        if T.shape != (4, 4):
+            raise CorruptFileError(f"T_obj2cam must be 4x4, got shape {T.shape}")
+        T[:3, :3] = orthonormalize(T[:3, :3])
+        record = ReferenceRecord(
+            name=str(meta["name"]),
+            rgb=rgb,
+            depth_m=depth_raw.astype(np.float64) * float(meta.get("depth_scale_m", DEPTH_SCALE_M)),
+            mask=mask,
+            intrinsics=CameraIntrinsics.from_dict(meta["intrinsics"]),
+            T_obj2cam=T,
+            box_size_m=np.asarray(meta["box_size_m"], dtype=np.float64),
+            obj_id=None if meta.get("obj_id") is None else int(meta["obj_id"]),
+            symmetric=bool(meta.get("symmetric", False)),
+            created=str(meta.get("created", "")),
+            format_version=int(version),
+            notes=str(meta.get("notes", "")),
+        )
+    except (KeyError, TypeError, ValueError) as e:
+        raise CorruptFileError(f"{folder / 'record.json'} is malformed: {e}") from e
+    record.validate()
+    return record
