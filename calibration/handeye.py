@@ -1,0 +1,381 @@
+"""Hand-eye calibration: eye-in-hand (``T_cam2flange``) and eye-to-hand (``T_cam2base``).
+
+Convention
+----------
+Inputs are pairs of ``T_flange2base`` (robot forward kinematics) and ``T_board2cam`` (board pose
+from PnP), metres. Both setups are written as one problem with a *mount* pose ``M_i`` (what OpenCV
+calls gripper2base), the unknown camera pose ``X`` in the mount frame and the board pose ``Y`` in
+the fixed frame::
+
+    Y = M_i @ X @ C_i            C_i = T_board2cam_i
+
+    eye-in-hand   M_i = T_flange2base_i        X = T_cam2flange   Y = T_board2base
+    eye-to-hand   M_i = inv(T_flange2base_i)   X = T_cam2base     Y = T_board2flange
+
+OpenCV's ``calibrateHandEye`` gets ``M_i`` and ``C_i`` and returns ``X``. The robot-world form
+``A_i X' = Z B_i`` (``calibrateRobotWorldHandEye``, Shah / Li) gets ``A_i = C_i`` and
+``B_i = inv(M_i)`` and returns ``X' = inv(Y)`` and ``Z = inv(X)``.
+
+Every method's ``X`` gives per-pair ``Y_i = M_i X C_i``; the chosen result is the one whose ``Y_i``
+scatter least (RMS distance of test points on the board mapped by ``Y_i`` and by their mean).
+A joint least-squares refinement of ``X`` and ``Y`` (scipy) is added as candidate ``"refined"``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sinref_app.calibration.errors import (
+    CalibrationError,
+    DegenerateMotionError,
+    MismatchedInputsError,
+    TooFewPosesError,
+)
+from sinref_app.errors import InputError
+from sinref_app.geometry.transforms import (
+    R_to_rotvec,
+    check_T,
+    invert_T,
+    make_T,
+    orthonormalize,
+    rotation_angle,
+    rotvec_to_R,
+)
+
+SETUPS = ("eye-in-hand", "eye-to-hand")
+HAND_EYE_METHODS = {
+    "tsai": cv2.CALIB_HAND_EYE_TSAI,
+    "park": cv2.CALIB_HAND_EYE_PARK,
+    "horaud": cv2.CALIB_HAND_EYE_HORAUD,
+    "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
+    "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
+}
+ROBOT_WORLD_METHODS = {
+    "shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH,
+    "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI,
+}
+ALL_METHODS = tuple(HAND_EYE_METHODS) + tuple(ROBOT_WORLD_METHODS)
+
+MIN_PAIRS = 3
+#: below these the motion cannot determine X at all (error)
+DEGENERATE_MAX_ANGLE_DEG = 2.0
+DEGENERATE_AXIS_SPREAD_DEG = 1.0
+#: below these the result is weakly determined (warning)
+WEAK_MAX_ANGLE_DEG = 15.0
+WEAK_AXIS_SPREAD_DEG = 10.0
+
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MotionStats:
+    """Rotation diversity of the robot motion (relative mount rotations over all pose pairs)."""
+
+    max_rotation_deg: float
+    median_rotation_deg: float
+    axis_spread_deg: float
+    max_translation_m: float
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Per-pair residuals of a candidate.
+
+    ``rot_deg`` / ``trans_m``: scatter of ``Y_i`` around their mean (rotation angle, distance of the
+    test-point centroid). These equal the error of the board pose predicted in the camera,
+    ``inv(X) inv(M_i) Y``, against the measured ``C_i`` (the two differ by a rigid motion), which is
+    what ROS-I industrial_calibration checks. ``points_rms_m``: RMS distance of the test points mapped
+    by ``Y_i`` and by the mean ``Y``; the selection score.
+    """
+
+    rot_deg: NDArray[np.float64]
+    trans_m: NDArray[np.float64]
+    points_rms_m: float
+
+    def summary(self) -> dict:
+        def st(a: np.ndarray, scale: float = 1.0) -> dict:
+            return {"median": float(np.median(a) * scale), "rms": float(np.sqrt(np.mean(a ** 2)) * scale),
+                    "max": float(a.max() * scale)}
+
+        return {"points_rms_mm": self.points_rms_m * 1e3,
+                "rotation_deg": st(self.rot_deg), "translation_mm": st(self.trans_m, 1e3)}
+
+    def per_pair(self) -> list[dict]:
+        return [{"rotation_deg": float(a), "translation_mm": float(b) * 1e3} for a, b in zip(self.rot_deg, self.trans_m)]
+
+
+@dataclass(frozen=True)
+class HandEyeCandidate:
+    """The result of one method: ``X`` (camera in mount), ``Y`` (board in fixed frame) and residuals."""
+
+    method: str
+    X: NDArray[np.float64]
+    Y: NDArray[np.float64]
+    residuals: Residuals
+
+    @property
+    def score_m(self) -> float:
+        return self.residuals.points_rms_m
+
+
+@dataclass(frozen=True)
+class HandEyeResult:
+    """Chosen hand-eye result with every candidate, motion statistics and warnings."""
+
+    setup: str
+    method: str
+    X: NDArray[np.float64]
+    Y: NDArray[np.float64]
+    residuals: Residuals
+    candidates: tuple[HandEyeCandidate, ...]
+    motion: MotionStats
+    n_pairs: int
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def T_cam2flange(self) -> NDArray[np.float64]:
+        if self.setup != "eye-in-hand":
+            raise AttributeError("T_cam2flange exists for eye-in-hand only; use T_cam2base")
+        return self.X
+
+    @property
+    def T_cam2base(self) -> NDArray[np.float64]:
+        if self.setup != "eye-to-hand":
+            raise AttributeError("T_cam2base exists for eye-to-hand only; use T_cam2flange")
+        return self.X
+
+    @property
+    def T_board2base(self) -> NDArray[np.float64]:
+        if self.setup != "eye-in-hand":
+            raise AttributeError("eye-to-hand: the board is on the flange, use T_board2flange")
+        return self.Y
+
+    @property
+    def T_board2flange(self) -> NDArray[np.float64]:
+        if self.setup != "eye-to-hand":
+            raise AttributeError("eye-in-hand: the board is fixed in the base, use T_board2base")
+        return self.Y
+
+    @property
+    def x_name(self) -> str:
+        return "T_cam2flange" if self.setup == "eye-in-hand" else "T_cam2base"
+
+    @property
+    def y_name(self) -> str:
+        return "T_board2base" if self.setup == "eye-in-hand" else "T_board2flange"
+
+    def to_dict(self) -> dict:
+        return {
+            "setup": self.setup, "method": self.method, self.x_name: self.X.tolist(), self.y_name: self.Y.tolist(),
+            "residuals": self.residuals.summary(), "per_pair": self.residuals.per_pair(),
+            "candidates": {c.method: {"score_points_rms_mm": c.score_m * 1e3, self.x_name: c.X.tolist(),
+                                      **{k: v for k, v in c.residuals.summary().items() if k != "points_rms_mm"}}
+                           for c in self.candidates},
+            "motion": self.motion.to_dict(), "n_pairs": self.n_pairs, "warnings": list(self.warnings),
+        }
+
+
+def _as_poses(poses: Sequence[ArrayLike], what: str) -> list[NDArray[np.float64]]:
+    out = []
+    for i, T in enumerate(poses):
+        try:
+            out.append(check_T(T, atol=1e-4))
+        except ValueError as e:
+            raise InputError(f"{what}[{i}] is not a rigid 4x4 transform: {e}") from e
+    return out
+
+
+def mean_pose(Ts: Sequence[np.ndarray]) -> NDArray[np.float64]:
+    """Chordal L2 mean of rigid transforms (SVD-projected rotation mean, arithmetic translation)."""
+    R = orthonormalize(np.sum([T[:3, :3] for T in Ts], axis=0))
+    return make_T(R, np.mean([T[:3, 3] for T in Ts], axis=0))
+
+
+def motion_stats(mount_poses: Sequence[np.ndarray]) -> MotionStats:
+    """Rotation diversity of the relative mount motions ``inv(M_i) M_j`` over all pairs i < j."""
+    angles, axes, trans = [], [], []
+    for i in range(len(mount_poses)):
+        for j in range(i + 1, len(mount_poses)):
+            A = invert_T(mount_poses[i]) @ mount_poses[j]
+            rv = R_to_rotvec(A[:3, :3])
+            ang = float(np.linalg.norm(rv))
+            angles.append(np.degrees(ang))
+            trans.append(float(np.linalg.norm(A[:3, 3])))
+            if np.degrees(ang) > DEGENERATE_MAX_ANGLE_DEG:
+                axes.append(rv / ang)
+    spread = 0.0
+    if len(axes) >= 2:
+        # axes are sign-ambiguous; the singular values of the stacked unit axes measure how far
+        # they leave a single line (s2 = 0 when all are parallel)
+        s = np.linalg.svd(np.asarray(axes) / np.sqrt(len(axes)), compute_uv=False)
+        spread = float(np.degrees(np.arctan2(s[1], s[0])))
+    return MotionStats(max_rotation_deg=float(max(angles, default=0.0)),
+                       median_rotation_deg=float(np.median(angles)) if angles else 0.0,
+                       axis_spread_deg=spread, max_translation_m=float(max(trans, default=0.0)))
+
+
+def default_test_points(scale_m: float = 0.1) -> NDArray[np.float64]:
+    """Origin plus points ``scale_m`` along each axis: weighs rotation error at a 0.1 m lever arm."""
+    return np.vstack([np.zeros(3), np.eye(3) * scale_m])
+
+
+def evaluate(X: np.ndarray, mounts: Sequence[np.ndarray], cams: Sequence[np.ndarray],
+             points_m: np.ndarray) -> tuple[NDArray[np.float64], Residuals]:
+    """Mean ``Y`` and :class:`Residuals` of a candidate ``X``."""
+    Ys = [M @ X @ C for M, C in zip(mounts, cams)]
+    Y = mean_pose(Ys)
+    P = np.asarray(points_m, float).reshape(-1, 3)
+    c = P.mean(axis=0)
+    pY = P @ Y[:3, :3].T + Y[:3, 3]
+    rot, tr, d2 = [], [], []
+    for Yi in Ys:
+        rot.append(np.degrees(rotation_angle(Yi[:3, :3].T @ Y[:3, :3])))
+        tr.append(np.linalg.norm((Yi[:3, :3] - Y[:3, :3]) @ c + Yi[:3, 3] - Y[:3, 3]))
+        d2.append(np.sum((P @ Yi[:3, :3].T + Yi[:3, 3] - pY) ** 2, axis=1))
+    res = Residuals(rot_deg=np.asarray(rot), trans_m=np.asarray(tr),
+                    points_rms_m=float(np.sqrt(np.mean(np.concatenate(d2)))))
+    return Y, res
+
+
+def _solve_hand_eye(method: str, mounts, cams) -> np.ndarray:
+    R_g2b = [M[:3, :3] for M in mounts]
+    t_g2b = [M[:3, 3].reshape(3, 1) for M in mounts]
+    R_t2c = [C[:3, :3] for C in cams]
+    t_t2c = [C[:3, 3].reshape(3, 1) for C in cams]
+    R, t = cv2.calibrateHandEye(R_g2b, t_g2b, R_t2c, t_t2c, method=HAND_EYE_METHODS[method])
+    return make_T(orthonormalize(R), np.asarray(t).ravel())
+
+
+def _solve_robot_world(method: str, mounts, cams) -> np.ndarray:
+    B = [invert_T(M) for M in mounts]
+    # OpenCV 5.1 asserts in gemm on (3,) translations: pass (3, 1)
+    R_w2c = [C[:3, :3] for C in cams]
+    t_w2c = [C[:3, 3].reshape(3, 1) for C in cams]
+    R_b2g = [b[:3, :3] for b in B]
+    t_b2g = [b[:3, 3].reshape(3, 1) for b in B]
+    _R_b2w, _t_b2w, R_g2c, t_g2c = cv2.calibrateRobotWorldHandEye(R_w2c, t_w2c, R_b2g, t_b2g,
+                                                                    method=ROBOT_WORLD_METHODS[method])
+    return invert_T(make_T(orthonormalize(R_g2c), np.asarray(t_g2c).ravel()))
+
+
+def refine(X0: np.ndarray, Y0: np.ndarray, mounts, cams, points_m: np.ndarray) -> np.ndarray:
+    """Jointly refine ``X`` and ``Y`` by least squares on ``|M_i X C_i p - Y p|`` (robust soft-L1 loss)."""
+    from scipy.optimize import least_squares
+
+    P = np.asarray(points_m, float).reshape(-1, 3)
+    scale = max(float(np.median([np.linalg.norm(C[:3, 3]) for C in cams])), 1e-3)
+
+    def unpack(v):
+        return (make_T(rotvec_to_R(v[:3]), v[3:6]) @ X0, make_T(rotvec_to_R(v[6:9]), v[9:12]) @ Y0)
+
+    def fun(v):
+        X, Y = unpack(v)
+        out = []
+        for M, C in zip(mounts, cams):
+            Yi = M @ X @ C
+            out.append((P @ Yi[:3, :3].T + Yi[:3, 3]) - (P @ Y[:3, :3].T + Y[:3, 3]))
+        return np.concatenate(out).ravel()
+
+    sol = least_squares(fun, np.zeros(12), loss="soft_l1", f_scale=0.01 * scale, x_scale="jac", max_nfev=200)
+    return unpack(sol.x)[0]
+
+
+def calibrate_hand_eye(
+    T_flange2base: Sequence[ArrayLike],
+    T_board2cam: Sequence[ArrayLike],
+    setup: str = "eye-in-hand",
+    *,
+    methods: Sequence[str] = ALL_METHODS,
+    board_points_m: ArrayLike | None = None,
+    do_refine: bool = True,
+) -> HandEyeResult:
+    """Run every method, score each by the constancy of the board in the fixed frame, return the best.
+
+    Parameters
+    ----------
+    T_flange2base, T_board2cam
+        N >= 3 pairs, 4x4, metres.
+    setup
+        ``"eye-in-hand"`` (result ``T_cam2flange``) or ``"eye-to-hand"`` (result ``T_cam2base``).
+    board_points_m
+        (K, 3) test points in the board frame (e.g. the ChArUco corners) for the score; default the
+        origin plus three points 0.1 m along the board axes.
+
+    Raises
+    ------
+    TooFewPosesError, MismatchedInputsError, DegenerateMotionError, CalibrationError, InputError
+    """
+    if setup not in SETUPS:
+        raise ValueError(f"setup must be one of {SETUPS}, got {setup!r}")
+    if len(T_flange2base) != len(T_board2cam):
+        raise MismatchedInputsError(
+            f"{len(T_flange2base)} robot poses but {len(T_board2cam)} board poses; they must pair one to one")
+    if len(T_flange2base) < MIN_PAIRS:
+        raise TooFewPosesError(f"hand-eye needs at least {MIN_PAIRS} pose pairs, got {len(T_flange2base)}")
+    unknown = [m for m in methods if m not in ALL_METHODS]
+    if unknown or not methods:
+        raise ValueError(f"unknown hand-eye method(s) {unknown}; choose from {ALL_METHODS}")
+    robot = _as_poses(T_flange2base, "T_flange2base")
+    cams = _as_poses(T_board2cam, "T_board2cam")
+    mounts = robot if setup == "eye-in-hand" else [invert_T(T) for T in robot]
+    points = default_test_points() if board_points_m is None else np.asarray(board_points_m, float).reshape(-1, 3)
+
+    stats = motion_stats(robot)
+    if stats.max_rotation_deg < DEGENERATE_MAX_ANGLE_DEG:
+        raise DegenerateMotionError(
+            f"degenerate motion: the flange rotates at most {stats.max_rotation_deg:.2f} deg between poses;"
+            " rotate the wrist by 20-60 deg about different axes")
+    if stats.axis_spread_deg < DEGENERATE_AXIS_SPREAD_DEG:
+        raise DegenerateMotionError(
+            f"degenerate motion: all flange rotations are about one axis (spread {stats.axis_spread_deg:.2f} deg);"
+            " rotate about at least two different axes")
+    warns = []
+    if stats.max_rotation_deg < WEAK_MAX_ANGLE_DEG:
+        warns.append(f"little rotation: at most {stats.max_rotation_deg:.1f} deg between poses"
+                     f" (want >= {WEAK_MAX_ANGLE_DEG:.0f}); the result is poorly determined")
+    if stats.axis_spread_deg < WEAK_AXIS_SPREAD_DEG:
+        warns.append(f"rotation axes nearly parallel (spread {stats.axis_spread_deg:.1f} deg,"
+                     f" want >= {WEAK_AXIS_SPREAD_DEG:.0f}); the result is poorly determined")
+    if len(robot) < 8:
+        warns.append(f"only {len(robot)} pose pairs; 10-20 are recommended")
+
+    cands: list[HandEyeCandidate] = []
+    failed = []
+    for m in methods:
+        try:
+            X = _solve_hand_eye(m, mounts, cams) if m in HAND_EYE_METHODS else _solve_robot_world(m, mounts, cams)
+        except cv2.error as e:
+            failed.append(f"{m}: {str(e).strip().splitlines()[-1]}")
+            continue
+        if not np.all(np.isfinite(X)):
+            failed.append(f"{m}: non-finite result")
+            continue
+        Y, res = evaluate(X, mounts, cams, points)
+        cands.append(HandEyeCandidate(m, X, Y, res))
+    if not cands:
+        raise CalibrationError("every hand-eye method failed: " + "; ".join(failed))
+    if failed:
+        warns.append("methods failed: " + "; ".join(failed))
+    best = min(cands, key=lambda c: c.score_m)
+    if do_refine:
+        Xr = refine(best.X, best.Y, mounts, cams, points)
+        Yr, rr = evaluate(Xr, mounts, cams, points)
+        cands.append(HandEyeCandidate("refined", Xr, Yr, rr))
+        if rr.points_rms_m < best.score_m:
+            best = cands[-1]
+    for w in warns:  # kept in the result for the UI / CLI; logged for the record
+        _log.warning("hand-eye: %s", w)
+    for arr in (best.X, best.Y):
+        arr.setflags(write=False)
+    return HandEyeResult(setup=setup, method=best.method, X=best.X, Y=best.Y, residuals=best.residuals,
+                         candidates=tuple(cands), motion=stats, n_pairs=len(robot), warnings=tuple(warns))
