@@ -31,7 +31,8 @@ class CloudView:
     """A masked coloured cloud plus the image it came from (for image-feature backbones).
 
     ``points``: (N, 3) metres, in the frame stated by whoever built it; ``colors``: (N, 3) in
-    [0, 1]; ``pixels``: (N, 2) integer (u, v); ``rgb``/``mask``/``intrinsics``: the source image.
+    [0, 1]; ``pixels``: (N, 2) integer (u, v); ``rgb``/``depth_m``/``mask``/``intrinsics``: the
+    source image (depth in metres).
     """
 
     points: np.ndarray
@@ -40,6 +41,7 @@ class CloudView:
     rgb: np.ndarray | None = None
     mask: np.ndarray | None = None
     intrinsics: CameraIntrinsics | None = None
+    depth_m: np.ndarray | None = None
 
 
 @dataclass
@@ -64,7 +66,8 @@ class AlignmentBackend(Protocol):
         ...
 
     def prepare_query(self, query_cam: CloudView) -> Any:
-        """Cache what depends on the query image only (e.g. RGB features)."""
+        """Cache what depends on the query image only (e.g. RGB features). If the returned state
+        has ``points_cam`` (M, 3), the loop solves poses for those points instead of ``query_cam.points``."""
         ...
 
     def correspond(self, ref_state: Any, query_state: Any, query_focal: np.ndarray, iteration: int) -> Correspondences:
@@ -74,11 +77,15 @@ class AlignmentBackend(Protocol):
 
 @dataclass
 class LoopResult:
+    """Final pose (or None with ``reason``), the pose after each iteration (``iterations[0]`` is
+    the initial pose), the last correspondences, the backend's query state, timings (s)."""
+
     T_obj2cam: np.ndarray | None
     iterations: list[np.ndarray]
     last: Correspondences | None
     reason: str = ""
     timings: dict[str, float] = field(default_factory=dict)
+    query_state: Any = None
 
 
 def focalise(points_cam: np.ndarray, T_obj2cam: np.ndarray) -> np.ndarray:
@@ -105,7 +112,9 @@ def run_sinref_loop(
     t2 = time.perf_counter()
     timings["prepare_reference"] = t1 - t0
     timings["prepare_query"] = t2 - t1
-    P_q = np.asarray(query_cam.points, dtype=np.float64)
+    # A backend may work on a subsample of the query (e.g. voxel-downsampled); it then exposes
+    # those camera-frame points as ``query_state.points_cam`` and indexes correspondences into them.
+    P_q = np.asarray(getattr(query_state, "points_cam", query_cam.points), dtype=np.float64)
     T = make_T(np.eye(3), P_q.mean(axis=0)) if T_init is None else np.asarray(T_init, dtype=np.float64)
     history = [T]
     corr: Correspondences | None = None
@@ -115,14 +124,14 @@ def run_sinref_loop(
         keep = corr.weights > 0
         if np.count_nonzero(keep) < min_correspondences:
             timings[f"iteration_{i + 1}"] = time.perf_counter() - ti
-            return LoopResult(None, history, corr, f"iteration {i + 1}: only {int(np.count_nonzero(keep))} correspondences", timings)
+            return LoopResult(None, history, corr, f"iteration {i + 1}: only {int(np.count_nonzero(keep))} correspondences", timings, query_state)
         # p_cam = R p_obj + t: solve T_obj2cam from object-frame targets onto camera-frame query points
         T = weighted_procrustes(corr.targets_obj[keep], P_q[corr.query_idx[keep]], corr.weights[keep])
         history.append(T)
         timings[f"iteration_{i + 1}"] = time.perf_counter() - ti
-    return LoopResult(T, history, corr, "", timings)
+    return LoopResult(T, history, corr, "", timings, query_state)
 
 
 def transform_cloud(view: CloudView, T_a2b: np.ndarray) -> CloudView:
     """Copy of ``view`` with points mapped by ``T_a2b``."""
-    return CloudView(apply_T(T_a2b, view.points), view.colors, view.pixels, view.rgb, view.mask, view.intrinsics)
+    return CloudView(apply_T(T_a2b, view.points), view.colors, view.pixels, view.rgb, view.mask, view.intrinsics, view.depth_m)

@@ -9,8 +9,9 @@ One folder per object::
     <name>/mask.png      object mask (255 = object)
 
 ``T_obj2cam`` maps object-frame points into the reference camera frame; the object frame's
-origin is the centre of the annotated box and ``box_size_m`` its full side lengths along the
-object's x, y, z axes. Every file is written atomically (temp + fsync + rename) and record.json
+origin is the centre of the annotated box (``box_center_m`` = 0, the annotator's convention; records
+made from BOP ground truth keep the model frame and store the box centre there) and ``box_size_m``
+its full side lengths along the object's x, y, z axes. Every file is written atomically (temp + fsync + rename) and record.json
 last, so a folder with a valid record.json is always complete; an existing record is copied to a
 timestamped ``.bak`` folder before it is replaced.
 """
@@ -50,6 +51,7 @@ class ReferenceRecord:
     box_size_m: np.ndarray
     obj_id: int | None = None
     symmetric: bool = False
+    box_center_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     created: str = field(default_factory=lambda: _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
     format_version: int = FORMAT_VERSION
     notes: str = ""
@@ -108,6 +110,7 @@ def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_p
         "intrinsics": record.intrinsics.to_dict(),
         "T_obj2cam": np.asarray(record.T_obj2cam, float).tolist(),
         "box_size_m": np.asarray(record.box_size_m, float).tolist(),
+        "box_center_m": np.asarray(record.box_center_m, float).tolist(),
         "depth_scale_m": DEPTH_SCALE_M,
         "files": {"rgb": "rgb.png", "depth": "depth.png", "mask": "mask.png"},
         "units": "metres; T_obj2cam maps object-frame points into the reference camera frame",
@@ -147,6 +150,7 @@ def load_reference(folder: str | os.PathLike) -> ReferenceRecord:
             box_size_m=np.asarray(meta["box_size_m"], dtype=np.float64),
             obj_id=None if meta.get("obj_id") is None else int(meta["obj_id"]),
             symmetric=bool(meta.get("symmetric", False)),
+            box_center_m=np.asarray(meta.get("box_center_m", [0, 0, 0]), dtype=np.float64).reshape(3),
             created=str(meta.get("created", "")),
             format_version=int(version),
             notes=str(meta.get("notes", "")),

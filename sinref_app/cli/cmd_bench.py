@@ -1,0 +1,137 @@
+"""``sinref bench pose|synth|model``: benchmarks that print numbers (not timed unit tests).
+
+``bench pose`` runs several estimators over the same single-reference BOP set in one run and
+prints ADD(-S)-0.1d recall, AUC, BOP AR_MSSD/AR_MSPD and median time per pose for each, writes
+the full report as JSON and an accuracy-vs-threshold plot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sinref_app.errors import DatasetError, EstimationError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="benchmarks: pose accuracy/speed, synthetic data generation, model size/speed")
+    bsub = p.add_subparsers(dest="bench", metavar="BENCH")
+    bsub.required = True
+    pp = bsub.add_parser("pose", help="compare estimators on a single-reference BOP set")
+    pp.add_argument("--dataset", required=True, help="BOP root, e.g. the output of `sinref synth --preset bench`")
+    pp.add_argument("--split", default="test")
+    pp.add_argument("--refs", default=None)
+    pp.add_argument("--estimators", default="geometric,centroid,o3d-ransac", help="comma-separated estimator names")
+    pp.add_argument("--weights", default=None, help="checkpoint for learned estimators")
+    pp.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
+    pp.add_argument("--min-visib", type=float, default=0.1)
+    pp.add_argument("--out", default="bench_out", help="folder for results CSVs, report JSON and plot")
+    pp.set_defaults(func=run_pose)
+    ps = bsub.add_parser("synth", help="synthetic data generation speed and bench-preset statistics")
+    ps.add_argument("--out", default="bench_synth")
+    ps.add_argument("--scenes", type=int, default=4)
+    ps.add_argument("--seed", type=int, default=0)
+    ps.set_defaults(func=run_synth)
+    pm = bsub.add_parser("model", help="parameter counts and per-object inference time of the learned configurations")
+    pm.add_argument("--configs", default="cpu-small,paper")
+    pm.set_defaults(func=run_model)
+
+
+def _environment() -> dict:
+    import torch  # noqa: F401  (the learned estimators need it; the number of threads matters for timing)
+
+    return {
+        "cpu_count": os.cpu_count(),
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "torch_threads": __import__("torch").get_num_threads(),
+    }
+
+
+def run_pose(args: argparse.Namespace) -> int:
+    from sinref_app.estimation.predict import predict_dataset
+    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.io.atomic import atomic_write_json
+    from sinref_app.io.bop import BopDataset
+    from sinref_app.io.results_csv import write_results
+    from sinref_app.metrics.evaluation import evaluate_results, format_table, load_refs
+
+    dataset = BopDataset(args.dataset)
+    refs = load_refs(dataset, args.refs)
+    if not refs:
+        raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = [n.strip() for n in args.estimators.split(",") if n.strip()]
+    if not names:
+        raise EstimationError("--estimators is empty")
+    reports = {}
+    for name in names:
+        estimator = make_estimator(name, args.weights)
+        results, stats = predict_dataset(dataset, estimator, refs, args.split, "gt", args.min_visib, args.limit)
+        write_results(out / f"results_{name}.csv", results)
+        report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib)
+        report["predict_stats"] = stats
+        reports[name] = report
+        print(format_table(report, f"\n== {name} =="))
+    print("\n== summary (mean over objects; time = median per pose) ==")
+    print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'time_s':>7} {'targets':>7}")
+    for name, rep in reports.items():
+        m = rep["mean"]
+        print(f"{name:>12} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} "
+              f"{m['median_time_s']:>7.3f} {m['targets']:>7}")
+    atomic_write_json(out / "report.json", {"dataset": str(dataset.root), "environment": _environment(), "reports": reports})
+    _plot_curves(out, reports, names)
+    print(f"\nreport: {out / 'report.json'}  plot: {out / 'add_curve.png'}", file=sys.stderr)
+    return 0
+
+
+def _plot_curves(out: Path, reports: dict, names: list[str]) -> None:
+    """Accuracy vs ADD(-S) threshold (fraction of the diameter), mean over objects, per estimator."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sinref_app.metrics.evaluation import CURVE_THRESHOLDS
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in names:
+        rows = reports[name]["per_object"]
+        if rows:
+            acc = np.nanmean(np.array([o["curve"] for o in rows]), axis=0)
+            ax.plot(CURVE_THRESHOLDS, acc * 100, label=name)
+    ax.axvline(0.1, color="grey", ls="--", lw=0.8)
+    ax.set_xlabel("ADD(-S) threshold / object diameter")
+    ax.set_ylabel("accuracy (%)")
+    ax.set_ylim(0, 100)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "add_curve.png", dpi=120)
+    plt.close(fig)
+
+
+def run_synth(args: argparse.Namespace) -> int:
+    try:
+        from sinref_app.sim.benchmark import run_synth_benchmark
+    except ModuleNotFoundError as e:
+        raise EstimationError(f"the simulated cell is not available: {e}") from e
+    run_synth_benchmark(args.out, scenes=args.scenes, seed=args.seed)
+    return 0
+
+
+def run_model(args: argparse.Namespace) -> int:
+    try:
+        from sinref_app.model.benchmark import model_stats
+    except ModuleNotFoundError as e:
+        raise EstimationError(f"the learned model is not available: {e}") from e
+    from sinref_app.cli.common import print_json
+
+    print_json(model_stats([c.strip() for c in args.configs.split(",")]))
+    return 0

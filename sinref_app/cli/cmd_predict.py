@@ -1,0 +1,41 @@
+"""``sinref predict``: run an estimator over a BOP dataset (single-reference protocol) -> BOP CSV."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sinref_app.estimation.predict import predict_dataset
+from sinref_app.estimation.registry import DEFAULT_ESTIMATOR, available_estimators, make_estimator
+from sinref_app.io.bop import BopDataset
+from sinref_app.io.results_csv import write_results
+from sinref_app.metrics.evaluation import load_refs
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("predict", help="estimate every query of a BOP dataset from one reference per object")
+    p.add_argument("--dataset", required=True, help="BOP dataset root (models/ + split folders)")
+    p.add_argument("--split", default="test")
+    p.add_argument("--refs", default=None, help="refs.json mapping obj_id -> {scene_id, im_id} (default ROOT/refs.json)")
+    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, help=f"one of {', '.join(available_estimators())}")
+    p.add_argument("--weights", default=None)
+    p.add_argument("--masks", default="gt", help="query masks: gt = BOP mask_visib")
+    p.add_argument("--min-visib", type=float, default=0.1, help="skip targets less visible than this fraction")
+    p.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
+    p.add_argument("--out", required=True, help="results CSV (BOP format)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sinref_app.errors import DatasetError
+
+    dataset = BopDataset(args.dataset)
+    refs = load_refs(dataset, args.refs)
+    if not refs:
+        raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
+    estimator = make_estimator(args.estimator, args.weights)
+    results, stats = predict_dataset(dataset, estimator, refs, args.split, args.masks, args.min_visib, args.limit)
+    write_results(args.out, results)
+    print(f"{stats['estimated']}/{stats['targets']} poses estimated, {stats['no_estimate']} without estimate, "
+          f"{stats['bad_input']} bad inputs -> {args.out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,50 @@
+"""Helpers shared by the ``sinref`` sub-commands: camera files, JSON output."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from sinref_app.errors import IntrinsicsError
+from sinref_app.geometry.camera import CameraIntrinsics
+from sinref_app.io.atomic import to_json_text
+from sinref_app.io.bop import load_json
+
+
+def load_camera_file(path: str | Path, width: int, height: int, im_id: int | None = None) -> tuple[CameraIntrinsics, float]:
+    """Intrinsics and depth scale (metres per raw unit) from a camera JSON file.
+
+    Accepted forms: ``{"cam_K": [9 numbers], "depth_scale": mm_per_unit}`` (BOP / SAM-6D camera
+    file), ``{"fx", "fy", "cx", "cy", "depth_scale_m"}``, or a BOP ``scene_camera.json`` with
+    image-id keys (``im_id`` picks the entry; a file with one entry needs none).
+    """
+    raw = load_json(path)
+    if not isinstance(raw, dict) or not raw:
+        raise IntrinsicsError(f"{path}: camera file must be a JSON object")
+    if all(k.isdigit() for k in raw):
+        if im_id is None:
+            if len(raw) != 1:
+                raise IntrinsicsError(f"{path} holds {len(raw)} frames; say which with --im-id")
+            raw = next(iter(raw.values()))
+        elif str(im_id) in raw:
+            raw = raw[str(im_id)]
+        else:
+            raise IntrinsicsError(f"{path} has no entry for image {im_id}")
+    if "cam_K" in raw:
+        K = CameraIntrinsics.from_K(raw["cam_K"], width, height)
+        return K, float(raw.get("depth_scale", 1.0)) / 1000.0
+    if all(k in raw for k in ("fx", "fy", "cx", "cy")):
+        K = CameraIntrinsics(float(raw["fx"]), float(raw["fy"]), float(raw["cx"]), float(raw["cy"]), width, height)
+        if "depth_scale_m" in raw:
+            return K, float(raw["depth_scale_m"])
+        return K, float(raw.get("depth_scale", 1.0)) / 1000.0
+    raise IntrinsicsError(f"{path}: expected cam_K (+ depth_scale in mm) or fx/fy/cx/cy (+ depth_scale_m)")
+
+
+def print_json(obj) -> None:
+    sys.stdout.write(to_json_text(obj) + "\n")
+    sys.stdout.flush()
+
+
+__all__ = ["load_camera_file", "print_json", "json"]

@@ -1,0 +1,88 @@
+"""Point-cloud preparation and hand-crafted features for the geometric backend (open3d).
+
+Every size is relative to the object's size ``d`` (metres; the reference box diagonal), never
+a fixed number of metres: voxel = d / ``voxels_per_diameter``, normal radius = 2 voxels,
+FPFH radius = 5 voxels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class PreparedCloud:
+    """Downsampled cloud with normals (oriented towards ``viewpoint``), colours and FPFH+colour features."""
+
+    points: np.ndarray  # (N, 3) metres
+    normals: np.ndarray  # (N, 3)
+    colors: np.ndarray  # (N, 3) in [0, 1]
+    features: np.ndarray  # (N, F)
+    o3d_cloud: object  # open3d.geometry.PointCloud with points, normals, colours
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+def clean_cloud(points: np.ndarray, colors: np.ndarray, voxel: float) -> np.ndarray:
+    """Indices of points kept after removing isolated points (depth edges, flying pixels).
+
+    A point is dropped when fewer than 3 neighbours lie within 2 voxels; the largest part of the
+    cloud is kept by discarding points farther than 3 robust radii from the median.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points) < 10:
+        return np.arange(len(points))
+    tree = cKDTree(points)
+    counts = np.array([len(n) for n in tree.query_ball_point(points, r=2.0 * voxel)])
+    keep = counts >= 4
+    if keep.sum() < 10:
+        keep[:] = True
+    med = np.median(points[keep], axis=0)
+    r = np.linalg.norm(points - med, axis=1)
+    r_ref = np.median(r[keep]) + 1e-9
+    keep &= r < 3.0 * r_ref + 2 * voxel
+    return np.nonzero(keep)[0]
+
+
+def prepare_cloud(
+    points: np.ndarray,
+    colors: np.ndarray,
+    voxel: float,
+    viewpoint: np.ndarray,
+    color_weight: float = 0.0,
+) -> PreparedCloud:
+    """Voxel-downsample, estimate normals (towards ``viewpoint``, in the cloud's frame) and FPFH.
+
+    ``color_weight`` > 0 appends the point's chromaticity (scaled) to the 33-D FPFH so that
+    feature matching prefers correspondences of the same colour.
+    """
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud()
+    pc.points = o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64))
+    pc.colors = o3d.utility.Vector3dVector(np.clip(np.asarray(colors, dtype=np.float64), 0, 1))
+    down = pc.voxel_down_sample(voxel)
+    down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.0 * voxel, max_nn=30))
+    down.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=np.float64))
+    fpfh = o3d.pipelines.registration.compute_fpfh_feature(
+        down, o3d.geometry.KDTreeSearchParamHybrid(radius=5.0 * voxel, max_nn=100)
+    )
+    feats = np.asarray(fpfh.data, dtype=np.float64).T  # (N, 33), each histogram sums to ~200
+    if color_weight > 0:
+        from sinref_app.estimation.scoring import chromaticity
+
+        chroma = chromaticity(np.asarray(down.colors))
+        feats = np.concatenate([feats, color_weight * 100.0 * chroma], axis=1)
+    return PreparedCloud(np.asarray(down.points), np.asarray(down.normals), np.asarray(down.colors), feats, down)
+
+
+def to_o3d_feature(features: np.ndarray):
+    import open3d as o3d
+
+    f = o3d.pipelines.registration.Feature()
+    f.data = np.ascontiguousarray(features.T, dtype=np.float64)
+    return f

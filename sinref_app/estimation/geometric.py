@@ -1,0 +1,322 @@
+"""The geometric single-reference estimator: a classical backend of the SinRef loop.
+
+Iteration 1 (global): pose hypotheses from
+  (1) colour-augmented FPFH matching + RANSAC (open3d), with and without the mutual filter,
+  (2) SIFT matches between reference and query images lifted to 3-D + 3-point RANSAC,
+  (3) the reference rotation placed at the query centroid (the "same orientation" prior),
+each refined by robust point-to-plane ICP; the best ones are also tried flipped by 180 degrees
+about the reference's principal axes (boxes, cans: geometry cannot tell, appearance can).
+Every hypothesis is scored render-free against the query depth, mask and colour
+(:mod:`sinref_app.estimation.scoring`) and the best one gives the correspondences.
+Iterations 2..T (refine): point-to-plane soft correspondences (the foot point of each focalised
+query point on the nearest reference tangent plane), weighted by a robust kernel on distance and
+by colour agreement, solved by the loop's weighted SVD.
+
+All distances scale with the object size ``d`` (the annotated box diagonal, metres).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sinref_app.estimation.features import PreparedCloud, clean_cloud, prepare_cloud, to_o3d_feature
+from sinref_app.estimation.interface import PoseEstimate
+from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
+from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
+from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose
+from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
+from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
+from sinref_app.io.reference import ReferenceRecord
+
+
+@dataclass(frozen=True)
+class GeometricConfig:
+    """Parameters of the geometric estimator (sizes are fractions of the object size ``d``)."""
+
+    iterations: int = 3
+    voxels_per_diameter: float = 22.0
+    color_feature_weight: float = 0.6
+    ransac_max_iteration: int = 40000
+    ransac_confidence: float = 0.999
+    use_keypoints: bool = True
+    try_flips: bool = True
+    n_flip_seeds: int = 2
+    icp_max_iteration: int = 25
+    erode_px: int = 2
+    min_query_points: int = 30
+    min_score: float = 0.0
+    seed: int = 0
+
+
+@dataclass
+class _ReferenceState:
+    cloud: PreparedCloud  # object frame
+    keypoints: Keypoints3D  # object frame
+    d: float
+    voxel: float
+    R_ref: np.ndarray  # reference camera rotation (object -> reference camera)
+    centroid_obj: np.ndarray
+    flips: list[np.ndarray]  # 4x4 T_obj2obj 180-degree flips about principal axes through the centroid
+
+
+@dataclass
+class _QueryState:
+    cloud: PreparedCloud  # camera frame
+    keypoints: Keypoints3D
+    image: QueryImage
+    best: np.ndarray | None = None
+    best_score: PoseScore | None = None
+    hypotheses: list[tuple[str, float]] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def points_cam(self) -> np.ndarray:
+        """The downsampled camera-frame query points the loop solves the pose for."""
+        return self.cloud.points
+
+
+def _principal_flips(points: np.ndarray) -> list[np.ndarray]:
+    c = points.mean(axis=0)
+    _, _, Vt = np.linalg.svd(points - c, full_matrices=False)
+    flips = []
+    for axis in Vt:
+        R = rotvec_to_R(axis * np.pi)
+        flips.append(make_T(R, c - R @ c))
+    return flips
+
+
+class GeometricBackend:
+    """:class:`sinref_app.estimation.loop.AlignmentBackend` built on FPFH, SIFT, RANSAC and ICP."""
+
+    def __init__(self, config: GeometricConfig, reference: ReferenceRecord) -> None:
+        self.config = config
+        self.reference = reference
+        self._ref_state: _ReferenceState | None = None
+
+    # -- reference ------------------------------------------------------------------------
+    def prepare_reference(self, reference_obj: CloudView) -> _ReferenceState:
+        """Downsample, features and keypoints of the focalised reference (cached: once per reference)."""
+        if self._ref_state is not None:
+            return self._ref_state
+        ref = self.reference
+        d = ref.diameter_m
+        voxel = d / self.config.voxels_per_diameter
+        keep = clean_cloud(reference_obj.points, reference_obj.colors, voxel)
+        T_cam2obj = invert_T(ref.T_obj2cam)
+        viewpoint = T_cam2obj[:3, 3]  # reference camera centre in the object frame
+        cloud = prepare_cloud(reference_obj.points[keep], reference_obj.colors[keep], voxel, viewpoint, self.config.color_feature_weight)
+        kps = (
+            detect_keypoints_3d(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, T_cam2obj)
+            if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
+        )
+        self._ref_state = _ReferenceState(
+            cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), _principal_flips(cloud.points)
+        )
+        return self._ref_state
+
+    # -- query ----------------------------------------------------------------------------
+    def prepare_query(self, query_cam: CloudView) -> _QueryState:
+        """Downsample (at the reference's voxel size), features, keypoints and the scoring image."""
+        ref_state = self._ref_state
+        if ref_state is None or query_cam.depth_m is None or query_cam.rgb is None or query_cam.intrinsics is None:
+            raise ValueError("prepare_reference must run first and the query view needs rgb, depth and intrinsics")
+        keep = clean_cloud(query_cam.points, query_cam.colors, ref_state.voxel)
+        cloud = prepare_cloud(query_cam.points[keep], query_cam.colors[keep], ref_state.voxel, np.zeros(3), self.config.color_feature_weight)
+        kps = (
+            detect_keypoints_3d(query_cam.rgb, query_cam.depth_m, query_cam.mask, query_cam.intrinsics)
+            if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
+        )
+        image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics, cloud.points)
+        return _QueryState(cloud, kps, image)
+
+    # -- global alignment -----------------------------------------------------------------
+    def _ransac_fpfh(self, ref: _ReferenceState, q: _QueryState, mutual: bool) -> np.ndarray | None:
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        dist = 1.5 * ref.voxel
+        res = reg.registration_ransac_based_on_feature_matching(
+            ref.cloud.o3d_cloud, q.cloud.o3d_cloud, to_o3d_feature(ref.cloud.features), to_o3d_feature(q.cloud.features),
+            mutual, dist, reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+            reg.RANSACConvergenceCriteria(self.config.ransac_max_iteration, self.config.ransac_confidence),
+        )
+        return None if res.fitness == 0 else np.asarray(res.transformation)
+
+    def _ransac_keypoints(self, ref: _ReferenceState, q: _QueryState) -> np.ndarray | None:
+        import open3d as o3d
+
+        pairs = match_keypoints(ref.keypoints, q.keypoints)
+        if len(pairs) < 4:
+            return None
+        reg = o3d.pipelines.registration
+        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(ref.keypoints.points))
+        tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(q.keypoints.points))
+        dist = 1.5 * ref.voxel
+        res = reg.registration_ransac_based_on_correspondence(
+            src, tgt, o3d.utility.Vector2iVector(pairs.astype(np.int32)), dist,
+            reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+            reg.RANSACConvergenceCriteria(5000, 0.999),
+        )
+        n_inliers = len(res.correspondence_set)
+        return np.asarray(res.transformation) if n_inliers >= 4 else None
+
+    def _icp(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> np.ndarray:
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        for scale in (3.0, 1.5):
+            dist = scale * ref.voxel
+            est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist))
+            T = np.asarray(reg.registration_icp(
+                ref.cloud.o3d_cloud, q.cloud.o3d_cloud, dist, T, est,
+                reg.ICPConvergenceCriteria(max_iteration=self.config.icp_max_iteration),
+            ).transformation)
+        return T
+
+    def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
+        return score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel)
+
+    def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:
+        cfg = self.config
+        import open3d as o3d
+
+        o3d.utility.random.seed(cfg.seed)
+        seeds: list[tuple[str, np.ndarray]] = []
+        t0 = time.perf_counter()
+        c_q = q.cloud.points.mean(axis=0)
+        seeds.append(("prior", make_T(ref.R_ref, c_q - ref.R_ref @ ref.centroid_obj)))
+        for mutual in (True, False):
+            T = self._ransac_fpfh(ref, q, mutual)
+            if T is not None:
+                seeds.append((f"fpfh{'-mutual' if mutual else ''}", T))
+        t1 = time.perf_counter()
+        if cfg.use_keypoints:
+            T = self._ransac_keypoints(ref, q)
+            if T is not None:
+                seeds.append(("sift", T))
+        t2 = time.perf_counter()
+        scored: list[tuple[float, str, np.ndarray, PoseScore]] = []
+
+        def consider(name: str, T0: np.ndarray) -> None:
+            T = self._icp(ref, q, T0)
+            for _, _, T_old, _ in scored:  # skip duplicates of an already refined pose
+                if rotation_error_deg(T[:3, :3], T_old[:3, :3]) < 3 and np.linalg.norm(T[:3, 3] - T_old[:3, 3]) < 0.5 * ref.voxel:
+                    return
+            s = self._score(ref, q, T)
+            scored.append((s.score, name, T, s))
+
+        for name, T0 in seeds:
+            consider(name, T0)
+        if cfg.try_flips:
+            top = sorted(scored, key=lambda x: -x[0])[: cfg.n_flip_seeds]
+            for _, name, T, _ in top:
+                for k, F in enumerate(ref.flips):
+                    consider(f"{name}+flip{k}", T @ F)
+        t3 = time.perf_counter()
+        scored.sort(key=lambda x: -x[0])
+        q.hypotheses = [(name, sc) for sc, name, _, _ in scored]
+        q.timings.update({"ransac_fpfh": t1 - t0, "keypoints": t2 - t1, "refine_and_score": t3 - t2})
+        best = scored[0]
+        return best[2], best[3]
+
+    # -- loop interface -------------------------------------------------------------------
+    def correspond(self, ref: _ReferenceState, q: _QueryState, query_focal: np.ndarray, iteration: int) -> Correspondences:
+        from scipy.spatial import cKDTree
+
+        if iteration == 0:
+            q.best, q.best_score = self.global_alignment(ref, q)
+            # express the query in the chosen object frame; the refine step below then turns
+            # the hypothesis into correspondences for the weighted SVD
+            query_focal = (q.cloud.points - q.best[:3, 3]) @ q.best[:3, :3]
+            dist = 1.5 * ref.voxel
+        else:
+            dist = (1.5 if iteration == 1 else 1.0) * ref.voxel
+        tree = cKDTree(ref.cloud.points)
+        dd, nn = tree.query(query_focal, k=1)
+        r = ref.cloud.points[nn]
+        n = ref.cloud.normals[nn]
+        # foot point of the focalised query point on the reference tangent plane (point-to-plane)
+        foot = query_focal - np.einsum("ij,ij->i", query_focal - r, n)[:, None] * n
+        w = np.clip(1.0 - (dd / dist) ** 2, 0.0, None) ** 2  # Tukey biweight
+        c_q = chromaticity(q.cloud.colors)
+        c_r = chromaticity(ref.cloud.colors[nn])
+        w *= 0.25 + 0.75 * np.exp(-np.sum((c_q[:, :2] - c_r[:, :2]) ** 2, axis=1) / (2 * 0.06**2))
+        return Correspondences(np.arange(len(query_focal)), foot, w, {"max_dist": dist})
+
+
+class GeometricEstimator:
+    """Single-reference pose estimator from geometry + colour (no learning, no weights)."""
+
+    name = "geometric"
+
+    def __init__(self, config: GeometricConfig | None = None, cache_size: int = 32) -> None:
+        self.config = config or GeometricConfig()
+        self._cache: OrderedDict[int, tuple[ReferenceRecord, GeometricBackend, CloudView]] = OrderedDict()
+        self._cache_size = cache_size
+
+    def _backend(self, reference: ReferenceRecord) -> tuple[GeometricBackend, CloudView]:
+        """One backend per reference record, kept in a small LRU so repeated queries reuse its features."""
+        key = id(reference)
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is reference:
+            self._cache.move_to_end(key)
+            return hit[1], hit[2]
+        pts, cols = reference.cloud_obj(min_points=1, erode_px=self.config.erode_px)
+        view = CloudView(pts, cols, np.zeros((len(pts), 2), np.int64))
+        backend = GeometricBackend(self.config, reference)
+        self._cache[key] = (reference, backend, view)
+        while len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return backend, view
+
+    def estimate(
+        self,
+        reference: ReferenceRecord,
+        query_rgb: np.ndarray,
+        query_depth_m: np.ndarray,
+        intrinsics: CameraIntrinsics,
+        query_mask: np.ndarray,
+    ) -> PoseEstimate:
+        t_start = time.perf_counter()
+        validate_query(query_rgb, query_depth_m, intrinsics, query_mask)
+        depth = np.nan_to_num(np.asarray(query_depth_m, dtype=np.float64))
+        cloud = masked_point_cloud(depth, query_mask, intrinsics, query_rgb, min_points=1, erode_px=self.config.erode_px)
+        if len(cloud) < self.config.min_query_points:
+            return PoseEstimate.none(f"query mask has only {len(cloud)} points with valid depth (need {self.config.min_query_points})")
+        backend, ref_view = self._backend(reference)
+        query_view = CloudView(cloud.points, cloud.colors, cloud.pixels, query_rgb, np.asarray(query_mask) > 0, intrinsics, depth)
+        result = run_sinref_loop(backend, ref_view, query_view, self.config.iterations)
+        q_state: _QueryState | None = result.query_state
+        timings = {f"{k}_s": v for k, v in result.timings.items()}
+        if q_state is not None:
+            timings.update({f"{k}_s": v for k, v in q_state.timings.items()})
+        if result.T_obj2cam is None or q_state is None:
+            timings["total_s"] = time.perf_counter() - t_start
+            return PoseEstimate.none(result.reason or "no pose found", timings)
+        T = result.T_obj2cam
+        final = backend._score(backend.prepare_reference(ref_view), q_state, T)
+        if q_state.best_score is not None and q_state.best_score.score > final.score + 0.05:
+            # the WSVD refinement made the fit worse (too little overlap): keep the refined hypothesis
+            T, final = q_state.best, q_state.best_score
+        timings["total_s"] = time.perf_counter() - t_start
+        if final.score < self.config.min_score:
+            return PoseEstimate.none(f"best pose scores {final.score:.2f} < min_score {self.config.min_score:.2f}", timings)
+        return PoseEstimate(T, final.score, timings, "", {"score": final.as_dict(), "hypotheses": q_state.hypotheses[:8]})
+
+
+def validate_query(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> None:
+    """Typed errors for unusable query input (sizes, all-invalid depth, empty mask)."""
+    from sinref_app.errors import InvalidMaskError
+
+    intrinsics.check_image(rgb, "query rgb")
+    intrinsics.check_image(depth_m, "query depth")
+    intrinsics.check_image(mask, "query mask")
+    check_depth_valid(np.nan_to_num(np.asarray(depth_m, dtype=np.float64)), "query depth")
+    if not np.any(np.asarray(mask) > 0):
+        raise InvalidMaskError("query mask is empty (no object pixel)")

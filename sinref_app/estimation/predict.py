@@ -1,0 +1,90 @@
+"""Run an estimator over a BOP dataset with the single-reference protocol.
+
+``refs`` maps each obj_id to the (scene_id, im_id) frame used as its single reference (its GT
+pose plays the annotation); every other frame showing the object is a query, using the GT
+visible mask (``masks="gt"``). Progress is shown with tqdm; Ctrl-C stops early and keeps the
+results so far.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from sinref_app.errors import DatasetError, InputError
+from sinref_app.estimation.interface import PoseEstimator
+from sinref_app.io.bop import BopDataset
+from sinref_app.io.bop_reference import reference_from_bop
+from sinref_app.io.reference import ReferenceRecord
+from sinref_app.io.results_csv import PoseResult
+from sinref_app.metrics.evaluation import iter_targets
+
+
+def build_references(dataset: BopDataset, refs: dict[int, tuple[int, int]], split: str) -> dict[int, ReferenceRecord]:
+    out = {}
+    for obj_id, (sid, im_id) in sorted(refs.items()):
+        if obj_id not in dataset.models_info:
+            raise DatasetError(f"refs.json names object {obj_id}, which models_info.json does not list")
+        out[obj_id] = reference_from_bop(dataset, dataset.scene(sid, split), im_id, obj_id)
+    return out
+
+
+def predict_dataset(
+    dataset: BopDataset,
+    estimator: PoseEstimator,
+    refs: dict[int, tuple[int, int]],
+    split: str = "test",
+    masks: str = "gt",
+    min_visib: float = 0.1,
+    limit_per_object: int | None = None,
+    progress: bool = True,
+    cancelled: Callable[[], bool] = lambda: False,
+) -> tuple[list[PoseResult], dict]:
+    """Estimate every target; returns (results, stats) where stats counts failures by reason."""
+    if masks != "gt":
+        raise DatasetError(f"mask source {masks!r} is not available yet; use --masks gt (instance segmentation is a separate issue)")
+    references = build_references(dataset, refs, split)
+    targets = list(iter_targets(dataset, split, set(references), refs, min_visib))
+    if limit_per_object is not None:
+        seen: dict[int, int] = {}
+        kept = []
+        for t in targets:
+            n = seen.get(t[3].obj_id, 0)
+            if n < limit_per_object:
+                kept.append(t)
+                seen[t[3].obj_id] = n + 1
+        targets = kept
+    from tqdm import tqdm
+
+    results: list[PoseResult] = []
+    stats = {"targets": len(targets), "estimated": 0, "no_estimate": 0, "bad_input": 0, "reasons": {}}
+    frame_cache: dict[tuple[int, int], tuple] = {}
+    try:
+        for scene, im_id, gi, inst in tqdm(targets, desc=f"predict [{estimator.name}]", unit="pose", disable=not progress):
+            if cancelled():
+                break
+            key = (scene.scene_id, im_id)
+            if key not in frame_cache:
+                frame_cache.clear()  # targets are grouped by frame: keep one frame in memory
+                frame_cache[key] = (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics)
+            rgb, depth, K = frame_cache[key]
+            try:
+                mask = scene.load_mask_visib(im_id, gi)
+                t0 = time.perf_counter()
+                est = estimator.estimate(references[inst.obj_id], rgb, depth, K, mask)
+                dt = time.perf_counter() - t0
+            except InputError as e:
+                stats["bad_input"] += 1
+                stats["reasons"][str(e)[:80]] = stats["reasons"].get(str(e)[:80], 0) + 1
+                continue
+            if not est.ok:
+                stats["no_estimate"] += 1
+                stats["reasons"][est.reason[:80]] = stats["reasons"].get(est.reason[:80], 0) + 1
+                continue
+            stats["estimated"] += 1
+            results.append(PoseResult(scene.scene_id, im_id, inst.obj_id, float(est.score), np.asarray(est.T_obj2cam), dt))
+    except KeyboardInterrupt:
+        stats["cancelled"] = True
+    return results, stats

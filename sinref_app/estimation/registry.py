@@ -1,0 +1,38 @@
+"""Estimators by name: ``geometric`` (default), ``centroid``, ``o3d-ransac``, and the learned
+``sinref`` / ``hybrid`` from :mod:`sinref_app.model` (imported lazily: torch loads only if used)."""
+
+from __future__ import annotations
+
+from sinref_app.errors import EstimationError
+from sinref_app.estimation.interface import PoseEstimator
+
+DEFAULT_ESTIMATOR = "geometric"
+CLASSICAL = ("geometric", "centroid", "o3d-ransac")
+LEARNED = ("sinref", "hybrid")
+
+
+def available_estimators() -> tuple[str, ...]:
+    return CLASSICAL + LEARNED
+
+
+def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None) -> PoseEstimator:
+    """Build an estimator by name; ``weights`` is a checkpoint path for the learned ones."""
+    if name == "geometric":
+        from sinref_app.estimation.geometric import GeometricEstimator
+
+        return GeometricEstimator()
+    if name == "centroid":
+        from sinref_app.estimation.baselines import CentroidBaseline
+
+        return CentroidBaseline()
+    if name == "o3d-ransac":
+        from sinref_app.estimation.baselines import Open3dRansacBaseline
+
+        return Open3dRansacBaseline()
+    if name in LEARNED:
+        try:
+            from sinref_app.model.estimator import make_estimator as make_learned
+        except ModuleNotFoundError as e:
+            raise EstimationError(f"the learned estimator {name!r} is not available: {e}") from e
+        return make_learned(name, weights)
+    raise EstimationError(f"unknown estimator {name!r}; choose one of {', '.join(available_estimators())}")

@@ -1,0 +1,181 @@
+"""Evaluate pose results against a BOP dataset's ground truth.
+
+Targets: every GT instance in the split of the evaluated objects with ``visib_fract >=
+min_visib``, except the frames used as single references (``refs.json``). An instance without
+an estimate counts as a failure (error = inf). If a frame shows the same object several times,
+each GT instance takes the estimate with the lowest error (our predictions are per instance).
+
+Reported per object and as the mean over objects: ADD(-S)-0.1d recall (ADD-S for objects
+marked symmetric in models_info), AUC of ADD(-S) on [0, 10 cm] (YCB-V style), BOP average
+recalls AR_MSSD and AR_MSPD, median rotation (deg) / translation (mm) errors and time.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sinref_app.geometry.pointcloud import farthest_point_sample_indices
+from sinref_app.geometry.transforms import rotation_error_deg
+from sinref_app.io.bop import BopDataset
+from sinref_app.io.results_csv import PoseResult
+from sinref_app.metrics.pose_errors import (
+    MSPD_THRESHOLDS_PX,
+    MSSD_THRESHOLDS,
+    add_or_adds,
+    auc,
+    mspd,
+    mssd,
+    recall_at,
+)
+
+N_MODEL_POINTS = 1000  # FPS subsample of model vertices used for the errors
+CURVE_THRESHOLDS = tuple(float(x) for x in np.linspace(0.0, 0.3, 61))  # fractions of the diameter
+
+
+@dataclass
+class ObjectScores:
+    obj_id: int
+    n_targets: int = 0
+    add_errors: list[float] = field(default_factory=list)
+    mssd_errors: list[float] = field(default_factory=list)  # fraction of diameter
+    mspd_errors: list[float] = field(default_factory=list)  # px at 640 width
+    rot_errors: list[float] = field(default_factory=list)
+    trans_errors_mm: list[float] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    diameter: float = 0.0
+    symmetric: bool = False
+
+    def summary(self) -> dict:
+        e = np.asarray(self.add_errors, dtype=float)
+        fin = np.isfinite(np.asarray(self.rot_errors, dtype=float))
+        return {
+            "obj_id": self.obj_id,
+            "targets": self.n_targets,
+            "estimated": int(np.sum(np.isfinite(e))),
+            "symmetric": self.symmetric,
+            "add_s_01d": float(np.mean(e < 0.1 * self.diameter)) * 100 if e.size else float("nan"),
+            "auc_add_s": auc(e),
+            "ar_mssd": recall_at(self.mssd_errors, MSSD_THRESHOLDS) * 100,
+            "ar_mspd": recall_at(self.mspd_errors, MSPD_THRESHOLDS_PX) * 100,
+            "median_rot_deg": float(np.median(np.asarray(self.rot_errors)[fin])) if fin.any() else float("nan"),
+            "median_trans_mm": float(np.median(np.asarray(self.trans_errors_mm)[fin])) if fin.any() else float("nan"),
+            "median_time_s": float(np.median(self.times)) if self.times else float("nan"),
+            # accuracy vs ADD(-S) threshold at CURVE_THRESHOLDS x diameter (for error-curve plots)
+            "curve": [float(np.mean(e < th * self.diameter)) if e.size else float("nan") for th in CURVE_THRESHOLDS],
+        }
+
+
+def load_refs(dataset: BopDataset, path=None) -> dict[int, tuple[int, int]]:
+    """refs.json -> {obj_id: (scene_id, im_id)}; default path ROOT/refs.json (empty if absent)."""
+    from pathlib import Path
+
+    from sinref_app.errors import DatasetError
+    from sinref_app.io.bop import load_json
+
+    p = Path(path) if path is not None else dataset.root / "refs.json"
+    if path is None and not p.exists():
+        return {}
+    raw = load_json(p)
+    if not isinstance(raw, dict):
+        raise DatasetError(f"{p}: refs.json must map obj_id to {{\"scene_id\": S, \"im_id\": I}}")
+    out = {}
+    for k, v in raw.items():
+        try:
+            out[int(k)] = (int(v["scene_id"]), int(v["im_id"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetError(f"{p}: entry {k!r} must be {{\"scene_id\": S, \"im_id\": I}}, got {v!r}") from e
+    return out
+
+
+def iter_targets(dataset: BopDataset, split: str, obj_ids: set[int], refs: dict[int, tuple[int, int]], min_visib: float):
+    """(scene, im_id, gt_index, instance) for every evaluation target."""
+    for sid in dataset.scene_ids(split):
+        scene = dataset.scene(sid, split)
+        for im_id in scene.image_ids():
+            infos = scene.gt_info(im_id)
+            for gi, inst in enumerate(scene.gt(im_id)):
+                if inst.obj_id not in obj_ids or refs.get(inst.obj_id) == (sid, im_id):
+                    continue
+                if infos and gi < len(infos) and float(infos[gi].get("visib_fract", 1.0)) < min_visib:
+                    continue
+                yield scene, im_id, gi, inst
+
+
+def evaluate_results(
+    dataset: BopDataset,
+    results: list[PoseResult],
+    split: str = "test",
+    refs: dict[int, tuple[int, int]] | None = None,
+    obj_ids: set[int] | None = None,
+    min_visib: float = 0.1,
+) -> dict:
+    """Per-object and mean scores (see module docstring)."""
+    refs = load_refs(dataset) if refs is None else refs
+    by_key: dict[tuple[int, int, int], list[PoseResult]] = defaultdict(list)
+    for r in results:
+        by_key[(r.scene_id, r.im_id, r.obj_id)].append(r)
+    if obj_ids is None:
+        obj_ids = {r.obj_id for r in results} or set(refs)
+    scores: dict[int, ObjectScores] = {}
+    model_pts: dict[int, np.ndarray] = {}
+    for scene, im_id, _gi, inst in iter_targets(dataset, split, obj_ids, refs, min_visib):
+        oid = inst.obj_id
+        info = dataset.models_info[oid]
+        if oid not in model_pts:
+            V = dataset.load_model(oid).vertices
+            model_pts[oid] = V[farthest_point_sample_indices(V, N_MODEL_POINTS)]
+            scores[oid] = ObjectScores(oid, diameter=info.diameter, symmetric=info.is_symmetric)
+        s = scores[oid]
+        s.n_targets += 1
+        cands = by_key.get((scene.scene_id, im_id, oid), [])
+        if not cands:
+            for lst in (s.add_errors, s.mssd_errors, s.mspd_errors, s.rot_errors, s.trans_errors_mm):
+                lst.append(float("inf"))
+            continue
+        pts = model_pts[oid]
+        cam = scene.camera(im_id)
+        syms = info.symmetry_transforms()
+        best = min(cands, key=lambda r: add_or_adds(r.T_obj2cam, inst.T_obj2cam, pts, info.is_symmetric))
+        s.add_errors.append(add_or_adds(best.T_obj2cam, inst.T_obj2cam, pts, info.is_symmetric))
+        s.mssd_errors.append(mssd(best.T_obj2cam, inst.T_obj2cam, pts, syms) / info.diameter)
+        s.mspd_errors.append(mspd(best.T_obj2cam, inst.T_obj2cam, pts, cam.intrinsics.K, syms) * 640.0 / cam.intrinsics.width)
+        s.rot_errors.append(rotation_error_deg(best.T_obj2cam[:3, :3], inst.T_obj2cam[:3, :3]))
+        s.trans_errors_mm.append(float(np.linalg.norm(best.T_obj2cam[:3, 3] - inst.T_obj2cam[:3, 3]) * 1000))
+        if best.time_s >= 0:
+            s.times.append(best.time_s)
+    per_obj = [scores[k].summary() for k in sorted(scores)]
+    keys = ("add_s_01d", "auc_add_s", "ar_mssd", "ar_mspd", "median_rot_deg", "median_trans_mm", "median_time_s")
+    mean = {k: float(np.nanmean([o[k] for o in per_obj])) if per_obj else float("nan") for k in keys}
+    all_times = [t for s in scores.values() for t in s.times]
+    mean["median_time_s"] = float(np.median(all_times)) if all_times else float("nan")
+    mean["targets"] = int(sum(o["targets"] for o in per_obj))
+    mean["estimated"] = int(sum(o["estimated"] for o in per_obj))
+    return {"split": split, "per_object": per_obj, "mean": mean}
+
+
+def format_table(report: dict, title: str = "") -> str:
+    """Plain-text per-object and mean table."""
+    cols = [  # (header, key, width, decimals or None for integers / flags)
+        ("obj", "obj_id", 5, None), ("n", "targets", 4, None), ("est", "estimated", 4, None), ("sym", "symmetric", 3, None),
+        ("ADD(-S)-0.1d%", "add_s_01d", 13, 1), ("AUC%", "auc_add_s", 6, 1), ("AR_MSSD%", "ar_mssd", 8, 1),
+        ("AR_MSPD%", "ar_mspd", 8, 1), ("rot_deg", "median_rot_deg", 7, 1), ("t_mm", "median_trans_mm", 6, 1),
+        ("time_s", "median_time_s", 6, 3),
+    ]
+
+    def cell(v, width: int, dec: int | None) -> str:
+        if isinstance(v, bool):
+            return f"{'y' if v else 'n':>{width}}"
+        if isinstance(v, str) or dec is None:
+            return f"{v:>{width}}"
+        return f"{v:>{width}.{dec}f}"
+
+    lines = [title] if title else []
+    lines.append(" ".join(f"{h:>{w}}" for h, _, w, _ in cols))
+    for o in report["per_object"]:
+        lines.append(" ".join(cell(o[k], w, d) for _, k, w, d in cols))
+    m = {**report["mean"], "obj_id": "mean", "symmetric": ""}
+    lines.append(" ".join(cell(m[k], w, d) for _, k, w, d in cols))
+    return "\n".join(lines)

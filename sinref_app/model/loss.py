@@ -1,0 +1,100 @@
+"""Correspondence loss and the training forward pass (published code, model-notes §1.4, §1.6).
+
+Ground truth: the query points mapped into the object frame with the GT pose,
+``g = R_gt^T (p_q - t_gt)``; label of query point i = 1 + index of the nearest reference point if
+that distance is <= ``loss_dis_thres`` (radius units; paper 0.15, "15 cm" in the text) else 0
+(background); label of reference point j likewise over the query points. Loss per affinity:
+``0.5 (CE_rows + CE_cols)``, summed over every block of every training iteration.
+
+Training iterations (``cfg.train_iterations``, paper 2): iteration 0 uses the centred query
+(``R = I``, ``t = centroid``) and the coarse stage; later iterations focalise the query with a
+*noisy GT pose* (per-axis rotation noise with std drawn from ``rot_noise_deg``, clamped to 45 deg;
+translation noise ``trans_noise`` radius units, clamped to 0.8) and use the refine stage, as the
+published code does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from sinref_app.model.network import SinRefNet
+from sinref_app.model.wsvd import solve_pose
+
+
+def correspondence_labels(q_pts: torch.Tensor, r_pts: torch.Tensor, R_gt: torch.Tensor, t_gt: torch.Tensor,
+                          thres: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """q_pts (B, N1, 3) camera, r_pts (B, N2, 3) object, radius units -> labels (B, N1), (B, N2)."""
+    g = (q_pts - t_gt.unsqueeze(1)) @ R_gt  # R^T (p - t) for row vectors
+    D = torch.cdist(g, r_pts)
+    d1, i1 = D.min(dim=2)
+    d2, i2 = D.min(dim=1)
+    return torch.where(d1 <= thres, i1 + 1, 0), torch.where(d2 <= thres, i2 + 1, 0)
+
+
+def correspondence_loss(S: torch.Tensor, lab1: torch.Tensor, lab2: torch.Tensor) -> torch.Tensor:
+    """S (B, N1+1, N2+1) -> scalar: rows (query points) and columns (reference points) classify
+    over {bg} + the other cloud."""
+    l1 = F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1)
+    l2 = F.cross_entropy(S[:, :, 1:], lab2)
+    return 0.5 * (l1 + l2)
+
+
+def _euler_to_R(e: torch.Tensor) -> torch.Tensor:
+    """(B, 3) XYZ Euler angles (rad) -> (B, 3, 3)."""
+    cx, cy, cz = torch.cos(e).unbind(-1)
+    sx, sy, sz = torch.sin(e).unbind(-1)
+    o, z = torch.ones_like(cx), torch.zeros_like(cx)
+    Rx = torch.stack([o, z, z, z, cx, -sx, z, sx, cx], -1).view(-1, 3, 3)
+    Ry = torch.stack([cy, z, sy, z, o, z, -sy, z, cy], -1).view(-1, 3, 3)
+    Rz = torch.stack([cz, -sz, z, sz, cz, z, z, z, o], -1).view(-1, 3, 3)
+    return Rz @ Ry @ Rx
+
+
+def noisy_pose(R: torch.Tensor, t: torch.Tensor, rot_std_deg: tuple[float, ...], trans_std: float,
+               gen: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """GT pose + noise (published ``aug_pose_noise``); t in radius units."""
+    B = R.shape[0]
+    stds = torch.tensor(rot_std_deg, dtype=R.dtype)[torch.randint(len(rot_std_deg), (B,), generator=gen)]
+    e = (torch.randn(B, 3, generator=gen, dtype=R.dtype) * stds[:, None]).clamp(-45, 45) * (math.pi / 180)
+    dt = (torch.randn(B, 3, generator=gen, dtype=R.dtype) * trans_std).clamp(-0.8, 0.8)
+    return _euler_to_R(e).to(R) @ R, t + dt.to(t)
+
+
+def training_forward(net: SinRefNet, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 10.0, 5.0, 1.25, 1.0),
+                     trans_std: float = 0.2, gen: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
+    """Loss and metrics for one batch (keys as produced by :mod:`sinref_app.model.data`)."""
+    cfg = net.cfg
+    q, r = batch["q_pts"], batch["r_pts"]  # (B, N, 3) radius units
+    R_gt, t_gt = batch["R_gt"], batch["t_gt"]
+    lab1, lab2 = correspondence_labels(q, r, R_gt, t_gt, cfg.loss_dis_thres)
+    f_img_q = net.encode_image(batch["q_img"], batch["q_uv"])
+    f_img_r = net.encode_image(batch["r_img"], batch["r_uv"])
+    geo_q, idx_q = net.encode_geometry(q, batch["q_sidx"])
+    geo_r, idx_r = net.encode_geometry(r, batch["r_sidx"])
+    d_r = net.dense_features(r, f_img_r)  # the reference is already in the object frame
+    total = q.new_zeros(())
+    metrics: dict[str, float] = {}
+    for it in range(cfg.train_iterations):
+        if it == 0:
+            q_focal = q - q.mean(dim=1, keepdim=True)
+        else:
+            R0, t0 = noisy_pose(R_gt, t_gt, rot_std_deg, trans_std, gen)
+            q_focal = (q - t0.unsqueeze(1)) @ R0
+        d_q = net.dense_features(q_focal, f_img_q)
+        sims = net.match(it, d_q, idx_q, geo_q, d_r, idx_r, geo_r, all_blocks=True)
+        for S in sims:
+            total = total + correspondence_loss(S, lab1, lab2)
+        with torch.no_grad():
+            S = sims[-1]
+            pred = S[:, 1:, :].argmax(-1)
+            metrics[f"acc_{it}"] = float((pred == lab1).float().mean())
+            if it == 0:
+                R, t = solve_pose(S.double(), q.double(), r.double())
+                cos = ((R.transpose(1, 2) @ R_gt.double()).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
+                metrics["rot_err_deg_0"] = float(torch.rad2deg(torch.arccos(cos.clamp(-1, 1))).mean())
+    metrics["fg_frac"] = float((lab1 > 0).float().mean())
+    metrics["loss"] = float(total)
+    return total, metrics
