@@ -97,7 +97,7 @@ class HsesRobot:
             ) from e
         self._sock = sock
 
-    def close(self) -> None:
+    def disconnect(self) -> None:
         with self._lock:
             if self._sock is not None:
                 self._sock.close()
@@ -107,7 +107,7 @@ class HsesRobot:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.close()
+        self.disconnect()
 
     def _exchange(self, command: int, instance: int, attribute: int, service: int, payload: bytes = b"",
                   *, retries: int | None = None) -> hp.Reply:
