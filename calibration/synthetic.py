@@ -61,3 +61,55 @@ def render_board_view(board: BoardSpec, camera: CameraModel, T_board2cam: np.nda
         img = cv2.GaussianBlur(img, (0, 0), settings.blur_sigma_px)
     img += rng.normal(0.0, settings.noise_sigma, img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class SyntheticHandEye:
+    """Ground truth and measured pairs of a simulated hand-eye session.
+
+    ``X_true``/``Y_true`` follow :mod:`sinref_app.calibration.handeye` (eye-in-hand: T_cam2flange /
+    T_board2base; eye-to-hand: T_cam2base / T_board2flange). ``T_board2cam`` are PnP estimates from
+    rendered, noisy images; ``T_flange2base`` carry simulated robot noise.
+    """
+
+    setup: str
+    board: BoardSpec
+    camera: CameraModel
+    X_true: NDArray[np.float64]
+    Y_true: NDArray[np.float64]
+    T_flange2base: tuple[NDArray[np.float64], ...]
+    T_board2cam: tuple[NDArray[np.float64], ...]
+    T_board2cam_true: tuple[NDArray[np.float64], ...]
+    images: tuple[NDArray[np.uint8], ...]
+
+
+def simulate_hand_eye(setup: str, board: BoardSpec, camera: CameraModel, X_true: np.ndarray, Y_true: np.ndarray,
+                      n: int, *, seed: int = 0, robot_noise_m: float = 5e-5, robot_noise_rad: float = 1e-4,
+                      settings: RenderSettings = RenderSettings(), **plan_kw) -> SyntheticHandEye:
+    """Plan ``n`` poses, render the board at each, detect it and estimate its pose (PnP).
+
+    The robot poses get Gaussian noise (``robot_noise_m`` per axis, ``robot_noise_rad`` rotation
+    vector per axis) to mimic encoder/kinematic error.
+    """
+    from sinref_app.calibration.board_pose import estimate_board_pose
+    from sinref_app.calibration.charuco import detect_board
+    from sinref_app.calibration.pose_plan import plan_eye_in_hand, plan_eye_to_hand
+    from sinref_app.geometry.transforms import make_T, rotvec_to_R
+
+    rng = np.random.default_rng(seed)
+    if setup == "eye-in-hand":
+        plan = plan_eye_in_hand(Y_true, board, X_true, n, camera=camera, seed=seed, **plan_kw)
+    elif setup == "eye-to-hand":
+        plan = plan_eye_to_hand(X_true, board, Y_true, n, camera=camera, seed=seed, **plan_kw)
+    else:
+        raise ValueError(f"unknown setup {setup!r}")
+    robot, meas, imgs = [], [], []
+    for T_f, C in zip(plan.T_flange2base, plan.T_board2cam):
+        img = render_board_view(board, camera, C, rng, settings)
+        det = detect_board(img, board, camera.K, camera.dist_array)
+        meas.append(estimate_board_pose(det, camera).T_board2cam)
+        noise = make_T(rotvec_to_R(rng.normal(0, robot_noise_rad, 3)), rng.normal(0, robot_noise_m, 3))
+        robot.append(T_f @ noise)
+        imgs.append(img)
+    return SyntheticHandEye(setup, board, camera, np.asarray(X_true, float), np.asarray(Y_true, float),
+                            tuple(robot), tuple(meas), tuple(plan.T_board2cam), tuple(imgs))

@@ -155,7 +155,7 @@ def run_detect(args) -> int:
     n_ok = 0
     for p, v in zip(images, views):
         if v.detection is None:
-            print(f"{v.name}: {v.skipped}")
+            print(v.skipped)
             continue
         n_ok += 1
         det = v.detection
@@ -187,7 +187,7 @@ def run_intrinsics(args) -> int:
     views = detect_views(images, spec, None, progress=_progress("detect"))
     for v in views:
         if v.skipped:
-            print(f"skipped {v.name}: {v.skipped}")
+            print(f"skipped: {v.skipped}")
     ok = [v for v in views if v.detection is not None and v.detection.n_corners >= 8]
     res = calibrate_intrinsics([v.detection for v in ok], n_dist=args.dist, names=[v.name for v in ok])
     i = res.camera.intrinsics
@@ -237,7 +237,7 @@ def run_handeye(args) -> int:
                                           min_corners=args.min_corners, progress=_progress("detect"))
         for v in views:
             if v.skipped:
-                print(f"skipped {v.name}: {v.skipped}")
+                print(f"skipped: {v.skipped}")
         inputs = {"images": str(args.images), "poses": str(args.poses), "intrinsics": str(args.intrinsics),
                   "board": spec.to_dict(), "camera": camera.to_dict(), "views": view_summary(views)}
     s = res.residuals.summary()
