@@ -1,0 +1,184 @@
+"""Pick a device backend from a URL; backend modules (and vendor SDKs) are imported lazily.
+
+=====================================================  ======================================
+URL                                                    backend
+=====================================================  ======================================
+``sim://[NAME]``                                       simulated cell (camera, robot, gripper)
+``realsense://[SERIAL]``                               Intel RealSense (L515), extra ``[realsense]``
+``hses://HOST[:PORT]?pulses_per_rad=a,b,c,d,e,f``      Yaskawa MOTOMAN via HSES (UDP 10040)
+``ur://HOST``                                          Universal Robots via ur-rtde, extra ``[ur]``
+``dh-modbus:///dev/ttyUSB0?baud=115200&id=1``          DH gripper, Modbus-RTU on a serial port
+``dh-modbus://socket://HOST:PORT?id=1``                … on any pyserial URL
+``dh-modbus-tcp://HOST:PORT?id=1``                     … RTU frames over raw TCP (serial server)
+``dh-can://can0?id=1&interface=socketcan&bitrate=…``   DH gripper, legacy CAN frames (python-can)
+=====================================================  ======================================
+
+Common query options: ``timeout`` (seconds per reply). Every ``open_*`` raises
+:class:`DeviceUrlError` for a URL that names no backend of that kind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from urllib.parse import parse_qs
+
+from sinref_app.errors import DriverError
+
+CAMERA_SCHEMES = ("sim", "realsense")
+ROBOT_SCHEMES = ("sim", "hses", "ur")
+GRIPPER_SCHEMES = ("sim", "dh-modbus", "dh-modbus-tcp", "dh-can")
+
+
+class DeviceUrlError(DriverError):
+    """A device URL is malformed or names no backend of the requested kind."""
+
+
+@dataclass(frozen=True)
+class DeviceUrl:
+    scheme: str
+    location: str  # everything between "scheme://" and "?"
+    query: dict[str, str]
+    raw: str
+
+    def host_port(self, default_port: int | None = None) -> tuple[str, int]:
+        loc = self.location.rstrip("/")
+        host, sep, port = loc.rpartition(":")
+        if not sep:
+            host, port = loc, ""
+        if not host:
+            raise DeviceUrlError(f"{self.raw}: missing host")
+        if not port:
+            if default_port is None:
+                raise DeviceUrlError(f"{self.raw}: missing :PORT")
+            return host, default_port
+        try:
+            return host, int(port)
+        except ValueError:
+            raise DeviceUrlError(f"{self.raw}: port {port!r} is not a number") from None
+
+    def get_float(self, key: str, default: float) -> float:
+        try:
+            return float(self.query.get(key, default))
+        except ValueError:
+            raise DeviceUrlError(f"{self.raw}: {key}={self.query[key]!r} is not a number") from None
+
+    def get_int(self, key: str, default: int) -> int:
+        v = self.query.get(key)
+        if v is None:
+            return default
+        try:
+            return int(v, 0) if v.lower().startswith("0x") else int(v)
+        except ValueError:
+            raise DeviceUrlError(f"{self.raw}: {key}={v!r} is not an integer") from None
+
+
+def parse_url(url: str) -> DeviceUrl:
+    scheme, sep, rest = url.partition("://")
+    if not sep or not scheme:
+        raise DeviceUrlError(f"{url!r} is not a device URL (expected e.g. sim://, hses://HOST, dh-modbus:///dev/ttyUSB0)")
+    location, _, q = rest.partition("?")
+    query = {k: v[-1] for k, v in parse_qs(q, keep_blank_values=True).items()}
+    return DeviceUrl(scheme.lower(), location, query, url)
+
+
+def device_kinds(url: str) -> tuple[str, ...]:
+    """Which of "camera", "robot", "gripper" a URL can open."""
+    s = parse_url(url).scheme
+    kinds = tuple(k for k, schemes in (("camera", CAMERA_SCHEMES), ("robot", ROBOT_SCHEMES),
+                                       ("gripper", GRIPPER_SCHEMES)) if s in schemes)
+    if not kinds:
+        raise DeviceUrlError(f"unknown device scheme {s!r} in {url!r}; known: "
+                             + ", ".join(sorted(set(CAMERA_SCHEMES + ROBOT_SCHEMES + GRIPPER_SCHEMES))))
+    return kinds
+
+
+def _wrong_kind(u: DeviceUrl, kind: str, schemes: tuple[str, ...]) -> DeviceUrlError:
+    return DeviceUrlError(f"{u.raw!r} is not a {kind} URL; {kind} schemes: " + ", ".join(f"{s}://" for s in schemes))
+
+
+def _sim():
+    try:
+        from sinref_app.drivers import sim
+    except ModuleNotFoundError as e:
+        if e.name and e.name.startswith("sinref_app.drivers.sim"):
+            raise DeviceUrlError("the simulated cell (sinref_app.drivers.sim) is not installed in this build") from e
+        raise
+    return sim
+
+
+def open_camera(url: str):
+    """An :class:`~sinref_app.drivers.interfaces.RGBDCamera` for ``url``."""
+    u = parse_url(url)
+    if u.scheme == "sim":
+        return _sim().open_camera(url)
+    if u.scheme == "realsense":
+        from sinref_app.drivers.realsense import RealSenseCamera
+
+        return RealSenseCamera(u.location.strip("/"))
+    raise _wrong_kind(u, "camera", CAMERA_SCHEMES)
+
+
+def open_robot(url: str):
+    """A :class:`~sinref_app.drivers.interfaces.Robot` for ``url`` (wrap it in ``SafeRobot`` to move)."""
+    u = parse_url(url)
+    if u.scheme == "sim":
+        return _sim().open_robot(url)
+    if u.scheme == "hses":
+        from sinref_app.drivers.hses import DEFAULT_PORT, HsesRobot
+
+        host, port = u.host_port(DEFAULT_PORT)
+        ppr = None
+        if "pulses_per_rad" in u.query:
+            try:
+                ppr = [float(v) for v in u.query["pulses_per_rad"].split(",")]
+            except ValueError:
+                raise DeviceUrlError(f"{url}: pulses_per_rad must be 6 comma-separated numbers") from None
+            if len(ppr) != 6:
+                raise DeviceUrlError(f"{url}: pulses_per_rad needs 6 values, got {len(ppr)}")
+        return HsesRobot(host, port, timeout_s=u.get_float("timeout", 0.5), retries=u.get_int("retries", 2),
+                         pulses_per_rad=ppr)
+    if u.scheme == "ur":
+        from sinref_app.drivers.ur import UrRobot
+
+        host, _ = u.host_port(30004)
+        return UrRobot(host)
+    raise _wrong_kind(u, "robot", ROBOT_SCHEMES)
+
+
+def open_gripper(url: str):
+    """A :class:`~sinref_app.drivers.interfaces.Gripper` for ``url``."""
+    u = parse_url(url)
+    if u.scheme == "sim":
+        return _sim().open_gripper(url)
+    verify = u.query.get("verify", "1") not in ("0", "false", "no")
+    if u.scheme == "dh-modbus":
+        from sinref_app.drivers.dh_modbus import DhModbusGripper
+
+        if not u.location:
+            raise DeviceUrlError(f"{url}: missing serial port, e.g. dh-modbus:///dev/ttyUSB0?baud=115200&id=1")
+        return DhModbusGripper.serial(u.location, baudrate=u.get_int("baud", 115200), device_id=u.get_int("id", 1),
+                                      timeout_s=u.get_float("timeout", 0.5), verify_speed_register=verify)
+    if u.scheme == "dh-modbus-tcp":
+        from sinref_app.drivers.dh_modbus import DhModbusGripper
+
+        host, port = u.host_port()
+        return DhModbusGripper.tcp(host, port, device_id=u.get_int("id", 1), timeout_s=u.get_float("timeout", 0.5),
+                                   verify_speed_register=verify)
+    if u.scheme == "dh-can":
+        from sinref_app.drivers.dh_can import DhCanGripper
+
+        channel = u.location.strip("/")
+        if not channel:
+            raise DeviceUrlError(f"{url}: missing CAN channel, e.g. dh-can://can0?id=1")
+        return DhCanGripper.connect(channel, node_id=u.get_int("id", 1), interface=u.query.get("interface", "socketcan"),
+                                    bitrate=u.get_int("bitrate", 500_000), timeout_s=u.get_float("timeout", 0.3))
+    raise _wrong_kind(u, "gripper", GRIPPER_SCHEMES)
+
+
+def disconnect(device) -> None:
+    """Release a device opened here (no-op for backends without a connection)."""
+    for name in ("disconnect", "shutdown"):
+        fn = getattr(device, name, None)
+        if callable(fn):
+            fn()
+            return
