@@ -83,10 +83,11 @@ class DepthNoiseModel:
         # 3. far side of depth discontinuities (and pixels next to the background)
         zf = np.where(valid, z, np.inf)
         edge = np.zeros((h, w), bool)
-        for axis in (0, 1):
-            for shift in (1, -1):
-                nb = np.roll(zf, shift, axis=axis)
-                edge |= (zf - nb) > np.maximum(self.edge_jump_m, 0.02 * np.minimum(zf, 10.0))
+        jump = np.maximum(self.edge_jump_m, 0.02 * np.minimum(zf, 10.0))
+        with np.errstate(invalid="ignore"):  # inf - inf next to the background
+            for axis in (0, 1):
+                for shift in (1, -1):
+                    edge |= (zf - np.roll(zf, shift, axis=axis)) > jump
         edge &= valid
         drop |= edge & (rng.random((h, w)) < self.edge_drop_prob)
 

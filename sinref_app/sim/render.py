@@ -24,17 +24,22 @@ L515_COLOR_640x480 = CameraIntrinsics(fx=607.5, fy=607.4, cx=321.2, cy=244.6, wi
 _GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
-def projection_matrix(intr: CameraIntrinsics, near: float, far: float) -> list[float]:
+def projection_matrix(intr: CameraIntrinsics, near: float, far: float, crop: tuple[int, int, int, int] | None = None
+                      ) -> list[float]:
     """Column-major OpenGL projection for pybullet matching OpenCV intrinsics exactly.
 
     Derivation: x_ndc = 2 (u + 0.5) / W - 1 with u = fx x/z + cx (and rows counted from the top).
+    ``crop`` = (x0, y0, w, h) renders only that window of the image (same pixel grid).
     """
     W, H = intr.width, intr.height
+    cx, cy = intr.cx, intr.cy
+    if crop is not None:
+        cx, cy, W, H = cx - crop[0], cy - crop[1], crop[2], crop[3]
     P = np.zeros((4, 4))
     P[0, 0] = 2.0 * intr.fx / W
-    P[0, 2] = 1.0 - 2.0 * (intr.cx + 0.5) / W
+    P[0, 2] = 1.0 - 2.0 * (cx + 0.5) / W
     P[1, 1] = 2.0 * intr.fy / H
-    P[1, 2] = 2.0 * (intr.cy + 0.5) / H - 1.0
+    P[1, 2] = 2.0 * (cy + 0.5) / H - 1.0
     P[2, 2] = -(far + near) / (far - near)
     P[2, 3] = -2.0 * far * near / (far - near)
     P[3, 2] = -1.0
@@ -95,3 +100,41 @@ def render(client: int, intr: CameraIntrinsics, T_cam2world: np.ndarray, *, ligh
     seg_a = np.asarray(seg, dtype=np.int64).reshape(h, w) if segmentation else np.full((h, w), -1, np.int64)
     seg_a = np.where(seg_a >= 0, seg_a & ((1 << 24) - 1), -1).astype(np.int32)
     return RenderResult(np.ascontiguousarray(rgba[..., :3]), depth, seg_a)
+
+
+def render_silhouette(client: int, intr: CameraIntrinsics, T_cam2world: np.ndarray, body: int,
+                      bbox: tuple[int, int, int, int], *, near: float = 0.05, far: float = 6.0) -> np.ndarray:
+    """Full-size bool mask of ``body`` rendered only inside ``bbox`` = (x0, y0, w, h).
+
+    Callers hide occluders first; this is how the unoccluded silhouette (BOP ``mask``) is made
+    cheaply: only the object's window is rasterised.
+    """
+    import pybullet as p
+
+    x0, y0, w, h = bbox
+    out = np.zeros((intr.height, intr.width), bool)
+    if w <= 0 or h <= 0:
+        return out
+    _, _, _, _, seg = p.getCameraImage(
+        w, h, view_matrix(T_cam2world), projection_matrix(intr, near, far, bbox),
+        renderer=p.ER_TINY_RENDERER, physicsClientId=client, lightDirection=[0, 0, 1], shadow=0,
+    )
+    seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
+    out[y0:y0 + h, x0:x0 + w] = (seg >= 0) & ((seg & ((1 << 24) - 1)) == body)
+    return out
+
+
+def projected_bbox(points_cam: np.ndarray, intr: CameraIntrinsics, margin: int = 2) -> tuple[int, int, int, int]:
+    """Integer (x0, y0, w, h) window covering the projection of camera-frame points, clipped."""
+    from sinref_app.geometry.camera import project_points
+
+    P = np.asarray(points_cam, float)
+    P = P[P[:, 2] > 1e-3]
+    if len(P) == 0:
+        return (0, 0, 0, 0)
+    uv = project_points(P, intr)
+    x0 = int(np.clip(np.floor(uv[:, 0].min()) - margin, 0, intr.width))
+    x1 = int(np.clip(np.ceil(uv[:, 0].max()) + margin + 1, 0, intr.width))
+    y0 = int(np.clip(np.floor(uv[:, 1].min()) - margin, 0, intr.height))
+    y1 = int(np.clip(np.ceil(uv[:, 1].max()) + margin + 1, 0, intr.height))
+    return (x0, y0, x1 - x0, y1 - y0)

@@ -244,7 +244,8 @@ def settle(placements: list[Placement], props: list[Prop], *, max_time_s: float 
 class RenderWorld:
     """A long-lived, visual-only pybullet client: table, floor, optional board, object bodies.
 
-    Object bodies are created on first use and parked far away when not in the scene.
+    Each object's visual shape (mesh + texture) loads once; scene bodies are created from it per
+    scene and removed afterwards, so the renderer only rasterises what is in the scene.
     """
 
     def __init__(self, *, board: bool = True, table_texture: np.ndarray | None = None) -> None:
@@ -257,14 +258,38 @@ class RenderWorld:
         self.floor = add_floor(self.client)
         self.T_board2world = board_pose_on_table()
         self.board = add_board(self.client, self.T_board2world, self._folder) if board else None
-        self._bodies: dict[int, int] = {}
+        self._visuals: dict[int, int] = {}
+        self._objects: list[int] = []
         self._props: list[int] = []
         self._textures: dict[str, int] = {}
 
-    def body(self, asset: ObjectAsset) -> int:
-        if asset.obj_id not in self._bodies:
-            self._bodies[asset.obj_id] = asset.create_body(self.client, collision=False, mass=0.0, position=PARK_POSITION)
-        return self._bodies[asset.obj_id]
+    def add_object(self, asset: ObjectAsset, T_obj2world: np.ndarray) -> int:
+        """Add a visual-only body of ``asset`` at ``T_obj2world``; its mesh and texture load once."""
+        import pybullet as p
+
+        if asset.obj_id not in self._visuals:
+            vs = p.createVisualShape(p.GEOM_MESH, fileName=str(asset.pybullet_obj()), physicsClientId=self.client)
+            if vs < 0:
+                raise SimulationError(f"pybullet could not load the visual mesh of {asset.name}")
+            self._visuals[asset.obj_id] = vs
+        pos, q = pose_from_T(T_obj2world)
+        b = p.createMultiBody(0.0, -1, self._visuals[asset.obj_id], basePosition=pos, baseOrientation=q,
+                              physicsClientId=self.client)
+        self._objects.append(b)
+        return b
+
+    def clear_objects(self) -> None:
+        """Remove every object body and prop of the current scene."""
+        import pybullet as p
+
+        for b in self._objects + self._props:
+            p.removeBody(b, physicsClientId=self.client)
+        self._objects, self._props = [], []
+
+    @property
+    def scene_bodies(self) -> list[int]:
+        """Object and prop bodies of the current scene (the ones that can occlude)."""
+        return self._objects + self._props
 
     def set_pose(self, body: int, T_obj2world: np.ndarray) -> None:
         import pybullet as p
@@ -277,16 +302,10 @@ class RenderWorld:
 
         p.resetBasePositionAndOrientation(body, PARK_POSITION, [0, 0, 0, 1], physicsClientId=self.client)
 
-    def park_all(self) -> None:
-        for b in self._bodies.values():
-            self.park(b)
-
-    def set_props(self, props: list[Prop]) -> list[int]:
+    def add_props(self, props: list[Prop]) -> list[int]:
         import pybullet as p
 
-        for b in self._props:
-            p.removeBody(b, physicsClientId=self.client)
-        self._props = [add_prop(self.client, pr, collision=False) for pr in props]
+        self._props += [add_prop(self.client, pr, collision=False) for pr in props]
         return list(self._props)
 
     def set_board_visible(self, visible: bool) -> None:

@@ -1,0 +1,54 @@
+"""``sinref synth``: generate a synthetic BOP dataset in the simulated cell (pybullet).
+
+Examples::
+
+    sinref synth --preset bench --out data/bench              # the standard benchmark set (seed 2026)
+    sinref synth --objects ycb lm pybullet --out data/train --scenes 200 --seed 1 --split train
+    sinref synth --objects my_part.ply --out data/mine --scenes 20 --seed 3 --split test
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("synth", help="generate synthetic BOP data in the simulated cell",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--objects", nargs="+", default=None,
+                   help="ycb, lm, pybullet, all, ycb:<name>, lm:<id>, or mesh files/folders (.obj/.ply)"
+                        " [default: ycb lm pybullet; bench: ycb lm]")
+    p.add_argument("--out", required=True, type=Path, help="dataset root folder")
+    p.add_argument("--scenes", type=int, default=10, help="number of scenes (ignored by --preset bench)")
+    p.add_argument("--frames", type=int, default=8, help="frames per scene")
+    p.add_argument("--seed", type=int, default=None, help="random seed [default 0; bench: 2026]")
+    p.add_argument("--split", choices=("train", "test"), default=None, help="[default train; bench: test]")
+    p.add_argument("--preset", choices=("bench",), default=None, help="the standard benchmark set")
+    p.add_argument("--workers", type=int, default=None, help="worker processes [default: min(2, CPUs)]")
+    p.add_argument("--image-scale", type=float, default=1.0, help="render at this fraction of 640x480")
+    p.add_argument("--no-board", action="store_true", help="no ChArUco board on the table")
+    p.add_argument("--nonplanar", type=float, default=0.3, help="fraction of non-planar target placements")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from sinref_app.sim.generate import SynthConfig, default_workers, generate
+    from sinref_app.sim.objects import resolve_objects
+
+    bench = args.preset == "bench"
+    tokens = args.objects or (["ycb", "lm"] if bench else ["ycb", "lm", "pybullet"])
+    cfg = SynthConfig(
+        out=args.out, objects=tuple(resolve_objects(tokens)), scenes=args.scenes,
+        seed=args.seed if args.seed is not None else (2026 if bench else 0),
+        split=args.split or ("test" if bench else "train"), preset=args.preset, frames=args.frames,
+        image_scale=args.image_scale, workers=args.workers or default_workers(), board=not args.no_board,
+        nonplanar_fraction=args.nonplanar,
+    )
+    res = generate(cfg)
+    n_obj = len({d["obj_id"] for d in res.instances})
+    print(f"wrote {res.frames} frames in {res.scenes} scenes ({len(res.instances)} annotated instances,"
+          f" {n_obj} objects) to {res.root}")
+    print(f"generation speed: {res.frames_per_s:.2f} frames/s with {cfg.workers} worker(s)"
+          f" ({res.seconds:.1f} s; models written in {res.load_seconds:.1f} s)")
+    return 0
