@@ -151,3 +151,19 @@ class Gripper(Protocol):
     ) -> GripperStatus: ...
 
     def status(self) -> GripperStatus: ...
+
+
+def require_object(gripper: Gripper) -> GripperStatus:
+    """The status of a gripper that must be holding a part.
+
+    Raises :class:`sinref_app.errors.DeviceFaultError` when the gripper reports "object dropped"
+    or is not holding anything (call it before and during a transfer).
+    """
+    from sinref_app.errors import DeviceFaultError
+
+    st = gripper.status()
+    if st.state is GripState.OBJECT_DROPPED:
+        raise DeviceFaultError("gripper reports 'object dropped': the part slipped out; stop and check the grasp")
+    if st.state is not GripState.OBJECT_CAUGHT:
+        raise DeviceFaultError(f"gripper is not holding an object (state {st.state.value}, position {st.position:.3f})")
+    return st

@@ -29,6 +29,8 @@ class DhCanEmulator:
         self._from, self._t0 = 100.0, 0.0
         self.object_at: float | None = None
         self.dropped = False
+        self.slip = False
+        self.motion_started = threading.Event()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -84,7 +86,10 @@ class DhCanEmulator:
         else:
             self.position, self.grip = pos, (3 if self.dropped else 0)
         if direction < 0 and self.object_at is not None and self._from >= self.object_at >= self.position:
-            self.position, self.grip = self.object_at, 2
+            if self.slip:
+                self.object_at, self.dropped, self.grip = None, True, 3
+            else:
+                self.position, self.grip = self.object_at, 2
 
     def _serve(self) -> None:
         import can
@@ -107,6 +112,7 @@ class DhCanEmulator:
                         self.target = float(max(0, min(100, value)))
                         self._from, self._t0, self.dropped = self.position, now, False
                         self.grip = 0 if abs(self.target - self.position) > 0.01 else 1
+                        self.motion_started.set()
                     reply_value = value
                 else:
                     reply_value = {proto.REG_INIT: self.init_state, proto.REG_FORCE: self.force,

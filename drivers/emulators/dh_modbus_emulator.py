@@ -43,6 +43,11 @@ class DhModbusEmulator:
         self.silent = False
         self.corrupt: str | None = None
         self.writes: list[tuple[int, int]] = []
+        self.rx_frames: list[bytes] = []  # raw RTU request frames as received
+        #: the object slips out as soon as the fingers touch it ("object dropped")
+        self.slip = False
+        #: set whenever a new position target starts a motion
+        self.motion_started = threading.Event()
         self.s = _State()
         self._lock = threading.Lock()
         self._ready = threading.Event()
@@ -121,6 +126,7 @@ class DhModbusEmulator:
 
     def _trace(self, sending: bool, data: bytes) -> bytes:
         if not sending:
+            self.rx_frames.append(bytes(data))
             return data
         if self.silent:
             return b""
@@ -168,7 +174,10 @@ class DhModbusEmulator:
             s.position = pos
             s.grip = 3 if s.dropped else 0
         if direction < 0 and s.object_at is not None and s.moving_from >= s.object_at and s.position <= s.object_at:
-            s.position, s.grip = s.object_at, 2
+            if self.slip:
+                s.object_at, s.dropped, s.grip = None, True, 3
+            else:
+                s.position, s.grip = s.object_at, 2
 
     async def _action(self, fc, start, address, count, regs, set_values):
         with self._lock:
@@ -188,8 +197,7 @@ class DhModbusEmulator:
                     s.target = max(0, min(1000, value))
                     s.moving_from, s.t0, s.dropped = s.position, now, False
                     s.grip = 0 if abs(s.target - s.position) > 0.5 else 1
-                    if s.target > s.position and s.object_at is not None:
-                        s.grip = 0
+                    self.motion_started.set()
             # reflect the simulated state into the served registers
             vals = {0x0200: s.init_state, 0x0201: s.grip, 0x0202: int(round(s.position)),
                     0x0101: s.force, 0x0104: s.speed, 0x0103: s.target}

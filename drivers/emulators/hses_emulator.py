@@ -69,6 +69,8 @@ class HsesEmulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
+        #: set whenever a move starts (tests wait on it instead of sleeping)
+        self.move_started = threading.Event()
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, timeout_s: float = 5.0) -> "HsesEmulator":
@@ -170,6 +172,7 @@ class HsesEmulator:
             self._armed_alarm = alarm
             m.alarm_at = now + frac * m.duration
         self._motion = m
+        self.move_started.set()
 
     # ------------------------------------------------------------------ serving
     def _serve(self) -> None:
