@@ -61,6 +61,9 @@ ROBOT_WORLD_METHODS = {
     "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI,
 }
 ALL_METHODS = tuple(HAND_EYE_METHODS) + tuple(ROBOT_WORLD_METHODS)
+#: a pair whose board-pose residual exceeds both limits is reported as an outlier
+OUTLIER_FACTOR = 4.0
+OUTLIER_MIN_M = 0.005
 
 MIN_PAIRS = 3
 #: below these the motion cannot determine X at all (error)
@@ -247,25 +250,34 @@ def evaluate(X: np.ndarray, mounts: Sequence[np.ndarray], cams: Sequence[np.ndar
     return Y, res
 
 
+#: length unit handed to OpenCV, per method (metres * scale). Li's and Andreff's linear methods mix
+#: rotation and translation rows, so their result depends on the unit: on Tabb DS1 Li lands 55 mm
+#: from the authors' solution in metres and 38 mm in millimetres. Daniilidis' dual quaternions
+#: break down in millimetres (27 deg off), so the others stay in metres.
+_CV_SCALE = {"li": 1000.0, "andreff": 1000.0}
+
+
 def _solve_hand_eye(method: str, mounts, cams) -> np.ndarray:
+    k = _CV_SCALE.get(method, 1.0)
     R_g2b = [M[:3, :3] for M in mounts]
-    t_g2b = [M[:3, 3].reshape(3, 1) for M in mounts]
+    t_g2b = [M[:3, 3].reshape(3, 1) * k for M in mounts]
     R_t2c = [C[:3, :3] for C in cams]
-    t_t2c = [C[:3, 3].reshape(3, 1) for C in cams]
+    t_t2c = [C[:3, 3].reshape(3, 1) * k for C in cams]
     R, t = cv2.calibrateHandEye(R_g2b, t_g2b, R_t2c, t_t2c, method=HAND_EYE_METHODS[method])
-    return make_T(orthonormalize(R), np.asarray(t).ravel())
+    return make_T(orthonormalize(R), np.asarray(t).ravel() / k)
 
 
 def _solve_robot_world(method: str, mounts, cams) -> np.ndarray:
+    k = _CV_SCALE.get(method, 1.0)
     B = [invert_T(M) for M in mounts]
     # OpenCV 5.1 asserts in gemm on (3,) translations: pass (3, 1)
     R_w2c = [C[:3, :3] for C in cams]
-    t_w2c = [C[:3, 3].reshape(3, 1) for C in cams]
+    t_w2c = [C[:3, 3].reshape(3, 1) * k for C in cams]
     R_b2g = [b[:3, :3] for b in B]
-    t_b2g = [b[:3, 3].reshape(3, 1) for b in B]
+    t_b2g = [b[:3, 3].reshape(3, 1) * k for b in B]
     _R_b2w, _t_b2w, R_g2c, t_g2c = cv2.calibrateRobotWorldHandEye(R_w2c, t_w2c, R_b2g, t_b2g,
                                                                     method=ROBOT_WORLD_METHODS[method])
-    return invert_T(make_T(orthonormalize(R_g2c), np.asarray(t_g2c).ravel()))
+    return invert_T(make_T(orthonormalize(R_g2c), np.asarray(t_g2c).ravel() / k))
 
 
 def refine(X0: np.ndarray, Y0: np.ndarray, mounts, cams, points_m: np.ndarray) -> np.ndarray:
@@ -373,6 +385,11 @@ def calibrate_hand_eye(
         cands.append(HandEyeCandidate("refined", Xr, Yr, rr))
         if rr.points_rms_m < best.score_m:
             best = cands[-1]
+    tr = best.residuals.trans_m
+    med = float(np.median(tr))
+    for k in np.flatnonzero((tr > OUTLIER_FACTOR * med) & (tr > OUTLIER_MIN_M)):
+        warns.append(f"pair {int(k)} is an outlier: board moved {tr[k] * 1e3:.1f} mm from its mean pose"
+                     f" (median {med * 1e3:.1f} mm); check that its robot pose and image belong together")
     for w in warns:  # kept in the result for the UI / CLI; logged for the record
         _log.warning("hand-eye: %s", w)
     for arr in (best.X, best.Y):
