@@ -1,0 +1,146 @@
+"""Safety layer against a real protocol peer (the HSES emulator): refusals carry the reason, nothing
+is clamped, nothing is sent for a refused, declined or dry-run motion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sinref_app.drivers import hses_protocol as hp
+from sinref_app.drivers.safety import Box, MotionRequest, SafeRobot, SafetyLimits
+from sinref_app.errors import SafetyViolation
+
+WS = Box((0.3, -0.3, 0.1), (0.8, 0.3, 0.7), "bench")  # emulator home flange is at (0.5, 0, 0.4)
+
+
+@pytest.fixture
+def robot(hses_robot):
+    hses_robot.set_servo(True)
+    return hses_robot
+
+
+def _moves(emu) -> int:
+    return len(emu.commands(hp.CMD_MOVE_CARTESIAN)) + len(emu.commands(hp.CMD_MOVE_PULSE))
+
+
+def _target(robot, dx=0.0, dy=0.0, dz=0.0):
+    T = robot.T_flange2base()
+    T[:3, 3] += [dx, dy, dz]
+    return T
+
+
+def test_target_outside_workspace_is_rejected_with_reason(robot, hses_emu):
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True)
+    with pytest.raises(SafetyViolation, match=r"leaves the workspace at \[0.5, 0.0, 0.75\]"):
+        safe.move_linear(_target(robot, dz=0.35), 0.1, 0.5)
+    assert _moves(hses_emu) == 0  # never clamped to the boundary and sent
+
+
+def test_tool_points_are_checked_too(robot, hses_emu):
+    # a finger tip 0.35 m along the flange z axis (pointing down) is below the box floor at z = 0.1
+    lim = SafetyLimits(workspace=WS, tool_points=((0, 0, 0), (0, 0, 0.35)))
+    safe = SafeRobot(robot, lim, assume_yes=True)
+    with pytest.raises(SafetyViolation, match="leaves the workspace"):
+        safe.move_linear(_target(robot, dx=0.01), 0.1, 0.5)
+    assert _moves(hses_emu) == 0
+
+
+def test_straight_path_through_keep_out_is_rejected(robot, hses_emu):
+    pillar = Box((0.58, -0.3, 0.1), (0.62, 0.3, 0.7), "pillar")
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS, keep_out=(pillar,)), assume_yes=True)
+    with pytest.raises(SafetyViolation, match="path to the target enters keep-out zone pillar"):
+        safe.move_linear(_target(robot, dx=0.2), 0.1, 0.5)  # both ends are outside the pillar
+    assert _moves(hses_emu) == 0
+    safe.move_linear(_target(robot, dx=0.05), 0.2, 0.5, timeout_s=10)  # short of the pillar: fine
+    assert _moves(hses_emu) == 1
+
+
+@pytest.mark.parametrize("speed, accel, what", [(0.26, 0.5, "linear speed 0.26"), (0.1, 2.0, "linear acceleration"),
+                                                (0.0, 0.5, "must be positive")])
+def test_speed_and_accel_caps_refuse_rather_than_clamp(robot, hses_emu, speed, accel, what):
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True)
+    with pytest.raises(SafetyViolation, match=what):
+        safe.move_linear(_target(robot, dx=0.01), speed, accel)
+    assert _moves(hses_emu) == 0
+
+
+def test_default_cap_is_reduced_speed():
+    assert SafetyLimits(workspace=WS).max_linear_speed == pytest.approx(0.25)
+
+
+def test_headless_motion_needs_an_explicit_flag(robot, hses_emu):
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS))
+    with pytest.raises(SafetyViolation, match="assume_yes"):
+        safe.move_linear(_target(robot, dx=0.01), 0.1, 0.5)
+    assert _moves(hses_emu) == 0
+
+
+def test_confirmation_callback_sees_the_move_and_can_decline(robot, hses_emu):
+    seen: list[MotionRequest] = []
+
+    def decline(req: MotionRequest) -> bool:
+        seen.append(req)
+        return False
+
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), confirm=decline)
+    with pytest.raises(SafetyViolation, match="operator declined"):
+        safe.move_linear(_target(robot, dy=0.02), 0.1, 0.5)
+    assert _moves(hses_emu) == 0
+    assert seen[0].kind == "linear" and "20.0 mm" in seen[0].describe() and "100 mm/s" in seen[0].describe()
+    ok = SafeRobot(robot, SafetyLimits(workspace=WS), confirm=lambda req: True)
+    ok.move_linear(_target(robot, dy=0.02), 0.2, 0.5, timeout_s=10)
+    assert _moves(hses_emu) == 1
+
+
+def test_dry_run_checks_but_sends_nothing(robot, hses_emu):
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), dry_run=True)
+    T = _target(robot, dx=0.05)
+    safe.move_linear(T, 0.1, 0.5)
+    assert _moves(hses_emu) == 0 and len(safe.planned) == 1
+    assert np.allclose(safe.planned[0].target, T)
+    with pytest.raises(SafetyViolation):  # limits still apply in a dry run
+        safe.move_linear(_target(robot, dz=1.0), 0.1, 0.5)
+
+
+def test_joint_moves_need_limits_and_respect_them(robot, hses_emu):
+    q = robot.joints()
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True)
+    with pytest.raises(SafetyViolation, match="need joint limits"):
+        safe.move_joints(q, 0.2, 0.5)
+    lim = SafetyLimits(workspace=WS, joint_lower=(-1.0,) * 6, joint_upper=(1.0,) * 6)
+    safe = SafeRobot(robot, lim, assume_yes=True)
+    with pytest.raises(SafetyViolation, match="joint 2 target"):
+        safe.move_joints(q + [0, 1.5, 0, 0, 0, 0], 0.2, 0.5)
+    with pytest.raises(SafetyViolation, match="joint speed"):
+        safe.move_joints(q + 0.1, 2.0, 0.5)
+    assert _moves(hses_emu) == 0
+    safe.move_joints(q + 0.05, 0.5, 1.0, timeout_s=10)
+    assert np.allclose(robot.joints(), q + 0.05, atol=2e-3)
+
+
+def test_missing_heartbeat_stops_a_nonblocking_move(robot, hses_emu):
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True, heartbeat_s=0.15, monitor_period_s=0.02)
+    safe.move_linear(_target(robot, dx=0.1), 0.05, 0.5, wait=False)  # 2 s move, nobody kicks
+    with pytest.raises(SafetyViolation, match="no heartbeat"):
+        safe.wait_idle(5)
+    assert hses_emu.hold_on and not hses_emu.moving
+
+
+def test_kicked_nonblocking_move_completes(robot, hses_emu, pose_close):
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True, heartbeat_s=0.3, monitor_period_s=0.02)
+    T = _target(robot, dx=0.02)
+    safe.move_linear(T, 0.1, 0.5, wait=False)  # 0.2 s
+    mon = safe._monitor
+    assert mon is not None
+    while mon.thread.is_alive():
+        safe.kick()
+        mon.thread.join(0.05)
+    safe.wait_idle(5)
+    assert safe.fault is None and pose_close(robot.T_flange2base(), T)
+
+
+def test_reported_position_outside_workspace_stops(robot, hses_emu):
+    # the robot starts inside; a box that excludes its current position makes any further move unsafe
+    safe = SafeRobot(robot, SafetyLimits(workspace=Box((0.6, -0.3, 0.1), (0.9, 0.3, 0.7))), assume_yes=True)
+    with pytest.raises(SafetyViolation, match="path to the target leaves the workspace"):
+        safe.move_linear(_target(robot, dx=0.15), 0.1, 0.5)
