@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import cv2
@@ -257,6 +258,18 @@ def evaluate(X: np.ndarray, mounts: Sequence[np.ndarray], cams: Sequence[np.ndar
 _CV_SCALE = {"li": 1000.0, "andreff": 1000.0}
 
 
+@contextmanager
+def _quiet_opencv():
+    """OpenCV logs "[ERROR] ... Not enough informative motions" to stderr; we report it ourselves."""
+    lg = cv2.utils.logging
+    old = lg.getLogLevel()
+    lg.setLogLevel(lg.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        lg.setLogLevel(old)
+
+
 def _solve_hand_eye(method: str, mounts, cams) -> np.ndarray:
     k = _CV_SCALE.get(method, 1.0)
     R_g2b = [M[:3, :3] for M in mounts]
@@ -365,7 +378,8 @@ def calibrate_hand_eye(
     failed = []
     for m in methods:
         try:
-            X = _solve_hand_eye(m, mounts, cams) if m in HAND_EYE_METHODS else _solve_robot_world(m, mounts, cams)
+            with _quiet_opencv():
+                X = _solve_hand_eye(m, mounts, cams) if m in HAND_EYE_METHODS else _solve_robot_world(m, mounts, cams)
         except cv2.error as e:
             failed.append(f"{m}: {str(e).strip().splitlines()[-1]}")
             continue
@@ -391,7 +405,7 @@ def calibrate_hand_eye(
         warns.append(f"pair {int(k)} is an outlier: board moved {tr[k] * 1e3:.1f} mm from its mean pose"
                      f" (median {med * 1e3:.1f} mm); check that its robot pose and image belong together")
     for w in warns:  # kept in the result for the UI / CLI; logged for the record
-        _log.warning("hand-eye: %s", w)
+        _log.info("hand-eye warning: %s", w)
     for arr in (best.X, best.Y):
         arr.setflags(write=False)
     return HandEyeResult(setup=setup, method=best.method, X=best.X, Y=best.Y, residuals=best.residuals,
