@@ -75,6 +75,7 @@ class HsesRobot:
         position_tol_m: float = 1e-3,
         angle_tol_rad: float = np.deg2rad(0.2),
         poll_s: float = 0.02,
+        _stop_channel: bool = False,
     ) -> None:
         self.host, self.port = host, int(port)
         self.timeout_s, self.retries = float(timeout_s), int(retries)
@@ -84,6 +85,8 @@ class HsesRobot:
         self._lock = threading.RLock()
         self._rid = 0
         self._sock: socket.socket | None = None
+        self._stop_lock = threading.Lock()
+        self._stop_client: HsesRobot | None = None
         self._open_socket()
 
     # ------------------------------------------------------------------ transport
@@ -98,6 +101,8 @@ class HsesRobot:
         self._sock = sock
 
     def disconnect(self) -> None:
+        if self._stop_client is not None:
+            self._stop_client.disconnect()
         with self._lock:
             if self._sock is not None:
                 self._sock.close()
@@ -248,8 +253,16 @@ class HsesRobot:
         self._call(hp.CMD_HOLD_SERVO, hp.INST_HOLD, 1, hp.SVC_SET_SINGLE, hp.pack_ints(hp.ON if on else hp.OFF))
 
     def stop(self) -> None:
-        """HOLD the robot (0x83 instance 1 ON). Clear it with :meth:`reset_alarms`."""
-        self.hold(True)
+        """HOLD the robot (0x83 instance 1 ON) at once; clear it with :meth:`reset_alarms`.
+
+        Uses its own UDP socket and lock, so it is never queued behind a blocked request of
+        another thread (e.g. a move waiting for a reply from a controller that went silent).
+        """
+        with self._stop_lock:
+            if self._stop_client is None:
+                self._stop_client = HsesRobot(self.host, self.port, timeout_s=self.timeout_s, retries=self.retries,
+                                              _stop_channel=True)
+            self._stop_client.hold(True)
 
     def reset_alarms(self) -> None:
         """Alarm reset, error cancel and HOLD off (the operator's acknowledgement after a stop)."""

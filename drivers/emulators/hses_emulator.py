@@ -3,7 +3,7 @@
 It answers in the real packet format (:mod:`sinref_app.drivers.hses_protocol`), enforces the
 real motion preconditions (servo ON, PLAY mode, command remote; no alarm, no command hold),
 simulates motion over time and can raise an alarm in the middle of a move. Fault injection for
-tests: ``silent`` (receives and logs, never answers) and ``corrupt`` ("truncated", "bad_magic",
+tests: ``silent`` (receives and logs, never answers), ``silent_for`` (the same for some commands) and ``corrupt`` ("truncated", "bad_magic",
 "bad_length") for malformed replies.
 
 Kinematic model (emulator only): six float "pulses"; the cartesian pose on the wire equals
@@ -56,6 +56,8 @@ class HsesEmulator:
     servo: bool = False
     silent: bool = False
     corrupt: str | None = None
+    #: commands that are received and logged but never processed nor answered
+    silent_for: set[int] = field(default_factory=set)
     log: list[tuple[int, int, bytes]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -191,7 +193,7 @@ class HsesEmulator:
                 continue  # a real controller ignores garbage
             with self._lock:
                 self.log.append((req.command, req.instance, req.payload))
-                if self.silent:
+                if self.silent or req.command in self.silent_for:
                     continue
                 rep = self._handle(req, time.monotonic())
             out = hp.encode_reply(rep)

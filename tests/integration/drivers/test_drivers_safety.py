@@ -8,7 +8,7 @@ import pytest
 
 from sinref_app.drivers import hses_protocol as hp
 from sinref_app.drivers.safety import Box, MotionRequest, SafeRobot, SafetyLimits
-from sinref_app.errors import SafetyViolation
+from sinref_app.errors import DeviceTimeoutError, SafetyViolation
 
 WS = Box((0.3, -0.3, 0.1), (0.8, 0.3, 0.7), "bench")  # emulator home flange is at (0.5, 0, 0.4)
 
@@ -144,3 +144,26 @@ def test_reported_position_outside_workspace_stops(robot, hses_emu):
     safe = SafeRobot(robot, SafetyLimits(workspace=Box((0.6, -0.3, 0.1), (0.9, 0.3, 0.7))), assume_yes=True)
     with pytest.raises(SafetyViolation, match="path to the target leaves the workspace"):
         safe.move_linear(_target(robot, dx=0.15), 0.1, 0.5)
+
+
+def test_deadline_watchdog_stops_a_move_call_that_hangs(hses_emu):
+    from sinref_app.drivers import registry
+
+    # a slow link: each reply may take up to 2 s, but the safety deadline is 0.2 s (+1 s grace)
+    slow = registry.open_robot(hses_emu.url + "&timeout=2&retries=0")
+    try:
+        slow.set_servo(True)
+        safe = SafeRobot(slow, SafetyLimits(workspace=WS), assume_yes=True, move_timeout_s=0.2)
+        T = slow.T_flange2base()
+        T[0, 3] += 0.02
+        hses_emu.silent_for = {hp.CMD_MOVE_CARTESIAN}  # the move request is never answered
+        n0 = len(hses_emu.commands())
+        with pytest.raises(DeviceTimeoutError):
+            safe.move_linear(T, 0.1, 0.5)
+        assert any("deadline watchdog" in e for e in safe.events)
+        holds = [c for c in hses_emu.commands()[n0:] if c[0] == hp.CMD_HOLD_SERVO and c[1] == hp.INST_HOLD]
+        assert holds, "the watchdog must send HOLD while the move call is still blocked"
+        assert hses_emu.hold_on  # answered on the separate stop channel
+    finally:
+        hses_emu.silent_for = set()
+        slow.disconnect()
