@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import sinref_app.calibration as calib_pkg
+from sinref_app.cli import cmd_calib
 from sinref_app.calibration.camera_model import load_camera
 from sinref_app.calibration.pose_files import read_pairs, read_pose_file, write_pairs
 from sinref_app.errors import CorruptFileError, InputError, IntrinsicsError, MissingFileError
@@ -75,6 +76,6 @@ def test_intrinsics_readers(tmp_path):
 def test_only_one_module_touches_cv2_aruco():
     pkg = Path(calib_pkg.__file__).parent
     code_use = re.compile(r"cv2\.aruco\.\w+|from cv2 import aruco|import cv2\.aruco")
-    files = list(pkg.rglob("*.py")) + [pkg.parent / "sinref_app" / "cli" / "cmd_calib.py"]
+    files = list(pkg.rglob("*.py")) + [Path(cmd_calib.__file__)]
     users = sorted(p.name for p in files if code_use.search(p.read_text()))
     assert users == ["charuco.py"]
