@@ -61,10 +61,18 @@ class View:
 
 def detect_views(images: Sequence[Path], board: BoardSpec, camera: CameraModel | None, *,
                  min_corners: int = MIN_CORNERS, progress: Callable[[float, str], None] | None = None) -> list[View]:
-    """Detect the board (and its pose when ``camera`` is given) in every image; keep failures as skips."""
+    """Detect the board (and its pose when ``camera`` is given) in every image; keep failures as skips.
+
+    Raises
+    ------
+    IntrinsicsError
+        if an image does not have the camera's size.
+    """
     out = []
     for k, p in enumerate(images):
         img = read_rgb(p)
+        if camera is not None:  # intrinsics for another resolution: an input error, not a skipped view
+            camera.intrinsics.check_image(img, p.name)
         try:
             det = detect_board(img, board, None if camera is None else camera.K,
                                None if camera is None else camera.dist_array, what=p.name)

@@ -55,6 +55,9 @@ def test_detect_draws_axes_and_reports_errors(tmp_path, capsys):
     assert_one_line_error(rc, err, "no DICT_5X5_100 marker")
     rc, _, err = run(capsys, "detect", tmp_path / "missing", "--board", "sinref_a4_5x7")
     assert_one_line_error(rc, err, "not found")
+    rc, _, err = run(capsys, "detect", CALIB / "rosi_charuco_handeye" / "images" / "0.png", "--board", "rosi_charuco_5x7",
+                     "--intrinsics", PHOTOS / "tutorial_camera_charuco.yml")
+    assert_one_line_error(rc, err, "is 1600x1200 pixels but the intrinsics are for 640x480")
 
 
 def test_intrinsics_cli_writes_a_loadable_file(tmp_path, capsys):

@@ -123,3 +123,21 @@ def test_rendered_board_pose_recovered(tmp_path):
     # axes are drawn in colour at the board origin: some pixels are strongly red (x axis)
     r, g, b = drawn[..., 0].astype(int), drawn[..., 1].astype(int), drawn[..., 2].astype(int)
     assert np.count_nonzero((r > 200) & (g < 60) & (b < 60)) > 50
+
+
+def test_intrinsics_recovered_from_rendered_views():
+    spec = load_board("sinref_a4_5x7")
+    truth = CameraModel.from_K([[820, 0, 655.0], [0, 815, 470.0], [0, 0, 1]], 1280, 960)
+    rng = np.random.default_rng(11)
+    centre = spec.centre_m()
+    dets = []
+    for k in range(8):
+        a = 2 * np.pi * k / 8
+        eye = centre + np.array([0.2 * np.cos(a), 0.2 * np.sin(a), -0.42 - 0.03 * (k % 3)])
+        T_true = invert_T(look_at(eye, centre, up=(0, -1, 0)) @ make_T(rotvec_to_R([0, 0, 0.4 * np.sin(k)]), [0, 0, 0]))
+        dets.append(detect_board(render_board_view(spec, truth, T_true, rng), spec))
+    res = calibrate_intrinsics(dets, n_dist=0)
+    i = res.camera.intrinsics
+    assert res.rms_px < 0.2 and res.camera.dist == ()
+    assert i.fx == pytest.approx(820, rel=5e-3) and i.fy == pytest.approx(815, rel=5e-3)
+    assert abs(i.cx - 655) < 2 and abs(i.cy - 470) < 2

@@ -257,3 +257,12 @@ def test_controller_preconditions_are_enforced(hses_emu, hses_robot):
         hses_robot.move_linear(T, 0.05, 0.5)
     assert hses_robot.status().mode is RobotMode.TEACH
     assert not hses_emu.moving
+
+
+def test_hses_move_timeout_holds_the_robot(hses_emu, hses_robot):
+    hses_robot.set_servo(True)
+    T = hses_robot.T_flange2base()
+    T[0, 3] += 0.1  # 2 s at 50 mm/s
+    with pytest.raises(DeviceTimeoutError, match="was held"):
+        hses_robot.move_linear(T, 0.05, 0.5, timeout_s=0.2)
+    assert hses_emu.hold_on and not hses_emu.moving
