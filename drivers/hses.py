@@ -357,5 +357,10 @@ class HsesRobot:
             else:
                 stopped_since = None
             if time.monotonic() - t0 > timeout_s:
-                raise DeviceTimeoutError(f"move did not finish within {timeout_s:.1f} s")
+                try:  # never leave a robot moving after giving up on it
+                    self.stop()
+                    held = "the robot was held"
+                except DriverError as e:
+                    held = f"HOLD failed too ({e})"
+                raise DeviceTimeoutError(f"move did not finish within {timeout_s:.1f} s; {held}")
             time.sleep(self.poll_s)
