@@ -81,6 +81,17 @@ def _cap_directions(n: int, max_tilt_rad: float, rng: np.random.Generator) -> li
     return out
 
 
+def _candidate_order(n: int, n_try: int, rng: np.random.Generator) -> list[int]:
+    """Indices into an ``n_try``-point spiral: ``n`` evenly spread ones first, then the rest shuffled.
+
+    Taking the spiral in order would give ``n`` small tilts only (it starts at the cap's centre).
+    """
+    first = sorted({min(n_try - 1, int((j + 0.5) * n_try / n)) for j in range(n)})
+    rest = [i for i in range(n_try) if i not in set(first)]
+    rng.shuffle(rest)
+    return first + rest
+
+
 def plan_eye_in_hand(T_board2base: ArrayLike, board: BoardSpec, T_cam2flange: ArrayLike, n: int, *,
                      distance_m: tuple[float, float] = (0.35, 0.6), max_tilt_deg: float = 35.0,
                      max_roll_deg: float = 60.0, limits: WorkspaceLimits | None = None,
@@ -102,7 +113,9 @@ def plan_eye_in_hand(T_board2base: ArrayLike, board: BoardSpec, T_cam2flange: Ar
     up_hint = Y[:3, 1] * -1.0
     n_try = max(20 * n, 200)
     flanges, cams, rejected = [], [], 0
-    for k, (tilt, az) in enumerate(_cap_directions(n_try, np.radians(max_tilt_deg), rng)):
+    dirs = _cap_directions(n_try, np.radians(max_tilt_deg), rng)
+    for k in _candidate_order(n, n_try, rng):
+        tilt, az = dirs[k]
         if len(flanges) == n:
             break
         # direction on the cap around the board normal
@@ -148,7 +161,7 @@ def plan_eye_to_hand(T_cam2base: ArrayLike, board: BoardSpec, T_board2flange: Ar
     tilts = _cap_directions(n_try, np.radians(max_tilt_deg), np.random.default_rng(seed + 1))
     flanges, cams, rejected = [], [], 0
     c_board = board.centre_m()
-    for k in range(n_try):
+    for k in _candidate_order(n, n_try, rng):
         if len(flanges) == n:
             break
         (oa, oaz), (tl, taz) = offs[k], tilts[(k * 7) % n_try]

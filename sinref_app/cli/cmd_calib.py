@@ -64,6 +64,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     h.add_argument("--json", help="write result and residuals here")
     h.set_defaults(func=run_handeye)
 
+    pl = cs.add_parser("plan", help="propose N robot poses around the board within workspace limits (wizard)")
+    pl.add_argument("--setup", required=True, choices=("eye-in-hand", "eye-to-hand"))
+    board_arg(pl, required=False)
+    pl.add_argument("--fixed", required=True,
+                    help="pose file: T_board2base (eye-in-hand) or T_cam2base (eye-to-hand), metres")
+    pl.add_argument("--mount", required=True,
+                    help="pose file, a rough guess: T_cam2flange (eye-in-hand) or T_board2flange (eye-to-hand)")
+    pl.add_argument("-n", type=int, default=15, help="number of poses")
+    pl.add_argument("--limits", help="flange workspace box in base: xmin,ymin,zmin,xmax,ymax,zmax (m)")
+    pl.add_argument("--distance", default=None, help="camera-board distance range min,max (m)")
+    pl.add_argument("--max-tilt-deg", type=float, default=35.0)
+    pl.add_argument("--intrinsics", help="camera file: keep the whole board in view")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--json", help="write the plan (T_flange2base list) here")
+    pl.set_defaults(func=run_plan)
+
     t = cs.add_parser("tcp", help="five-point TCP: tool point from >= 4 touch poses, axes from extra points")
     t.add_argument("--poses", required=True,
                    help='touch poses: JSON list of 4x4 (or pose objects), a folder of pose files, or a JSON object'
@@ -320,4 +336,46 @@ def run_tcp(args) -> int:
     rec = tcp_record(res, {"n_touch_poses": len(touch), "poses": str(args.poses),
                            "orientation_points": [k for k, v in (("reference", ref), ("z", z), ("x", x)) if v is not None]})
     _write_outputs(args, rec, res.to_dict())
+    return 0
+
+
+def _floats(text: str, n: int, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError as e:
+        raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from e
+    if len(vals) != n:
+        raise InputError(f"{what}: expected {n} comma-separated numbers, got {len(vals)}")
+    return vals
+
+
+def run_plan(args) -> int:
+    from sinref_app.calibration.boards import load_board
+    from sinref_app.calibration.camera_model import load_camera
+    from sinref_app.calibration.pose_files import read_pose_file
+    from sinref_app.calibration.pose_plan import WorkspaceLimits, plan_eye_in_hand, plan_eye_to_hand
+
+    spec = load_board(args.board)
+    fixed, mount = read_pose_file(args.fixed), read_pose_file(args.mount)
+    kw: dict = {"max_tilt_deg": args.max_tilt_deg, "seed": args.seed}
+    if args.limits:
+        v = _floats(args.limits, 6, "--limits")
+        try:
+            kw["limits"] = WorkspaceLimits(tuple(v[:3]), tuple(v[3:]))
+        except ValueError as e:
+            raise InputError(f"--limits: {e}") from e
+    if args.distance:
+        kw["distance_m"] = tuple(_floats(args.distance, 2, "--distance"))
+    if args.intrinsics:
+        kw["camera"] = load_camera(args.intrinsics)
+    if args.n < 3:
+        raise InputError(f"-n must be at least 3, got {args.n}")
+    fn = plan_eye_in_hand if args.setup == "eye-in-hand" else plan_eye_to_hand
+    plan = fn(fixed, spec, mount, args.n, **kw)
+    for k, T in enumerate(plan.T_flange2base):
+        print(f"pose {k:2d}: {_fmt_T(T)}")
+    print(f"{len(plan.T_flange2base)} poses ({plan.n_rejected} candidates rejected by the limits/visibility);"
+          f" max rotation {plan.motion.max_rotation_deg:.1f} deg, axis spread {plan.motion.axis_spread_deg:.1f} deg."
+          " Confirm every move on the robot; the controller's safety limits still apply.")
+    _write_outputs(args, None, plan.to_dict())
     return 0

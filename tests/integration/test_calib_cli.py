@@ -176,3 +176,22 @@ def test_tcp_cli(tmp_path, capsys):
     (tmp_path / "three.json").write_text(json.dumps(touch[:3]))
     rc, _, err = run(capsys, "tcp", "--poses", tmp_path / "three.json")
     assert_one_line_error(rc, err, "at least 4 touch poses")
+
+
+def test_plan_cli(tmp_path, capsys):
+    Y = make_T(np.diag([1.0, -1.0, -1.0]), [0.6, 0.1, 0.0])  # board flat on the table, z into it
+    X = make_T(np.eye(3), [0.0, 0.05, 0.08])
+    (tmp_path / "Y.json").write_text(json.dumps(Y.tolist()))
+    (tmp_path / "X.json").write_text(json.dumps(X.tolist()))
+    base = ["plan", "--setup", "eye-in-hand", "--board", "sinref_a4_5x7", "--fixed", tmp_path / "Y.json",
+            "--mount", tmp_path / "X.json", "-n", "8"]
+    rc, out, _ = run(capsys, *base, "--limits", "0.2,-0.5,0.1,1.0,0.6,0.9", "--json", tmp_path / "plan.json")
+    assert rc == 0 and out.count("pose ") == 8
+    plan = json.loads((tmp_path / "plan.json").read_text())
+    P = np.array([np.asarray(T)[:3, 3] for T in plan["T_flange2base"]])
+    assert np.all(P >= [0.2, -0.5, 0.1]) and np.all(P <= [1.0, 0.6, 0.9])
+    assert plan["motion"]["axis_spread_deg"] > 10
+    rc, _, err = run(capsys, *base, "--limits", "0,0,0,0.1,0.1,0.1")
+    assert_one_line_error(rc, err, "fit the workspace limits")
+    rc, _, err = run(capsys, *base, "--limits", "1,2,3")
+    assert_one_line_error(rc, err, "expected 6")
