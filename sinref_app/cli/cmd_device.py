@@ -1,4 +1,4 @@
-"""``sinref device``: probe devices and run bench tests at the cell.
+r"""``sinref device``: probe devices and run bench tests at the cell.
 
 Examples::
 
@@ -8,6 +8,7 @@ Examples::
     sinref device gripper dh-modbus:///dev/ttyUSB0 close --force 0.3 --speed 0.2
     sinref device robot hses://192.168.255.1 move --delta 0 0 0.02 --speed 0.05 \
         --workspace 0.3 -0.3 0.1 0.8 0.3 0.6 --confirm
+    sinref device emulate hses          # a protocol emulator for demos; prints its URL
 
 Gripper force / speed are fractions (0.3 = 30 %). Robot moves always go through the safety layer
 (workspace box required, 250 mm/s cap); ``--confirm`` confirms a headless run, otherwise the move
@@ -63,6 +64,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--dry-run", action="store_true", help="check the move, do not send it")
     r.add_argument("--timeout", type=float, default=60.0, help="seconds for the move (default 60)")
     r.set_defaults(func=cmd_robot)
+
+    e = sub.add_parser("emulate", help="run a protocol emulator on 127.0.0.1 (prints its URL; Ctrl-C stops)")
+    e.add_argument("kind", choices=("hses", "dh-modbus", "dh-can"))
+    e.add_argument("--port", type=int, default=0, help="port to bind (default: any free port)")
+    e.add_argument("--channel", default="sinref-demo", help="dh-can: python-can virtual channel name")
+    e.set_defaults(func=cmd_emulate)
 
 
 def _json(obj) -> str:
@@ -212,4 +219,30 @@ def cmd_robot(args: argparse.Namespace) -> int:
         print(_json(robot_status_dict(robot.status())))
     finally:
         registry.disconnect(robot)
+    return 0
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    """Serve an emulator until interrupted (a virtual CAN channel is only reachable in-process)."""
+    import threading
+
+    if args.kind == "hses":
+        from sinref_app.drivers.emulators.hses_emulator import HsesEmulator
+
+        emu = HsesEmulator(port=args.port)
+    elif args.kind == "dh-modbus":
+        from sinref_app.drivers.emulators.dh_modbus_emulator import DhModbusEmulator
+
+        emu = DhModbusEmulator(port=args.port)
+    else:
+        from sinref_app.drivers.emulators.dh_can_emulator import DhCanEmulator
+
+        emu = DhCanEmulator(args.channel)
+    _quiet_vendor_logs()
+    with emu:
+        print(emu.url, flush=True)
+        try:
+            threading.Event().wait()
+        except KeyboardInterrupt:
+            pass
     return 0

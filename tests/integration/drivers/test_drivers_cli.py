@@ -68,3 +68,21 @@ def test_unreachable_device_exits_2_with_one_line(url_fmt, free_udp_port, free_t
     rc = main(["device", "probe", url_fmt.format(udp=free_udp_port, tcp=free_tcp_port)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("sinref device: error:")
+
+
+def test_emulator_in_another_process_is_probed_over_the_network():
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "sinref_app", "device", "emulate", "hses"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = proc.stdout.readline().strip()  # printed once the socket is bound: the readiness signal
+        assert url.startswith("hses://127.0.0.1:")
+        out = subprocess.run([sys.executable, "-m", "sinref_app", "device", "probe", url], capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        assert json.loads(out.stdout)["robot"]["mode"] == "remote"
+    finally:
+        proc.terminate()
+        proc.wait(10)
