@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sinref_app.geometry.camera import CameraIntrinsics, backproject_depth
+from sinref_app.geometry.camera import CameraIntrinsics
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,9 @@ class DepthNoiseModel:
         valid = z > 0
         luma = None
         if rgb is not None:
-            luma = (np.asarray(rgb, np.float64) @ np.array([0.299, 0.587, 0.114])) / 255.0
+            import cv2
+
+            luma = cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
 
         # 1. noise
         sigma = self.sigma0_m + self.sigma_k_m_per_m2 * z * z
@@ -65,20 +67,30 @@ class DepthNoiseModel:
         out = z + sigma * noise
 
         drop = np.zeros((h, w), bool)
-        # 2. grazing angles from the normals of the noiseless surface
-        xyz = backproject_depth(z, intr)
-        dx = np.zeros_like(xyz)
-        dy = np.zeros_like(xyz)
-        dx[:, 1:-1] = xyz[:, 2:] - xyz[:, :-2]
-        dy[1:-1] = xyz[2:] - xyz[:-2]
-        n = np.cross(dx, dy)
-        nn = np.linalg.norm(n, axis=-1)
-        ray = xyz / np.maximum(np.linalg.norm(xyz, axis=-1, keepdims=True), 1e-9)
-        cosang = np.abs(np.sum(n * ray, axis=-1)) / np.maximum(nn, 1e-12)
-        ang = np.degrees(np.arccos(np.clip(cosang, 0.0, 1.0)))
-        p_graze = np.clip((ang - self.grazing_start_deg) / (self.grazing_end_deg - self.grazing_start_deg), 0.0, 1.0)
+        # 2. grazing angles from the normals of the noiseless surface (float32: this is the hot loop)
+        z32 = z.astype(np.float32)
+        v, u = np.indices((h, w), dtype=np.float32)
+        rx = (u - np.float32(intr.cx)) / np.float32(intr.fx)
+        ry = (v - np.float32(intr.cy)) / np.float32(intr.fy)
+        X, Y = rx * z32, ry * z32
+        def cdiff(a: np.ndarray, axis: int) -> np.ndarray:
+            d = np.zeros_like(a)
+            if axis == 1:
+                d[:, 1:-1] = a[:, 2:] - a[:, :-2]
+            else:
+                d[1:-1] = a[2:] - a[:-2]
+            return d
+        ax, ay, az = cdiff(X, 1), cdiff(Y, 1), cdiff(z32, 1)
+        bx, by, bz = cdiff(X, 0), cdiff(Y, 0), cdiff(z32, 0)
+        nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        rn = np.sqrt(rx * rx + ry * ry + 1.0)
+        cosang = np.abs(nx * rx + ny * ry + nz) / np.maximum(nn * rn, 1e-12)
+        cos_start = np.cos(np.radians(self.grazing_start_deg))
+        cos_end = np.cos(np.radians(self.grazing_end_deg))
+        p_graze = np.clip((cos_start - cosang) / (cos_start - cos_end), 0.0, 1.0)
         p_graze[nn == 0] = 0.0
-        drop |= rng.random((h, w)) < p_graze
+        drop |= rng.random((h, w), dtype=np.float32) < p_graze
 
         # 3. far side of depth discontinuities (and pixels next to the background)
         zf = np.where(valid, z, np.inf)

@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from sinref_app.errors import SimulationError
@@ -45,6 +46,7 @@ from sinref_app.sim.scene import SCENE_CENTRE, Placement, RenderWorld, settle
 from sinref_app.sim.writer import SceneRecorder, write_models, write_refs
 
 MIN_VISIBLE_PX = 30  # instances with fewer visible pixels are not annotated in a frame
+_KERNEL3 = np.ones((3, 3), np.uint8)
 
 
 @dataclass(frozen=True)
@@ -194,18 +196,28 @@ class _Worker:
                     continue
                 T_o2c = T_w2c @ so.T_obj2world
                 objs.append((so.placement.asset.obj_id, T_o2c, m_vis, None, b))
-            if objs:
-                # unoccluded silhouettes: hide every other scene body, rasterise the object's window
-                others = w.scene_bodies
-                for bb in others:
+            # Unoccluded silhouettes (BOP "mask" -> px_count_all, visib_fract). An occluded object's
+            # visible region borders its occluder, so only objects whose visible mask touches another
+            # scene body are re-rendered alone (in their own window); the others are complete already.
+            scene_ids = np.asarray(w.scene_bodies)
+            near_other = []
+            for oid, T_o2c, m_vis, _, b in objs:
+                grown = cv2.dilate(m_vis.astype(np.uint8), _KERNEL3) > 0
+                near_other.append(bool(np.isin(res.seg[grown & ~m_vis], scene_ids[scene_ids != b]).any()))
+            if any(near_other):
+                for bb in w.scene_bodies:
                     w.park(bb)
-                for k, (oid, T_o2c, m_vis, _, b) in enumerate(objs):
-                    so = next(s for s, bb in annotated if bb == b)
-                    w.set_pose(b, so.T_obj2world)
-                    bbox = projected_bbox(apply_T(T_o2c, so.placement.asset.hull_vertices), intr)
-                    m_all = render_silhouette(w.client, intr, T_c2w, b, bbox) | m_vis
-                    w.park(b)
-                    objs[k] = (oid, T_o2c, m_vis, m_all, b)
+            for k, (oid, T_o2c, m_vis, _, b) in enumerate(objs):
+                if not near_other[k]:
+                    objs[k] = (oid, T_o2c, m_vis, m_vis, b)
+                    continue
+                so = next(s for s, bb in annotated if bb == b)
+                w.set_pose(b, so.T_obj2world)
+                bbox = projected_bbox(apply_T(T_o2c, so.placement.asset.hull_vertices), intr)
+                m_all = render_silhouette(w.client, intr, T_c2w, b, bbox) | m_vis
+                w.park(b)
+                objs[k] = (oid, T_o2c, m_vis, m_all, b)
+            if any(near_other):
                 self._restore(settled, bodies, props)
             depth = self.noise.apply(res.depth_m, res.rgb, intr, nrng)
             rec.add_frame(im_id, res.rgb, depth, intr, T_w2c, [o[:4] for o in objs])

@@ -23,12 +23,20 @@ L515_COLOR_640x480 = CameraIntrinsics(fx=607.5, fy=607.4, cx=321.2, cy=244.6, wi
 
 _GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
+# TinyRenderer's rasteriser puts pixel column u at NDC 2u/W - 1 (no half-pixel centre) and
+# counts rows from the bottom before flipping them, which shifts rows by one pixel. These
+# offsets were measured by comparing rendered silhouettes with OpenCV-rasterised projections
+# (tests/integration/test_sim_render.py checks the centroids agree within 0.3 px).
+_DU = 0.0
+_DV = 1.0
+
 
 def projection_matrix(intr: CameraIntrinsics, near: float, far: float, crop: tuple[int, int, int, int] | None = None
                       ) -> list[float]:
     """Column-major OpenGL projection for pybullet matching OpenCV intrinsics exactly.
 
-    Derivation: x_ndc = 2 (u + 0.5) / W - 1 with u = fx x/z + cx (and rows counted from the top).
+    Derivation: x_ndc = 2 (u + du) / W - 1 with u = fx x/z + cx (rows counted from the top), with
+    TinyRenderer's pixel offsets ``_DU``, ``_DV``.
     ``crop`` = (x0, y0, w, h) renders only that window of the image (same pixel grid).
     """
     W, H = intr.width, intr.height
@@ -37,9 +45,9 @@ def projection_matrix(intr: CameraIntrinsics, near: float, far: float, crop: tup
         cx, cy, W, H = cx - crop[0], cy - crop[1], crop[2], crop[3]
     P = np.zeros((4, 4))
     P[0, 0] = 2.0 * intr.fx / W
-    P[0, 2] = 1.0 - 2.0 * (cx + 0.5) / W
+    P[0, 2] = 1.0 - 2.0 * (cx + _DU) / W
     P[1, 1] = 2.0 * intr.fy / H
-    P[1, 2] = 2.0 * (cy + 0.5) / H - 1.0
+    P[1, 2] = 2.0 * (cy + _DV) / H - 1.0
     P[2, 2] = -(far + near) / (far - near)
     P[2, 3] = -2.0 * far * near / (far - near)
     P[3, 2] = -1.0

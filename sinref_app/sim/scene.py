@@ -44,18 +44,39 @@ def charuco_board():
     return cv2.aruco.CharucoBoard(BOARD_SQUARES, BOARD_SQUARE_M, BOARD_MARKER_M, d)
 
 
-def _write_quad_obj(folder: Path, name: str, corners: np.ndarray, texture_rgb: np.ndarray) -> Path:
-    """OBJ of one textured quad. ``corners`` (4, 3): texture top-left, top-right, bottom-right,
-    bottom-left in the body frame."""
+def _write_quad_obj(folder: Path, name: str, corners: np.ndarray, texture_rgb: np.ndarray, cells: tuple[int, int] = (1, 1)
+                    ) -> Path:
+    """OBJ of one textured quad, split into ``cells`` (nu, nv) sub-quads. ``corners`` (4, 3): texture
+    top-left, top-right, bottom-right, bottom-left in the body frame. The triangles face along
+    (BL - TL) x (BR - TL).
+
+    Large quads are tessellated because TinyRenderer rasterises a triangle's whole screen-space
+    bounding box without clipping it to the viewport first: a table top made of two triangles costs
+    ~100 ms per frame, a 24 x 24 grid a few ms.
+    """
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(folder / f"{name}.png"), cv2.cvtColor(np.ascontiguousarray(texture_rgb), cv2.COLOR_RGB2BGR))
-    uv = [(0.0, 1.0), (1.0, 1.0), (1.0, 0.0), (0.0, 0.0)]  # OBJ v points up the image
+    nu, nv = cells
+    TL, TR, BR, BL = (np.asarray(c, float) for c in corners)
     lines = [f"mtllib {name}.mtl", "usemtl m0"]
-    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in corners]
-    lines += [f"vt {u} {v}" for u, v in uv]
-    lines += ["f 1/1 4/4 3/3", "f 1/1 3/3 2/2"]  # counter-clockwise seen from +z
+    for j in range(nv + 1):
+        b = j / nv
+        for i in range(nu + 1):
+            a = i / nu
+            P = (1 - a) * (1 - b) * TL + a * (1 - b) * TR + a * b * BR + (1 - a) * b * BL
+            lines.append(f"v {P[0]:.6f} {P[1]:.6f} {P[2]:.6f}")
+    for j in range(nv + 1):
+        for i in range(nu + 1):
+            lines.append(f"vt {i / nu:.6f} {1.0 - j / nv:.6f}")  # OBJ v points up the image
+    for j in range(nv):
+        for i in range(nu):
+            tl = j * (nu + 1) + i + 1
+            tr, bl = tl + 1, tl + nu + 1
+            br = bl + 1
+            lines.append(f"f {tl}/{tl} {bl}/{bl} {br}/{br}")
+            lines.append(f"f {tl}/{tl} {br}/{br} {tr}/{tr}")
     (folder / f"{name}.obj").write_text("\n".join(lines) + "\n")
     (folder / f"{name}.mtl").write_text(f"newmtl m0\nKa 1 1 1\nKd 1 1 1\nmap_Kd {name}.png\n")
     return folder / f"{name}.obj"
@@ -92,19 +113,22 @@ def add_table(client: int, *, texture_rgb: np.ndarray | None = None, folder: Pat
         folder = folder or Path(tempfile.mkdtemp(prefix="table_", dir=_cache_dir()))
         corners = np.array([[-hx, hy, 0], [hx, hy, 0], [hx, -hy, 0], [-hx, -hy, 0]], float)
         corners[:, 2] = TABLE_THICKNESS / 2
-        obj = _write_quad_obj(folder, "table", corners, texture_rgb)
+        obj = _write_quad_obj(folder, "table", corners, texture_rgb, cells=(32, 30))
         vs = p.createVisualShape(p.GEOM_MESH, fileName=str(obj), physicsClientId=client)
     body = p.createMultiBody(0.0, cs, vs, basePosition=[cx, cy, -TABLE_THICKNESS / 2], physicsClientId=client)
     p.changeDynamics(body, -1, lateralFriction=0.9, restitution=0.05, physicsClientId=client)
     return body
 
 
-def add_floor(client: int, rgba=(0.35, 0.33, 0.3, 1.0)) -> int:
-    """A large visual-only floor plane under the table (what the camera sees past the table)."""
+def add_floor(client: int, folder: Path, rgb=(90, 84, 76)) -> int:
+    """A large visual-only floor under the table (what the camera sees past the table edge)."""
     import pybullet as p
 
-    vs = p.createVisualShape(p.GEOM_BOX, halfExtents=[6, 6, 0.01], rgbaColor=list(rgba), physicsClientId=client)
-    return p.createMultiBody(0.0, -1, vs, basePosition=[0.5, 0, FLOOR_Z - 0.01], physicsClientId=client)
+    h = 4.0
+    corners = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], float)
+    obj = _write_quad_obj(folder, "floor", corners, np.full((4, 4, 3), rgb, np.uint8), cells=(40, 40))
+    vs = p.createVisualShape(p.GEOM_MESH, fileName=str(obj), physicsClientId=client)
+    return p.createMultiBody(0.0, -1, vs, basePosition=[0.5, 0, FLOOR_Z], physicsClientId=client)
 
 
 def board_image(px_per_square: int = 100) -> np.ndarray:
@@ -136,7 +160,7 @@ def add_board(client: int, T_board2world: np.ndarray, folder: Path | None = None
     # corners in the board frame: texture TL (0,0), TR (W,0), BR (W,H), BL (0,H)
     corners = np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], float)
     # _write_quad_obj's winding (TL, BL, BR) has its normal along -z of the board frame, i.e. up
-    obj = _write_quad_obj(folder, "board", corners, board_image())
+    obj = _write_quad_obj(folder, "board", corners, board_image(), cells=(5, 7))
     vs = p.createVisualShape(p.GEOM_MESH, fileName=str(obj), physicsClientId=client)
     pos, q = pose_from_T(T_board2world)
     return p.createMultiBody(0.0, -1, vs, basePosition=pos, baseOrientation=q, physicsClientId=client)
@@ -255,7 +279,7 @@ class RenderWorld:
         self._folder = Path(tempfile.mkdtemp(prefix="world_", dir=_cache_dir()))
         tex = table_texture if table_texture is not None else np.full((8, 8, 3), 200, np.uint8)
         self.table = add_table(self.client, texture_rgb=tex, folder=self._folder)
-        self.floor = add_floor(self.client)
+        self.floor = add_floor(self.client, self._folder)
         self.T_board2world = board_pose_on_table()
         self.board = add_board(self.client, self.T_board2world, self._folder) if board else None
         self._visuals: dict[int, int] = {}
