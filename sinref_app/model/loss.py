@@ -20,7 +20,6 @@ import math
 import torch
 import torch.nn.functional as F
 
-from sinref_app.model.network import SinRefNet
 from sinref_app.model.wsvd import solve_pose
 
 
@@ -63,7 +62,7 @@ def noisy_pose(R: torch.Tensor, t: torch.Tensor, rot_std_deg: tuple[float, ...],
     return _euler_to_R(e).to(R) @ R, t + dt.to(t)
 
 
-def training_forward(net: SinRefNet, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 10.0, 5.0, 1.25, 1.0),
+def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 10.0, 5.0, 1.25, 1.0),
                      trans_std: float = 0.2, gen: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
     """Loss and metrics for one batch (keys as produced by :mod:`sinref_app.model.data`)."""
     cfg = net.cfg
@@ -96,5 +95,5 @@ def training_forward(net: SinRefNet, batch: dict, rot_std_deg: tuple[float, ...]
                 cos = ((R.transpose(1, 2) @ R_gt.double()).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
                 metrics["rot_err_deg_0"] = float(torch.rad2deg(torch.arccos(cos.clamp(-1, 1))).mean())
     metrics["fg_frac"] = float((lab1 > 0).float().mean())
-    metrics["loss"] = float(total)
+    metrics["loss"] = float(total.detach())
     return total, metrics

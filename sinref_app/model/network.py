@@ -92,3 +92,10 @@ class SinRefNet(nn.Module):
             if all_blocks or i == len(blocks) - 1:
                 sims.append(self.similarity(d_q, d_r))
         return sims
+
+    def forward(self, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 10.0, 5.0, 1.25, 1.0), trans_std: float = 0.2,
+                gen: torch.Generator | None = None):
+        """Training forward: (loss, metrics) of :func:`sinref_app.model.loss.training_forward`."""
+        from sinref_app.model.loss import training_forward
+
+        return training_forward(self, batch, rot_std_deg, trans_std, gen)
