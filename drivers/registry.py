@@ -5,6 +5,7 @@ URL                                                    backend
 =====================================================  ======================================
 ``sim://[NAME]``                                       simulated cell (camera, robot, gripper)
 ``realsense://[SERIAL]``                               Intel RealSense (L515), extra ``[realsense]``
+``replay:///path/to/bop/scene``                        recorded RGB-D frames (BOP scene folder)
 ``hses://HOST[:PORT]?pulses_per_rad=a,b,c,d,e,f``      Yaskawa MOTOMAN via HSES (UDP 10040)
 ``ur://HOST``                                          Universal Robots via ur-rtde, extra ``[ur]``
 ``dh-modbus:///dev/ttyUSB0?baud=115200&id=1``          DH gripper, Modbus-RTU on a serial port
@@ -24,7 +25,7 @@ from urllib.parse import parse_qs
 
 from sinref_app.errors import DriverError
 
-CAMERA_SCHEMES = ("sim", "realsense")
+CAMERA_SCHEMES = ("sim", "realsense", "replay")
 ROBOT_SCHEMES = ("sim", "hses", "ur")
 GRIPPER_SCHEMES = ("sim", "dh-modbus", "dh-modbus-tcp", "dh-can")
 
@@ -115,6 +116,12 @@ def open_camera(url: str):
         from sinref_app.drivers.realsense import RealSenseCamera
 
         return RealSenseCamera(u.location.strip("/"))
+    if u.scheme == "replay":
+        from sinref_app.drivers.replay import ReplayCamera
+
+        if not u.location:
+            raise DeviceUrlError(f"{url}: missing folder, e.g. replay:///data/bop/lmo/test/000002")
+        return ReplayCamera(u.location, loop=u.query.get("loop", "1") not in ("0", "false", "no"))
     raise _wrong_kind(u, "camera", CAMERA_SCHEMES)
 
 
