@@ -145,6 +145,7 @@ class HandEyeResult:
     motion: MotionStats
     n_pairs: int
     warnings: tuple[str, ...] = field(default=())
+    refinement: dict = field(default_factory=dict)
 
     @property
     def T_cam2flange(self) -> NDArray[np.float64]:
@@ -186,6 +187,7 @@ class HandEyeResult:
                                       **{k: v for k, v in c.residuals.summary().items() if k != "points_rms_mm"}}
                            for c in self.candidates},
             "motion": self.motion.to_dict(), "n_pairs": self.n_pairs, "warnings": list(self.warnings),
+            "refinement": dict(self.refinement),
         }
 
 
@@ -293,8 +295,11 @@ def _solve_robot_world(method: str, mounts, cams) -> np.ndarray:
     return invert_T(make_T(orthonormalize(R_g2c), np.asarray(t_g2c).ravel() / k))
 
 
-def refine(X0: np.ndarray, Y0: np.ndarray, mounts, cams, points_m: np.ndarray) -> np.ndarray:
-    """Jointly refine ``X`` and ``Y`` by least squares on ``|M_i X C_i p - Y p|`` (robust soft-L1 loss)."""
+def refine(X0: np.ndarray, Y0: np.ndarray, mounts, cams, points_m: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Jointly refine ``X`` and ``Y`` by least squares on ``|M_i X C_i p - Y p|`` (robust soft-L1 loss).
+
+    Returns the refined ``X`` and ``{"converged", "status", "message", "nfev"}`` from scipy.
+    """
     from scipy.optimize import least_squares
 
     P = np.asarray(points_m, float).reshape(-1, 3)
@@ -312,7 +317,9 @@ def refine(X0: np.ndarray, Y0: np.ndarray, mounts, cams, points_m: np.ndarray) -
         return np.concatenate(out).ravel()
 
     sol = least_squares(fun, np.zeros(12), loss="soft_l1", f_scale=0.01 * scale, x_scale="jac", max_nfev=200)
-    return unpack(sol.x)[0]
+    info = {"converged": bool(sol.success and sol.status > 0), "status": int(sol.status),
+            "message": str(sol.message), "nfev": int(sol.nfev)}
+    return unpack(sol.x)[0], info
 
 
 def calibrate_hand_eye(
@@ -393,11 +400,15 @@ def calibrate_hand_eye(
     if failed:
         warns.append("methods failed: " + "; ".join(failed))
     best = min(cands, key=lambda c: c.score_m)
+    refinement: dict = {"run": False}
     if do_refine:
-        Xr = refine(best.X, best.Y, mounts, cams, points)
+        Xr, refinement = refine(best.X, best.Y, mounts, cams, points)
+        refinement = {"run": True, "start": best.method, **refinement}
+        if not refinement["converged"]:
+            warns.append(f"refinement did not converge ({refinement['message']}); using the closed-form result")
         Yr, rr = evaluate(Xr, mounts, cams, points)
         cands.append(HandEyeCandidate("refined", Xr, Yr, rr))
-        if rr.points_rms_m < best.score_m:
+        if refinement["converged"] and rr.points_rms_m < best.score_m:
             best = cands[-1]
     tr = best.residuals.trans_m
     med = float(np.median(tr))
@@ -409,4 +420,5 @@ def calibrate_hand_eye(
     for arr in (best.X, best.Y):
         arr.setflags(write=False)
     return HandEyeResult(setup=setup, method=best.method, X=best.X, Y=best.Y, residuals=best.residuals,
-                         candidates=tuple(cands), motion=stats, n_pairs=len(robot), warnings=tuple(warns))
+                         candidates=tuple(cands), motion=stats, n_pairs=len(robot), warnings=tuple(warns),
+                         refinement=refinement)

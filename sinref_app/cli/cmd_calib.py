@@ -264,6 +264,9 @@ def run_handeye(args) -> int:
         cs = c.residuals.summary()
         print(f"{c.method:<11} {c.score_m * 1e3:9.3f} {cs['rotation_deg']['median']:7.3f} /{cs['rotation_deg']['max']:7.3f}"
               f" {cs['translation_mm']['median']:8.3f} /{cs['translation_mm']['max']:7.3f}")
+    if res.refinement.get("run"):
+        print(f"refinement from {res.refinement['start']}: {'converged' if res.refinement['converged'] else 'NOT converged'}"
+              f" ({res.refinement['nfev']} evaluations)")
     print(f"chosen: {res.method}; {res.x_name}: {_fmt_T(res.X)}")
     print(f"{res.y_name}: {_fmt_T(res.Y)}")
     print(f"residuals: rotation median {s['rotation_deg']['median']:.3f} deg (max {s['rotation_deg']['max']:.3f}),"

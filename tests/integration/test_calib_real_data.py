@@ -36,6 +36,7 @@ def rosi():
 def test_rosi_eye_to_hand_converges(rosi):
     board, res, views = rosi
     assert len(views) == 16 and res.n_pairs >= 15
+    assert res.refinement["run"] and res.refinement["converged"], res.refinement
     assert all(v.pose.rms_px < 1.5 for v in views if v.pose is not None)
     s = res.residuals.summary()
     tr_mean = float(np.mean(res.residuals.trans_m))
@@ -46,7 +47,8 @@ def test_rosi_eye_to_hand_converges(rosi):
     Y_old = res.T_board2flange @ T_board2legacy(board)
     y_t = translation_error(Y_old[:3, 3], TARGET_GUESS[:3, 3])
     y_r = rotation_error_deg(Y_old[:3, :3], TARGET_GUESS[:3, :3])
-    print(f"\nROS-I eye-to-hand: method {res.method}, {res.n_pairs} pairs; residual per pair: translation median"
+    print(f"\nROS-I eye-to-hand: refinement {res.refinement['message']} ({res.refinement['nfev']} evaluations)")
+    print(f"method {res.method}, {res.n_pairs} pairs; residual per pair: translation median"
           f" {s['translation_mm']['median']:.2f} mm mean {tr_mean * 1e3:.2f} max {s['translation_mm']['max']:.2f},"
           f" rotation median {s['rotation_deg']['median']:.3f} deg mean {rot_mean:.3f} max {s['rotation_deg']['max']:.3f}")
     print(f"T_cam2base vs source estimate: {d_t * 1e3:.1f} mm, {d_r:.2f} deg; "
