@@ -7,6 +7,7 @@ event), so no test sleeps waiting for a server.
 from __future__ import annotations
 
 import importlib.util
+import os
 import socket
 import uuid
 
@@ -63,15 +64,23 @@ def free_tcp_port() -> int:
 
 
 GRIPPER_BACKENDS = ["dh-modbus-tcp", "dh-modbus-serial-url", "dh-can",
-                    pytest.param("sim", marks=pytest.mark.skipif(not SIM_PRESENT, reason=SIM_REASON))]
+                    pytest.param("sim", marks=pytest.mark.skipif(not SIM_PRESENT, reason=SIM_REASON)),
+                    pytest.param("hardware", marks=pytest.mark.hardware)]
+
+
+def _hardware_url(var: str) -> str:
+    url = os.environ.get(var)
+    if not url:
+        pytest.skip(f"--hardware given but {var} is not set (e.g. {var}=dh-modbus:///dev/ttyUSB0)")
+    return url
 
 
 @pytest.fixture(params=GRIPPER_BACKENDS)
 def gripper_and_emu(request):
     """(gripper, emulator or None) for each backend."""
     kind = request.param
-    if kind == "sim":
-        g = registry.open_gripper("sim://")
+    if kind in ("sim", "hardware"):
+        g = registry.open_gripper("sim://" if kind == "sim" else _hardware_url("SINREF_TEST_GRIPPER_URL"))
         yield g, None
         registry.disconnect(g)
         return
@@ -89,9 +98,22 @@ def gripper_and_emu(request):
         emu.close()
 
 
-@pytest.fixture(params=["hses", pytest.param("sim", marks=pytest.mark.skipif(not SIM_PRESENT, reason=SIM_REASON))])
+@pytest.fixture(params=["hses", pytest.param("sim", marks=pytest.mark.skipif(not SIM_PRESENT, reason=SIM_REASON)),
+                        pytest.param("hardware", marks=pytest.mark.hardware)])
 def robot_backend(request):
-    """(robot, emulator or None)."""
+    """(robot, emulator or None). On real hardware the robot runs inside the safety layer, boxed to
+    +-5 cm around where it starts and +-0.3 rad per joint (SINREF_TEST_ROBOT_URL, e.g. hses://IP?...)."""
+    if request.param == "hardware":
+        from sinref_app.drivers.safety import Box, SafeRobot, SafetyLimits
+
+        r = registry.open_robot(_hardware_url("SINREF_TEST_ROBOT_URL"))
+        p = r.T_flange2base()[:3, 3]
+        q = r.joints()
+        lim = SafetyLimits(workspace=Box(tuple(p - 0.05), tuple(p + 0.05), "test box"),
+                           joint_lower=tuple(q - 0.3), joint_upper=tuple(q + 0.3))
+        yield SafeRobot(r, lim, assume_yes=True, move_timeout_s=20), None
+        registry.disconnect(r)
+        return
     if request.param == "sim":
         r = registry.open_robot("sim://")
         yield r, None

@@ -17,7 +17,7 @@ def test_robot_satisfies_protocol_and_reports_state(robot_backend):
     check_T(st.T_flange2base)
     assert isinstance(st.mode, RobotMode) and isinstance(st.alarms, tuple)
     assert np.allclose(robot.T_flange2base(), st.T_flange2base, atol=1e-6)
-    assert robot.joints().shape == (6,)
+    assert robot.joints().ndim == 1 and robot.joints().size >= 6
 
 
 def test_servo_on_then_linear_move_arrives(robot_backend, pose_close):
@@ -38,7 +38,8 @@ def test_joint_move_arrives(robot_backend):
     robot, _ = robot_backend
     robot.set_servo(True)
     q0 = robot.joints()
-    q1 = q0 + np.array([0.1, -0.05, 0.05, 0.0, 0.1, 0.0])
+    q1 = q0.copy()
+    q1[:5] += [0.1, -0.05, 0.05, 0.0, 0.1]
     robot.move_joints(q1, 0.5, 1.0, timeout_s=10)
     assert np.allclose(robot.joints(), q1, atol=2e-3)
 
