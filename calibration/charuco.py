@@ -112,6 +112,20 @@ def _to_grey(image: np.ndarray) -> np.ndarray:
     raise ValueError(f"image must be (H, W) or (H, W, 3|4), got shape {img.shape}")
 
 
+def _object_points(board, ch_corners, ids: np.ndarray) -> np.ndarray:
+    """Board-frame points of the detected corners via ``matchImagePoints``, checked against the layout.
+
+    OpenCV 4.7.0 returned marker corners here (PR #23138); the chessboard layout indexed by id is
+    always right, so it wins whenever the two disagree.
+    """
+    layout = np.asarray(board.getChessboardCorners(), dtype=np.float64).reshape(-1, 3)[ids]
+    obj, _img = board.matchImagePoints(ch_corners, ids.reshape(-1, 1).astype(np.int32))
+    obj = np.asarray(obj, dtype=np.float64).reshape(-1, 3) if obj is not None else np.zeros((0, 3))
+    if obj.shape == layout.shape and np.allclose(obj, layout, atol=1e-6):
+        return obj
+    return layout
+
+
 def detect_board(
     image: np.ndarray,
     spec: BoardSpec,
@@ -124,8 +138,8 @@ def detect_board(
     """Detect the ChArUco board ``spec`` in an RGB or grey uint8 image.
 
     With a camera matrix, OpenCV interpolates corners with the board pose (more robust under
-    distortion). Object points come from ``board.getChessboardCorners()[ids]`` (works around the
-    4.7 ``matchImagePoints`` bug on every version).
+    distortion). Object points come from ``board.matchImagePoints``, checked against
+    ``board.getChessboardCorners()[ids]`` (which also works around the 4.7 bug).
 
     Raises
     ------
@@ -162,7 +176,7 @@ def detect_board(
                                f" wrong board definition or board not in view?)")
         raise NoBoardError(f"{what}: {mids.size} {spec.dictionary} markers but no ChArUco corner of board"
                            f" {spec.name!r} ({spec.squares_x}x{spec.squares_y}); wrong board size or legacy pattern?")
-    obj = np.asarray(board.getChessboardCorners(), dtype=np.float64).reshape(-1, 3)[ids] if ids.size else np.zeros((0, 3))
+    obj = _object_points(board, ch_corners, ids) if ids.size else np.zeros((0, 3))
     return CharucoDetection(
         board=spec, image_size=(int(grey.shape[1]), int(grey.shape[0])), corner_ids=_frozen(ids),
         corners_px=_frozen(corners), object_points_m=_frozen(obj), marker_ids=_frozen(mids),
