@@ -55,7 +55,7 @@ class DhModbusGripper:
         self.stroke_mm = stroke_mm
         self.describe = describe or "DH Modbus gripper"
         self._lock = threading.RLock()
-        self._rx: list[bytes] = []
+        self._rx: list[bytes] = getattr(self, "_rx", [])
         self._connect()
         if verify_speed_register:
             self.verify_speed_register()
@@ -67,12 +67,10 @@ class DhModbusGripper:
         from pymodbus import FramerType
         from pymodbus.client import ModbusSerialClient
 
-        holder: dict = {}
+        g = cls.__new__(cls)  # the client's packet trace needs the instance (to tell timeouts from garbage)
+        g._rx = []
         client = ModbusSerialClient(port, framer=FramerType.RTU, baudrate=int(baudrate), bytesize=8, parity="N",
-                                    stopbits=1, timeout=timeout_s, retries=1,
-                                    trace_packet=lambda sending, data: holder["g"]._trace(sending, data))
-        g = cls.__new__(cls)
-        holder["g"] = g
+                                    stopbits=1, timeout=timeout_s, retries=1, trace_packet=g._trace)
         cls.__init__(g, client, device_id, describe=f"DH gripper on {port} ({baudrate} 8N1, id {device_id})", **kw)
         return g
 
@@ -82,11 +80,10 @@ class DhModbusGripper:
         from pymodbus import FramerType
         from pymodbus.client import ModbusTcpClient
 
-        holder: dict = {}
-        client = ModbusTcpClient(host, port=int(port), framer=FramerType.RTU, timeout=timeout_s, retries=1,
-                                 trace_packet=lambda sending, data: holder["g"]._trace(sending, data))
         g = cls.__new__(cls)
-        holder["g"] = g
+        g._rx = []
+        client = ModbusTcpClient(host, port=int(port), framer=FramerType.RTU, timeout=timeout_s, retries=1,
+                                 trace_packet=g._trace)
         cls.__init__(g, client, device_id, describe=f"DH gripper via RTU-over-TCP {host}:{port} (id {device_id})", **kw)
         return g
 

@@ -68,10 +68,10 @@ GRIPPER_BACKENDS = ["dh-modbus-tcp", "dh-modbus-serial-url", "dh-can",
                     pytest.param("hardware", marks=pytest.mark.hardware)]
 
 
-def _hardware_url(var: str) -> str:
+def _hardware_url(var: str, example: str) -> str:
     url = os.environ.get(var)
     if not url:
-        pytest.skip(f"--hardware given but {var} is not set (e.g. {var}=dh-modbus:///dev/ttyUSB0)")
+        pytest.skip(f"--hardware given but {var} is not set (e.g. {var}={example})")
     return url
 
 
@@ -80,7 +80,7 @@ def gripper_and_emu(request):
     """(gripper, emulator or None) for each backend."""
     kind = request.param
     if kind in ("sim", "hardware"):
-        g = registry.open_gripper("sim://" if kind == "sim" else _hardware_url("SINREF_TEST_GRIPPER_URL"))
+        g = registry.open_gripper("sim://" if kind == "sim" else _hardware_url("SINREF_TEST_GRIPPER_URL", "dh-modbus:///dev/ttyUSB0?id=1"))
         yield g, None
         registry.disconnect(g)
         return
@@ -106,7 +106,7 @@ def robot_backend(request):
     if request.param == "hardware":
         from sinref_app.drivers.safety import Box, SafeRobot, SafetyLimits
 
-        r = registry.open_robot(_hardware_url("SINREF_TEST_ROBOT_URL"))
+        r = registry.open_robot(_hardware_url("SINREF_TEST_ROBOT_URL", "hses://192.168.255.1?pulses_per_rad=..."))
         p = r.T_flange2base()[:3, 3]
         q = r.joints()
         lim = SafetyLimits(workspace=Box(tuple(p - 0.05), tuple(p + 0.05), "test box"),
