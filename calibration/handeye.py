@@ -36,6 +36,7 @@ from sinref_app.calibration.errors import (
     CalibrationError,
     DegenerateMotionError,
     MismatchedInputsError,
+    ResultRejectedError,
     TooFewPosesError,
 )
 from sinref_app.errors import InputError
@@ -330,6 +331,7 @@ def calibrate_hand_eye(
     methods: Sequence[str] = ALL_METHODS,
     board_points_m: ArrayLike | None = None,
     do_refine: bool = True,
+    pair_names: Sequence[str] | None = None,
 ) -> HandEyeResult:
     """Run every method, score each by the constancy of the board in the fixed frame, return the best.
 
@@ -342,6 +344,8 @@ def calibrate_hand_eye(
     board_points_m
         (K, 3) test points in the board frame (e.g. the ChArUco corners) for the score; default the
         origin plus three points 0.1 m along the board axes.
+    pair_names
+        names for the pairs in messages (e.g. image file names); default ``pair <index>``.
 
     Raises
     ------
@@ -413,7 +417,8 @@ def calibrate_hand_eye(
     tr = best.residuals.trans_m
     med = float(np.median(tr))
     for k in np.flatnonzero((tr > OUTLIER_FACTOR * med) & (tr > OUTLIER_MIN_M)):
-        warns.append(f"pair {int(k)} is an outlier: board moved {tr[k] * 1e3:.1f} mm from its mean pose"
+        name = pair_names[int(k)] if pair_names is not None and len(pair_names) == len(tr) else f"pair {int(k)}"
+        warns.append(f"{name} is an outlier: board moved {tr[k] * 1e3:.1f} mm from its mean pose"
                      f" (median {med * 1e3:.1f} mm); check that its robot pose and image belong together")
     for w in warns:  # kept in the result for the UI / CLI; logged for the record
         _log.info("hand-eye warning: %s", w)
@@ -422,3 +427,23 @@ def calibrate_hand_eye(
     return HandEyeResult(setup=setup, method=best.method, X=best.X, Y=best.Y, residuals=best.residuals,
                          candidates=tuple(cands), motion=stats, n_pairs=len(robot), warnings=tuple(warns),
                          refinement=refinement)
+
+
+def check_acceptance(result: HandEyeResult, *, max_median_trans_m: float | None = 0.010,
+                     max_median_rot_deg: float | None = 2.0) -> None:
+    """Refuse a result whose median per-pair residual exceeds the limits.
+
+    Raises
+    ------
+    ResultRejectedError
+    """
+    s = result.residuals
+    t_med, r_med = float(np.median(s.trans_m)), float(np.median(s.rot_deg))
+    bad = []
+    if max_median_trans_m is not None and t_med > max_median_trans_m:
+        bad.append(f"median translation residual {t_med * 1e3:.2f} mm > {max_median_trans_m * 1e3:.2f} mm")
+    if max_median_rot_deg is not None and r_med > max_median_rot_deg:
+        bad.append(f"median rotation residual {r_med:.3f} deg > {max_median_rot_deg:.3f} deg")
+    if bad:
+        raise ResultRejectedError(f"hand-eye result ({result.method}) rejected: " + "; ".join(bad) +
+                                  "; check the robot poses, the intrinsics and the board definition")

@@ -22,7 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sinref_app.calibration.errors import CalibrationError, DegenerateMotionError, TooFewPosesError
+from sinref_app.calibration.errors import (
+    CalibrationError,
+    DegenerateMotionError,
+    ResultRejectedError,
+    TooFewPosesError,
+)
 from sinref_app.errors import InputError
 from sinref_app.geometry.transforms import check_T, invert_T, make_T, rotation_angle
 
@@ -155,3 +160,17 @@ def calibrate_tcp(T_flange2base: Sequence[ArrayLike], *, T_ref: ArrayLike | None
         a.setflags(write=False)
     return TcpResult(tool_point_flange_m=t, fixed_point_base_m=c, residuals_m=res, condition=cond,
                      max_rotation_deg=max_rot, T_flange2tool=T_f2t, orientation_source=src)
+
+
+def check_tcp_acceptance(result: TcpResult, max_residual_m: float | None = 0.002) -> None:
+    """Refuse a TCP whose worst per-pose residual exceeds ``max_residual_m``.
+
+    Raises
+    ------
+    ResultRejectedError
+    """
+    worst = float(result.residuals_m.max())
+    if max_residual_m is not None and worst > max_residual_m:
+        k = int(np.argmax(result.residuals_m))
+        raise ResultRejectedError(f"TCP rejected: pose {k} misses the fixed point by {worst * 1e3:.2f} mm"
+                                  f" (limit {max_residual_m * 1e3:.2f} mm); re-teach that pose")

@@ -112,7 +112,7 @@ def handeye_from_folders(images_dir, poses_dir, board: BoardSpec, camera: Camera
         raise TooFewPosesError(f"only {len(used)} of {len(views)} views have a usable board (need 3): {reasons}")
     kw = {} if methods is None else {"methods": methods}
     res = calibrate_hand_eye([T for T, _ in used], [v.pose.T_board2cam for _, v in used], setup,
-                             board_points_m=board.corner_points(), **kw)
+                             board_points_m=board.corner_points(), pair_names=[v.name for _, v in used], **kw)
     return res, views
 
 

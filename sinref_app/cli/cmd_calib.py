@@ -60,6 +60,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     h.add_argument("--intrinsics", help="camera file (needed with --images)")
     h.add_argument("--methods", default=None, help="comma-separated subset of tsai,park,horaud,andreff,daniilidis,shah,li")
     h.add_argument("--min-corners", type=int, default=6)
+    h.add_argument("--max-residual-mm", type=float, default=10.0,
+                   help="refuse the result if the median per-pair translation residual is larger (default 10)")
+    h.add_argument("--max-residual-deg", type=float, default=2.0,
+                   help="refuse the result if the median per-pair rotation residual is larger (default 2)")
     h.add_argument("--out", help="calibration file to write")
     h.add_argument("--json", help="write result and residuals here")
     h.set_defaults(func=run_handeye)
@@ -87,6 +91,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--ref", help="pose file: TCP on the reference point (for the orientation)")
     t.add_argument("--z", help="pose file: same orientation, TCP on a point along the tool +Z")
     t.add_argument("--x", help="pose file: same orientation, TCP on a point along the tool +X")
+    t.add_argument("--max-residual-mm", type=float, default=2.0,
+                   help="refuse the TCP if any touch pose misses the fixed point by more (default 2)")
     t.add_argument("--out", help="calibration file to write")
     t.add_argument("--json", help="write result and residuals here")
     t.set_defaults(func=run_tcp)
@@ -218,7 +224,7 @@ def run_intrinsics(args) -> int:
 
 def run_handeye(args) -> int:
     from sinref_app.calibration.boards import load_board
-    from sinref_app.calibration.handeye import ALL_METHODS, calibrate_hand_eye
+    from sinref_app.calibration.handeye import ALL_METHODS, calibrate_hand_eye, check_acceptance
     from sinref_app.calibration.pose_files import read_pairs
     from sinref_app.calibration.workflows import (
         IMAGE_SUFFIXES,
@@ -273,6 +279,7 @@ def run_handeye(args) -> int:
           f" translation median {s['translation_mm']['median']:.2f} mm (max {s['translation_mm']['max']:.2f})")
     for w in res.warnings:
         print(f"warning: {w}")
+    check_acceptance(res, max_median_trans_m=args.max_residual_mm / 1000.0, max_median_rot_deg=args.max_residual_deg)
     rec = handeye_record(res, inputs)
     payload = {**res.to_dict(), "views": view_summary(views)} if views else res.to_dict()
     _write_outputs(args, rec, payload)
@@ -307,7 +314,7 @@ def _pose_list(items, what: str):
 
 def run_tcp(args) -> int:
     from sinref_app.calibration.pose_files import read_pose_file
-    from sinref_app.calibration.tcp import calibrate_tcp
+    from sinref_app.calibration.tcp import calibrate_tcp, check_tcp_acceptance
     from sinref_app.calibration.workflows import POSE_SUFFIXES, list_files, tcp_record
 
     ref = z = x = None
@@ -336,6 +343,7 @@ def run_tcp(args) -> int:
           f"; rms {res.rms_m * 1e3:.3f}, max {res.residuals_m.max() * 1e3:.3f}; condition {res.condition:.1f},"
           f" largest orientation change {res.max_rotation_deg:.1f} deg")
     print(f"orientation: {res.orientation_source}; T_tool2flange: {_fmt_T(res.T_tool2flange)}")
+    check_tcp_acceptance(res, args.max_residual_mm / 1000.0)
     rec = tcp_record(res, {"n_touch_poses": len(touch), "poses": str(args.poses),
                            "orientation_points": [k for k, v in (("reference", ref), ("z", z), ("x", x)) if v is not None]})
     _write_outputs(args, rec, res.to_dict())

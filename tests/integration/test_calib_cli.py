@@ -124,6 +124,10 @@ def test_handeye_bad_inputs(tmp_path, capsys, tabb_pairs):
     assert_one_line_error(rc, err, "needs both")
     rc, _, err = run(capsys, "handeye", "--pairs", tmp_path / "none.json", "--setup", "eye-in-hand")
     assert_one_line_error(rc, err, "not found")
+    rc, out, err = run(capsys, "handeye", "--pairs", pairs, "--setup", "eye-in-hand", "--max-residual-mm", "1",
+                       "--out", tmp_path / "refused.json")
+    assert_one_line_error(rc, err, "rejected: median translation residual")
+    assert not (tmp_path / "refused.json").exists()
     rc, _, err = run(capsys, "handeye", "--pairs", pairs, "--setup", "eye-in-hand", "--methods", "magic")
     assert_one_line_error(rc, err, "unknown hand-eye method")
     # images and poses that do not pair up
@@ -150,7 +154,7 @@ def test_handeye_images_cli_on_rosi(tmp_path, capsys):
     rosi = CALIB / "rosi_charuco_handeye"
     rc, out, _ = run(capsys, "handeye", "--setup", "eye-to-hand", "--images", rosi / "images", "--poses", rosi / "poses",
                      "--board", "rosi_charuco_5x7", "--intrinsics", rosi / "cal_data.yaml", "--out", tmp_path / "c.json")
-    assert rc == 0 and "T_cam2base" in out and "warning: pair 15 is an outlier" in out
+    assert rc == 0 and "T_cam2base" in out and "warning: 15.png is an outlier" in out
     rec = load_calibration(tmp_path / "c.json")
     assert rec["result"]["setup"] == "eye-to-hand" and len(rec["inputs"]["views"]) == 16
     assert rec["result"]["T_cam2base"][1, 3] == pytest.approx(1.27, abs=0.02)
@@ -173,6 +177,11 @@ def test_tcp_cli(tmp_path, capsys):
     T_t2f = invert_T(rec["result"]["T_flange2tool"])
     assert np.linalg.norm(T_t2f[:3, 3] - t_true) < 5e-4
     assert len(rec["residuals"]["residuals_mm"]) == 5
+    bad = [list(map(list, t)) for t in touch]
+    bad[2][0][3] += 0.01  # one pose 10 mm off
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    rc, _, err = run(capsys, "tcp", "--poses", tmp_path / "bad.json")
+    assert_one_line_error(rc, err, "TCP rejected: pose")
     (tmp_path / "three.json").write_text(json.dumps(touch[:3]))
     rc, _, err = run(capsys, "tcp", "--poses", tmp_path / "three.json")
     assert_one_line_error(rc, err, "at least 4 touch poses")

@@ -63,7 +63,7 @@ def test_rosi_eye_to_hand_converges(rosi):
     assert y_t < 0.025 and y_r < 3.0
     # image 15 is the known outlier (SOURCE.md): it is the worst pair and is reported
     assert int(np.argmax(res.residuals.trans_m)) == 15
-    assert any("pair 15 is an outlier" in w for w in res.warnings)
+    assert any("15.png is an outlier" in w for w in res.warnings)
 
 
 def test_tabb_robot_world_hand_eye_agrees_with_authors():
