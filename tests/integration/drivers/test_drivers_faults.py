@@ -266,3 +266,21 @@ def test_hses_move_timeout_holds_the_robot(hses_emu, hses_robot):
     with pytest.raises(DeviceTimeoutError, match="was held"):
         hses_robot.move_linear(T, 0.05, 0.5, timeout_s=0.2)
     assert hses_emu.hold_on and not hses_emu.moving
+
+
+def test_modbus_reconnects_after_the_link_drops():
+    from sinref_app.drivers.emulators.dh_modbus_emulator import DhModbusEmulator
+
+    emu = DhModbusEmulator(init_s=0.02).start()
+    port = emu.port
+    g = registry.open_gripper(emu.url + "&timeout=0.2")
+    try:
+        g.initialize(timeout_s=2)
+        emu.close()  # the serial server goes away (power cycle, cable)
+        with pytest.raises((DeviceConnectionError, DeviceTimeoutError)):
+            g.status()
+        emu = DhModbusEmulator(port=port).start()  # back on the same address
+        assert g.status().initialized is False  # a fresh device answers: the client reconnected
+    finally:
+        g.disconnect()
+        emu.close()
