@@ -136,7 +136,9 @@ class GripperStatus:
 
 @runtime_checkable
 class Gripper(Protocol):
-    """A parallel gripper. ``force``/``speed``/``position`` are fractions in [0, 1]."""
+    """A parallel gripper. ``force``/``speed``/``position`` are fractions in [0, 1]; values outside
+    [0, 1] raise ``ValueError``. ``close``/``move_to`` with ``wait`` return on arrival or "object
+    caught" and raise :class:`~sinref_app.errors.DeviceFaultError` on "object dropped"."""
 
     def initialize(self, timeout_s: float = 10.0) -> None: ...
 

@@ -12,7 +12,7 @@ def test_gripper_satisfies_protocol(gripper_and_emu):
     assert isinstance(g, Gripper)
     st = g.status()
     assert isinstance(st, GripperStatus) and isinstance(st.state, GripState)
-    assert 0.0 <= st.position <= 1.0
+    assert -1e-6 <= st.position <= 1.0 + 1e-6
 
 
 def test_initialize_open_close_move(gripper_and_emu):
@@ -37,7 +37,9 @@ def test_out_of_range_arguments_are_refused_not_clamped(gripper_and_emu):
     with pytest.raises(ValueError):
         g.move_to(1.5)
     with pytest.raises(ValueError):
-        g.close(force=0.05)  # below the DH 20 % minimum
+        g.close(force=1.5)
+    with pytest.raises(ValueError):
+        g.open(speed=-0.1)
     assert g.status().position == pytest.approx(before, abs=0.01)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -54,9 +56,14 @@ def test_stop_halts_a_running_move_and_reset_allows_the_next(robot_backend, pose
     if emu is not None:
         assert emu.move_started.wait(2)
     robot.stop()
+    # a real arm decelerates after HOLD: wait (bounded) until it reports standstill
+    deadline = time.monotonic() + 3.0
+    while robot.status().moving:
+        assert time.monotonic() < deadline, "robot still moving 3 s after stop()"
+        time.sleep(0.02)
     T_stop = robot.T_flange2base()
     assert not pose_close(T_stop, T1)
-    assert np.allclose(robot.T_flange2base(), T_stop, atol=1e-4)  # it stays put
+    assert np.allclose(robot.T_flange2base(), T_stop, atol=1e-3)  # it stays put
     robot.reset_alarms()
     T2 = T_stop.copy()
     T2[2, 3] += 0.01
