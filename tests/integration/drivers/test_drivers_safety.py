@@ -3,6 +3,9 @@ is clamped, nothing is sent for a refused, declined or dry-run motion."""
 
 from __future__ import annotations
 
+import importlib.util
+import time
+
 import numpy as np
 import pytest
 
@@ -167,3 +170,35 @@ def test_deadline_watchdog_stops_a_move_call_that_hangs(hses_emu):
     finally:
         hses_emu.silent_for = set()
         slow.disconnect()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("sinref_app.drivers.sim") is None, reason="drivers/sim not present")
+def test_safety_layer_wraps_the_simulated_robot(pose_close):
+    from sinref_app.drivers import registry
+
+    robot = registry.open_robot("sim://")
+    try:
+        robot.set_servo(True)
+        p = robot.T_flange2base()[:3, 3]
+        box = Box(tuple(p - 0.1), tuple(p + 0.1), "around home")
+        safe = SafeRobot(robot, SafetyLimits(workspace=box), assume_yes=True, heartbeat_s=0.1, monitor_period_s=0.02)
+        T = robot.T_flange2base()
+        T[2, 3] += 0.05
+        safe.move_linear(T, 0.2, 1.0, timeout_s=20)
+        assert pose_close(robot.T_flange2base(), T, 3e-3, np.deg2rad(1.0))
+        far = T.copy()
+        far[2, 3] += 0.2
+        with pytest.raises(SafetyViolation, match="leaves the workspace"):
+            safe.move_linear(far, 0.2, 1.0)
+        back = T.copy()
+        back[2, 3] -= 0.1
+        safe.move_linear(back, 0.02, 1.0, wait=False)  # 5 s at 20 mm/s, and nobody kicks the watchdog
+        with pytest.raises(SafetyViolation, match="no heartbeat"):
+            safe.wait_idle(10)
+        deadline = time.monotonic() + 3.0
+        while robot.status().moving:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        assert not pose_close(robot.T_flange2base(), back, 3e-3, np.deg2rad(1.0))
+    finally:
+        registry.disconnect(robot)
