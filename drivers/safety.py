@@ -238,8 +238,10 @@ class SafeRobot:
     def _preconditions(self) -> RobotStatus:
         if self.fault is not None:
             raise SafetyViolation(f"a previous fault is latched ({self.fault}); inspect the cell, then reset alarms")
-        self._stop_monitor()
         st = self.robot.status()
+        if st.moving:  # the running move (and its monitor) stay as they are
+            raise SafetyViolation("the robot is still moving; wait for it (wait_idle) or stop it first")
+        self._stop_monitor()
         if st.alarms:
             raise SafetyViolation(f"robot reports alarms {list(st.alarms)}; clear them before moving")
         return st

@@ -202,3 +202,14 @@ def test_safety_layer_wraps_the_simulated_robot(pose_close):
         assert not pose_close(robot.T_flange2base(), back, 3e-3, np.deg2rad(1.0))
     finally:
         registry.disconnect(robot)
+
+
+def test_new_move_while_moving_is_refused_and_supervision_continues(robot, hses_emu):
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True, heartbeat_s=0.2, monitor_period_s=0.02)
+    safe.move_linear(_target(robot, dx=0.1), 0.05, 0.5, wait=False)
+    assert hses_emu.move_started.wait(2)
+    with pytest.raises(SafetyViolation, match="still moving"):
+        safe.move_linear(_target(robot, dy=0.05), 0.1, 0.5)
+    assert _moves(hses_emu) == 1
+    with pytest.raises(SafetyViolation, match="no heartbeat"):  # the first move is still supervised
+        safe.wait_idle(5)
