@@ -18,7 +18,7 @@ import time
 
 from sinref_app.drivers import dh_common as dh
 from sinref_app.drivers.interfaces import GripperStatus
-from sinref_app.errors import DeviceConnectionError, DeviceTimeoutError, DriverError, ProtocolError
+from sinref_app.errors import DeviceConnectionError, DeviceTimeoutError, ProtocolError
 
 REG_INIT = (0x08, 0x02)
 REG_FORCE = (0x05, 0x02)
@@ -150,4 +150,4 @@ class DhCanGripper:
         return self.move_to(0.0, force, speed, wait=wait, timeout_s=timeout_s)
 
 
-__all__ = ["DhCanGripper", "encode", "decode", "DriverError"]
+__all__ = ["DhCanGripper", "encode", "decode"]

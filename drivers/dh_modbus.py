@@ -18,7 +18,7 @@ import threading
 
 from sinref_app.drivers import dh_common as dh
 from sinref_app.drivers.interfaces import GripperStatus
-from sinref_app.errors import DeviceConnectionError, DeviceTimeoutError, DriverError, ProtocolError
+from sinref_app.errors import DeviceConnectionError, DeviceTimeoutError, ProtocolError
 
 REG_INIT = 0x0100
 REG_FORCE = 0x0101

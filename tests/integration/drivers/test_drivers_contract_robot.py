@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pytest
 
 from sinref_app.drivers.interfaces import Robot, RobotMode, RobotStatus
 from sinref_app.geometry.transforms import check_T

@@ -11,7 +11,6 @@ import pytest
 
 from sinref_app.drivers import hses_protocol as hp
 from sinref_app.drivers import registry
-from sinref_app.drivers.emulators.dh_can_emulator import DhCanEmulator
 from sinref_app.drivers.interfaces import GripState, RobotMode, require_object
 from sinref_app.drivers.safety import Box, SafeRobot, SafetyLimits
 from sinref_app.errors import (
