@@ -70,11 +70,23 @@ def time_inference(name: str, threads: int = 2, repeats: int = 3, iterations: in
         torch.set_num_threads(old)
 
 
-def model_stats(config_names: list[str] | tuple[str, ...] = ("cpu-small", "paper"), threads: int = 2, repeats: int = 3) -> dict:
-    """Parameter counts and per-object inference time (3 iterations, ``threads`` CPU threads)."""
-    out = {"threads": threads, "cpu_count": os.cpu_count(), "torch": torch.__version__,
+def model_stats(config_names: list[str] | tuple[str, ...] = ("cpu-small", "paper"), threads: int = 2, repeats: int = 3,
+                also_one_thread: bool = True) -> dict:
+    """Parameter counts and per-object inference time (3 iterations, ``threads`` CPU threads).
+
+    With ``also_one_thread`` the time with 1 thread is added (``per_object_s_1_thread``): on a
+    machine whose cores are shared with other work, 1 thread is often faster (OpenMP spinning).
+    """
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # pragma: no cover - not on every platform
+        load = None
+    out = {"threads": threads, "cpu_count": os.cpu_count(), "torch": torch.__version__, "load_average_1min": load,
            "note": "per_object_s excludes the reference encoding, which is cached per reference record", "configs": {}}
     for name in config_names:
         reps = repeats if get_config(name).n_points <= 1024 else 1
-        out["configs"][name] = time_inference(name, threads, reps)
+        stats = time_inference(name, threads, reps)
+        if also_one_thread and threads != 1:
+            stats["per_object_s_1_thread"] = time_inference(name, 1, reps)["per_object_s"]
+        out["configs"][name] = stats
     return out

@@ -121,7 +121,7 @@ TINY = ModelConfig(
 CONFIGS: dict[str, ModelConfig] = {c.name: c for c in (PAPER, CPU_SMALL, TINY)}
 TRAIN_CONFIGS: dict[str, TrainConfig] = {
     "paper": TrainConfig(batch_size=6, lr=1e-4, warmup_steps=1000, max_steps=2_400_000),
-    "cpu-small": TrainConfig(),
+    "cpu-small": TrainConfig(batch_size=2, max_steps=5000),  # shipped run: see assets/weights/cpu-small/TRAINING.md
     "tiny": TrainConfig(batch_size=2, warmup_steps=2, max_steps=20),
 }
 

@@ -157,12 +157,18 @@ def inlier_score(T_obj2cam: np.ndarray, query_pts_cam: np.ndarray, ref_pts_obj: 
 
 
 class SinRefEstimator:
-    """PoseEstimator using the learned SinRef-6D network (``name = "sinref"``)."""
+    """PoseEstimator using the learned SinRef-6D network (``name = "sinref"``).
+
+    ``threads``: torch intra-op threads during an estimate (default 1). On a loaded machine
+    (other processes on the same cores) OpenMP's spin-waiting makes 2 threads several times
+    slower than 1 for this small network (measured: 9 s vs 0.3 s per object on 2 shared cores);
+    on an idle machine 2 threads are somewhat faster (see ``sinref bench model``).
+    """
 
     name = "sinref"
 
     def __init__(self, net: SinRefNet, iterations: int | None = None, *, erode_px: int = 1, min_query_points: int = 30,
-                 threads: int | None = 2, seed: int = 0, weights_path: str | None = None, cache_size: int = 16) -> None:
+                 threads: int | None = 1, seed: int = 0, weights_path: str | None = None, cache_size: int = 16) -> None:
         self.net = net.eval()
         self.iterations = int(iterations or net.cfg.infer_iterations)
         self.erode_px, self.min_query_points, self.threads, self.seed = erode_px, min_query_points, threads, seed

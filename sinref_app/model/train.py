@@ -93,21 +93,28 @@ def plot_loss(log_csv: Path, png: Path) -> None:
     os.replace(tmp, png)
 
 
-def _setup_ddp() -> tuple[int, int, torch.device]:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        return 0, 1, torch.device("cuda" if torch.cuda.is_available() and os.environ.get("SINREF_TRAIN_CUDA") == "1" else "cpu")
+def _use_ddp() -> bool:
+    """torchrun sets WORLD_SIZE; SINREF_DDP=1 forces the DDP path even for one process (tests)."""
+    return int(os.environ.get("WORLD_SIZE", "1")) > 1 or os.environ.get("SINREF_DDP") == "1"
+
+
+def _setup_ddp() -> tuple[int, int, torch.device, bool]:
+    """(rank, world size, device, whether this call created the process group)."""
+    cuda = torch.cuda.is_available() and os.environ.get("SINREF_TRAIN_CPU") != "1"
+    if not _use_ddp():
+        return 0, 1, torch.device("cuda" if cuda else "cpu"), False
     import torch.distributed as dist
 
-    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    created = False
     if not dist.is_initialized():
-        dist.init_process_group(backend=backend)
-    rank = dist.get_rank()
-    if torch.cuda.is_available():
+        dist.init_process_group(backend="nccl" if cuda else "gloo")
+        created = True
+    rank, world = dist.get_rank(), dist.get_world_size()
+    if cuda:
         local = int(os.environ.get("LOCAL_RANK", "0"))
         torch.cuda.set_device(local)
-        return rank, world, torch.device("cuda", local)
-    return rank, world, torch.device("cpu")
+        return rank, world, torch.device("cuda", local), created
+    return rank, world, torch.device("cpu"), created
 
 
 def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resume: str | os.PathLike | None = None,
@@ -123,7 +130,8 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
     over = {k: v for k, v in (("batch_size", batch_size), ("lr", lr), ("max_steps", max_steps),
                               ("checkpoint_every_s", checkpoint_every_s)) if v is not None}
     tcfg = dataclasses.replace(tcfg, **over)
-    rank, world, device = _setup_ddp()
+    rank, world, device, created_group = _setup_ddp()
+    ddp = _use_ddp()
     out = Path(out)
     ckpt_dir = out / "checkpoint"
     torch.manual_seed(seed)
@@ -140,7 +148,7 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
         start_step = int(meta.get("train", {}).get("step", 0))
         elapsed0 = float(meta.get("train", {}).get("elapsed_s", 0.0))
     model: torch.nn.Module = net
-    if world > 1:
+    if ddp:
         model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
     sampler = sampler or BopPairSampler(data, split, max_instances=max_instances, progress=progress and rank == 0)
     if rank == 0:
@@ -212,4 +220,8 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
                 save_checkpoint(ckpt_dir, net, _state(), opt)
                 plot_loss(log_csv, out / "loss_curve.png")
                 atomic_write_json(out / "train_summary.json", _state() | {"model": cfg.to_dict()})
+        if created_group:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
     return _state()

@@ -147,3 +147,23 @@ def test_train_command_writes_log_plot_checkpoint_and_resumes(tiny_bop, tmp_path
     assert s2["step"] == 3 and read_meta(out / "checkpoint")["train"]["step"] == 3
     with pytest.raises(ModelError, match="configuration 'tiny', not 'cpu-small'"):
         train(tiny_bop, "cpu-small", tmp_path / "x", resume=out / "checkpoint", max_steps=1, progress=False, sampler=sampler)
+
+
+def test_ddp_path_with_gloo_world_size_one(tiny_bop, tmp_path, sampler, monkeypatch):
+    """The torchrun code path (init_process_group + DDP wrapper + gradient hooks) on CPU/gloo."""
+    import socket
+
+    import torch.distributed as dist
+
+    from sinref_app.model.train import train
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    for k, v in {"SINREF_DDP": "1", "SINREF_TRAIN_CPU": "1", "WORLD_SIZE": "1", "RANK": "0", "LOCAL_RANK": "0",
+                 "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port)}.items():
+        monkeypatch.setenv(k, v)
+    s = train(tiny_bop, "tiny", tmp_path / "ddp", max_steps=1, progress=False, sampler=sampler, threads=None)
+    assert s["world_size"] == 1 and s["step"] == 1
+    assert (tmp_path / "ddp" / "checkpoint" / "model.safetensors").is_file()
+    assert not dist.is_initialized()  # the group this run created is torn down
