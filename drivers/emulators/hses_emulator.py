@@ -4,7 +4,7 @@ It answers in the real packet format (:mod:`sinref_app.drivers.hses_protocol`), 
 real motion preconditions (servo ON, PLAY mode, command remote; no alarm, no command hold),
 simulates motion over time and can raise an alarm in the middle of a move. Fault injection for
 tests: ``silent`` (receives and logs, never answers), ``silent_for`` (the same for some commands) and ``corrupt`` ("truncated", "bad_magic",
-"bad_length") for malformed replies.
+"bad_length") for malformed replies, "stale_first" for a late reply to an earlier request.
 
 Kinematic model (emulator only): six float "pulses"; the cartesian pose on the wire equals
 ``home_cartesian + pulses`` element-wise (1 pulse = 1 µm for X/Y/Z, 0.0001° for Rx/Ry/Rz), so
@@ -197,6 +197,13 @@ class HsesEmulator:
                     continue
                 rep = self._handle(req, time.monotonic())
             out = hp.encode_reply(rep)
+            if self.corrupt == "stale_first":  # a late duplicate of the previous reply arrives first
+                # (an error reply without payload, so a client that accepted it would fail loudly)
+                stale = hp.Reply((rep.request_id - 1) & 0xFF, rep.service, hp.STATUS_ADDED, hp.ADDED_MOVING, b"")
+                try:
+                    self._sock.sendto(hp.encode_reply(stale), addr)
+                except OSError:
+                    pass
             if self.corrupt == "truncated":
                 out = out[: hp.HEADER_SIZE - 6]
             elif self.corrupt == "bad_magic":

@@ -283,3 +283,10 @@ def test_modbus_reconnects_after_the_link_drops():
     finally:
         g.disconnect()
         emu.close()
+
+
+def test_hses_late_reply_to_an_earlier_request_is_ignored(hses_emu, hses_robot):
+    hses_emu.corrupt = "stale_first"
+    hses_robot.set_servo(True)
+    st = hses_robot.status()
+    assert st.servo_on and not st.alarms

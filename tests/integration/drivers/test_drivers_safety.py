@@ -213,3 +213,21 @@ def test_new_move_while_moving_is_refused_and_supervision_continues(robot, hses_
     assert _moves(hses_emu) == 1
     with pytest.raises(SafetyViolation, match="no heartbeat"):  # the first move is still supervised
         safe.wait_idle(5)
+
+
+def test_joint_target_checked_through_forward_kinematics(robot, hses_emu):
+    # the emulator's kinematics: flange position = home + 0.1 m per joint-1/2/3 radian
+    home = robot.T_flange2base()
+
+    def fk(q):
+        T = home.copy()
+        T[:3, 3] = home[:3, 3] + 0.1 * np.asarray(q)[:3]
+        return T
+
+    lim = SafetyLimits(workspace=WS, joint_lower=(-5.0,) * 6, joint_upper=(5.0,) * 6)
+    safe = SafeRobot(robot, lim, assume_yes=True, forward_kinematics=fk)
+    with pytest.raises(SafetyViolation, match="forward kinematics"):
+        safe.move_joints([0, 0, 4.0, 0, 0, 0], 0.5, 1.0)  # z = 0.4 + 0.4 m: above the box
+    assert _moves(hses_emu) == 0
+    safe.move_joints([0, 0, 0.2, 0, 0, 0], 0.5, 1.0, timeout_s=10)
+    assert np.allclose(robot.T_flange2base()[:3, 3], fk([0, 0, 0.2])[:3, 3], atol=1e-4)
