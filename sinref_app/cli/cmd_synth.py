@@ -29,6 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("--image-scale", type=float, default=1.0, help="render at this fraction of 640x480")
     p.add_argument("--no-board", action="store_true", help="no ChArUco board on the table")
     p.add_argument("--nonplanar", type=float, default=0.3, help="fraction of non-planar target placements")
+    p.add_argument("--clutter", type=float, default=0.5, help="0 = well separated ... 1 = touching (more occlusion)")
     p.set_defaults(func=run)
 
 
@@ -43,12 +44,14 @@ def run(args) -> int:
         seed=args.seed if args.seed is not None else (2026 if bench else 0),
         split=args.split or ("test" if bench else "train"), preset=args.preset, frames=args.frames,
         image_scale=args.image_scale, workers=args.workers or default_workers(), board=not args.no_board,
-        nonplanar_fraction=args.nonplanar,
+        nonplanar_fraction=args.nonplanar, clutter=args.clutter,
     )
     res = generate(cfg)
     n_obj = len({d["obj_id"] for d in res.instances})
     print(f"wrote {res.frames} frames in {res.scenes} scenes ({len(res.instances)} annotated instances,"
           f" {n_obj} objects) to {res.root}")
-    print(f"generation speed: {res.frames_per_s:.2f} frames/s with {cfg.workers} worker(s)"
-          f" ({res.seconds:.1f} s; models written in {res.load_seconds:.1f} s)")
+    print(f"generation speed: {res.frames_per_s:.2f} frames/s with {res.workers} worker(s)"
+          f" ({res.seconds:.1f} s; models written in {res.load_seconds:.1f} s);"
+          f" {res.steady_frames_per_s:.2f} frames/s once warm; {res.cpu_frames_per_s(2):.2f} frames/s on 2 dedicated"
+          f" cores (from CPU time)")
     return 0

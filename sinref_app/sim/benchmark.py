@@ -90,9 +90,11 @@ def run_synth_benchmark(out_dir: str | Path, *, generate_data: bool = True, work
         w = workers or default_workers()
         cfg = bench_config(out_dir, seed=seed, workers=w, image_scale=image_scale, rounds=rounds, frames=frames)
         g = generate(cfg, progress=progress)
-        res.update(frames_per_s=g.frames_per_s, seconds=g.seconds, workers=w, generated_frames=g.frames)
-        print_fn(f"generation speed: {g.frames_per_s:.2f} frames/s ({g.frames} frames in {g.seconds:.1f} s,"
-                 f" {w} worker(s))")
+        res.update(frames_per_s=g.frames_per_s, steady_frames_per_s=g.steady_frames_per_s, seconds=g.seconds,
+                   workers=g.workers, generated_frames=g.frames, cpu_frames_per_s_2cores=g.cpu_frames_per_s(2))
+        print_fn(f"generation speed: {g.frames_per_s:.2f} frames/s wall clock ({g.frames} frames in {g.seconds:.1f} s,"
+                 f" {g.workers} worker(s)); {g.steady_frames_per_s:.2f} frames/s once warm (asset loading excluded);"
+                 f" {g.cpu_frames_per_s(2):.2f} frames/s on 2 dedicated cores (from CPU time)")
     st = dataset_statistics(out_dir, "test")
     res.update(st)
     print_fn(format_statistics(st))

@@ -90,10 +90,23 @@ class GenerationResult:
     instances: list[dict] = field(default_factory=list)
     refs: dict[int, tuple[int, int]] = field(default_factory=dict)
     load_seconds: float = 0.0
+    scene_seconds: float = 0.0  # time spent inside scene jobs, summed over workers
+    workers: int = 1
+    cpu_seconds: float = 0.0  # CPU time of the scene jobs, summed over workers
 
     @property
     def frames_per_s(self) -> float:
+        """Wall-clock speed including worker start-up and asset loading."""
         return self.frames / self.seconds if self.seconds > 0 else float("nan")
+
+    @property
+    def steady_frames_per_s(self) -> float:
+        """Speed once the workers are warm: frames per (summed scene seconds / workers)."""
+        return self.frames * self.workers / self.scene_seconds if self.scene_seconds > 0 else float("nan")
+
+    def cpu_frames_per_s(self, cores: int = 2) -> float:
+        """Speed on ``cores`` dedicated cores, from the jobs' CPU time (meaningful on a shared machine)."""
+        return self.frames * cores / self.cpu_seconds if self.cpu_seconds > 0 else float("nan")
 
 
 def bench_config(out: Path, seed: int = 2026, **kw) -> SynthConfig:
@@ -125,7 +138,7 @@ def plan_jobs(cfg: SynthConfig) -> list[SceneJob]:
             groups = [tuple(perm[i:i + 3]) for i in range(0, len(perm), 3)]
             for g, grp in enumerate(groups):
                 nonplanar = 1.0 if (sid % 2 == 1) else 0.0
-                jobs.append(SceneJob(sid, "query", grp, dis(2), cfg.frames, nonplanar))
+                jobs.append(SceneJob(sid, "query", grp, dis(3), cfg.frames, nonplanar))
                 sid += 1
         return jobs
     for s in range(cfg.scenes):
@@ -153,6 +166,13 @@ class _Worker:
         return load_asset(self.specs[obj_id])
 
     def run(self, job: SceneJob) -> dict:
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = self._run(job)
+        out["seconds"] = time.perf_counter() - t0
+        out["cpu_seconds"] = time.process_time() - c0
+        return out
+
+    def _run(self, job: SceneJob) -> dict:
         cfg = self.cfg
         rng = scene_rng(cfg.seed, job.scene_id)
         nrng = scene_rng(cfg.seed, job.scene_id, 1)
@@ -164,11 +184,24 @@ class _Worker:
             R = rotvec_to_R([0.0, 0.0, rng.uniform(-np.pi, np.pi)])
             placements = [Placement(a, "planar", make_T(R, SCENE_CENTRE + [0, 0, rest_height(a, R) + 0.003]))]
             props = []
+            settled = settle(placements, props)
         else:
-            lc = LayoutConfig(radius_m=0.16 + 0.02 * len(targets), clutter=cfg.clutter,
-                              nonplanar_fraction=job.nonplanar_fraction)
-            placements, props = sample_layout(rng, targets, distractors, lc)
-        settled = settle(placements, props)
+            # Physics decides the final placement: an object meant to lean or stack may slide off
+            # its support. Non-planar scenes are re-drawn (deterministically) until most of their
+            # targets really rest non-planar.
+            for _attempt in range(4):
+                if cfg.preset == "bench":  # mixed occlusion levels: tight to loose layouts
+                    lc = LayoutConfig(radius_m=float(rng.uniform(0.08, 0.16)), clutter=float(rng.uniform(0.5, 1.0)),
+                                      nonplanar_fraction=job.nonplanar_fraction)
+                else:
+                    lc = LayoutConfig(radius_m=0.16 + 0.02 * len(targets) - 0.08 * cfg.clutter, clutter=cfg.clutter,
+                                      nonplanar_fraction=job.nonplanar_fraction)
+                placements, props = sample_layout(rng, targets, distractors, lc)
+                settled = settle(placements, props)
+                tg = [so for so in settled.objects if so.placement.role == "target"]
+                wanted = [so for so in tg if so.placement.kind not in ("planar", "inverted")]
+                if not wanted or sum(not so.planar and so.on_table for so in wanted) >= 0.6 * len(wanted):
+                    break
         w = self.world
         w.clear_objects()
         tex_key = f"{job.scene_id}"
@@ -332,7 +365,9 @@ def generate(cfg: SynthConfig, *, progress: bool = True) -> GenerationResult:
         "objects": [s.obj_id for s in cfg.objects],
     }
     atomic_write_json(out / "synth_info.json", info)
-    return GenerationResult(out, n_frames, len(jobs), seconds, instances, refs, t_models)
+    return GenerationResult(out, n_frames, len(jobs), seconds, instances, refs, t_models,
+                            sum(r.get("seconds", 0.0) for r in results), workers,
+                            sum(r.get("cpu_seconds", 0.0) for r in results))
 
 
 def default_workers() -> int:

@@ -113,3 +113,18 @@ def test_cli_rejects_unknown_object_with_one_line(tmp_path, capsys):
     rc = main(["synth", "--objects", "lm:nosuchthing", "--out", str(tmp_path / "x"), "--scenes", "1"])
     assert rc == 2
     assert "no lm object matches" in capsys.readouterr().err
+
+
+def test_dataset_statistics_count_queries_without_reference_frames(dataset):
+    from sinref_app.sim.benchmark import dataset_statistics, format_statistics
+
+    root, res = dataset
+    st = dataset_statistics(root, "train")
+    refs = {tuple(v.values()) for v in json.loads((root / "refs.json").read_text()).values()}
+    expected = [d for d in res.instances if d["visib_fract"] >= 0.1 and (d["scene_id"], d["im_id"]) not in refs]
+    assert st["queries"] == len(expected) > 0
+    assert st["planar"] + st["non_planar"] == st["queries"]
+    assert st["planar"] == sum(d["planar"] for d in expected)
+    assert sum(st["visib_fract_hist"].values()) == st["queries"]
+    assert st["frames"] == res.frames and st["objects"] == 3
+    assert "queries" in format_statistics(st)
