@@ -35,8 +35,10 @@ class _State:
 
 class DhModbusEmulator:
     def __init__(self, device_id: int = 1, *, full_stroke_s: float = 0.4, init_s: float = 0.1,
-                 host: str = "127.0.0.1", port: int = 0) -> None:
+                 host: str = "127.0.0.1", port: int = 0, speed_register: int = 0x0104) -> None:
+        """``speed_register=0x0102`` emulates the variant map some manuals describe (0x0104 then holds 0)."""
         self.device_id = device_id
+        self.speed_register = speed_register
         self.full_stroke_s = full_stroke_s
         self.init_s = init_s
         self.host, self.port = host, port
@@ -191,7 +193,7 @@ class DhModbusEmulator:
                     s.init_state, s.init_done_at = 2, now + self.init_s * (3 if value == 0xA5 else 1)
                 elif address == 0x0101:
                     s.force = max(20, min(100, value))
-                elif address == 0x0104:
+                elif address == self.speed_register:
                     s.speed = max(1, min(100, value))
                 elif address == 0x0103 and s.init_state == 1:  # ignored until initialised
                     s.target = max(0, min(1000, value))
@@ -200,9 +202,10 @@ class DhModbusEmulator:
                     self.motion_started.set()
             # reflect the simulated state into the served registers
             vals = {0x0200: s.init_state, 0x0201: s.grip, 0x0202: int(round(s.position)),
-                    0x0101: s.force, 0x0104: s.speed, 0x0103: s.target}
+                    0x0101: s.force, 0x0103: s.target, 0x0102: 0, 0x0104: 0}
+            vals[self.speed_register] = s.speed
             for addr, v in vals.items():
                 i = addr - start
-                if 0 <= i < len(regs) and not (set_values is not None and addr == address):
+                if 0 <= i < len(regs) and not (fc == 6 and addr == address):  # a write reply echoes the request
                     regs[i] = v
         return None

@@ -56,3 +56,11 @@ def test_modbus_frames_match_the_manual():
     assert "01 06 01 01 00 1E 59 FE" in frames  # force 30 %
     assert "01 06 01 04 00 32 48 22" in frames  # speed 50 %
     assert "01 06 01 03 01 F4 78 21" in frames  # position 500 ‰
+
+
+def test_speed_register_read_back_detects_a_different_map():
+    with DhModbusEmulator(speed_register=0x0102) as emu:
+        with pytest.raises(ProtocolError, match="0x0104 read back 0"):
+            DhModbusGripper.tcp("127.0.0.1", emu.port, timeout_s=0.3)
+        g = DhModbusGripper.tcp("127.0.0.1", emu.port, timeout_s=0.3, verify_speed_register=False)
+        g.disconnect()
