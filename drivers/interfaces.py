@@ -5,6 +5,8 @@ Conventions: metres, radians, seconds; ``T_flange2base`` maps flange-frame point
 base frame; speeds in m/s (linear) or rad/s (joint); accelerations in m/s^2 or rad/s^2; gripper
 position/force/speed as fractions in [0, 1] of the device's range unless a name says otherwise
 (``_mm``, ``_n``). Every call may raise :class:`sinref_app.errors.DriverError` subclasses.
+Backends that hold a connection also offer ``disconnect()`` (see ``registry.disconnect``); note
+that a gripper's ``close()`` closes its *fingers*.
 """
 
 from __future__ import annotations
