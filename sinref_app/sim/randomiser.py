@@ -11,7 +11,9 @@ Placement kinds
 - ``tilted``: lying on a static wedge inclined 12-25 degrees.
 - ``leaning``: tilted 25-50 degrees against a static block, resting on the table edge-first.
 - ``stacked``: on top of a static block (another item) 4-12 cm high.
-After settling, an object counts as *planar* only if its physics contacts are the table alone.
+After settling, an object counts as *planar* only if it touches the table and keeps its pose when
+every other body is removed (:func:`~sinref_app.sim.scene.rests_alone`): it rests on a face by
+itself. Objects held up or tilted by props or other objects are *non-planar*.
 """
 
 from __future__ import annotations

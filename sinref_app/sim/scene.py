@@ -197,7 +197,7 @@ class Placement:
 class SettledObject:
     placement: Placement
     T_obj2world: np.ndarray
-    planar: bool  # rests on the table only (physics contacts)
+    planar: bool  # rests on the table in a pose it keeps with every other body removed
     supports: tuple[str, ...] = ()
     on_table: bool = True  # False if it fell off the table
 
@@ -254,9 +254,34 @@ def settle(placements: list[Placement], props: list[Prop], *, max_time_s: float 
             pos, q = p.getBasePositionAndOrientation(b, physicsClientId=c)
             contacts = {names.get(cp[2], "?") for cp in p.getContactPoints(bodyA=b, physicsClientId=c)}
             on_table = bool(TABLE_X[0] < pos[0] < TABLE_X[1] and TABLE_Y[0] < pos[1] < TABLE_Y[1] and pos[2] > -0.05)
-            res.objects.append(SettledObject(pl, T_from_pose(pos, q), contacts == {"table"},
-                                             tuple(sorted(contacts)), on_table))
+            T = T_from_pose(pos, q)
+            planar = on_table and "table" in contacts and rests_alone(pl.asset, T)
+            res.objects.append(SettledObject(pl, T, planar, tuple(sorted(contacts)), on_table))
         return res
+    finally:
+        p.disconnect(c)
+
+
+def rests_alone(asset: ObjectAsset, T_obj2world: np.ndarray, *, time_s: float = 0.4, dt: float = 1.0 / 240.0,
+                tol_m: float = 0.004, tol_deg: float = 3.0) -> bool:
+    """True if the object keeps ``T_obj2world`` on the bare table (nothing else holding it up or
+    tilting it): the physical meaning of a *planar* placement (resting on a face / stable pose)."""
+    import pybullet as p
+
+    c = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(fixedTimeStep=dt, numSolverIterations=60, physicsClientId=c)
+        add_table(c)
+        pos, q = pose_from_T(T_obj2world)
+        b = asset.create_body(c, visual=False, position=pos, quat_xyzw=q)
+        for _ in range(int(time_s / dt)):
+            p.stepSimulation(physicsClientId=c)
+        pos2, q2 = p.getBasePositionAndOrientation(b, physicsClientId=c)
+        T2 = T_from_pose(pos2, q2)
+        dR = T2[:3, :3].T @ T_obj2world[:3, :3]
+        ang = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+        return bool(np.linalg.norm(T2[:3, 3] - T_obj2world[:3, 3]) < tol_m and ang < tol_deg)
     finally:
         p.disconnect(c)
 

@@ -45,3 +45,18 @@ def test_nonplanar_layout_keeps_objects_off_a_flat_rest():
     assert len(nonplanar) >= 2
     for so in nonplanar:
         assert any(s.startswith(("prop", "obj")) for s in so.supports)
+
+
+def test_touching_neighbours_stay_planar_and_stacked_objects_do_not():
+    box, can = (load_asset(s) for s in resolve_objects(["ycb:004_sugar_box", "ycb:007_tuna_fish_can"]))
+    R = face_down_rotation(5)
+    h = rest_height(box, R)
+    half_x = float((box.hull_vertices @ R.T)[:, 0].max())
+    T_box = make_T(R, [0.5, 0.0, h + 0.002])
+    T_side = make_T(R, [0.5 + 2 * half_x + 0.001, 0.0, h + 0.002])  # a second box touching it
+    top = float((box.hull_vertices @ R.T)[:, 2].max()) + h
+    T_can = make_T(np.eye(3), [0.5, 0.0, top + rest_height(can, np.eye(3)) + 0.003])  # on top of the first box
+    res = settle([Placement(box, "planar", T_box), Placement(box, "planar", T_side), Placement(can, "stacked", T_can)], [])
+    first, second, stacked = res.objects
+    assert first.planar and second.planar
+    assert not stacked.planar and stacked.T_obj2world[2, 3] > 0.05
