@@ -75,7 +75,9 @@ def run_pose(args: argparse.Namespace) -> int:
         estimator = make_estimator(name, args.weights)
         results, stats = predict_dataset(dataset, estimator, refs, args.split, "gt", args.min_visib, args.limit)
         write_results(out / f"results_{name}.csv", results)
-        report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib)
+        keys = {tuple(k) for k in stats["target_keys"]} if args.limit is not None else None
+        report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, keys)
+        stats.pop("target_keys")
         report["predict_stats"] = stats
         reports[name] = report
         print(format_table(report, f"\n== {name} =="))

@@ -26,28 +26,6 @@ class PreparedCloud:
         return len(self.points)
 
 
-def clean_cloud(points: np.ndarray, colors: np.ndarray, voxel: float) -> np.ndarray:
-    """Indices of points kept after removing isolated points (depth edges, flying pixels).
-
-    A point is dropped when fewer than 3 neighbours lie within 2 voxels; the largest part of the
-    cloud is kept by discarding points farther than 3 robust radii from the median.
-    """
-    from scipy.spatial import cKDTree
-
-    if len(points) < 10:
-        return np.arange(len(points))
-    tree = cKDTree(points)
-    counts = np.array([len(n) for n in tree.query_ball_point(points, r=2.0 * voxel)])
-    keep = counts >= 4
-    if keep.sum() < 10:
-        keep[:] = True
-    med = np.median(points[keep], axis=0)
-    r = np.linalg.norm(points - med, axis=1)
-    r_ref = np.median(r[keep]) + 1e-9
-    keep &= r < 3.0 * r_ref + 2 * voxel
-    return np.nonzero(keep)[0]
-
-
 def prepare_cloud(
     points: np.ndarray,
     colors: np.ndarray,
@@ -66,6 +44,7 @@ def prepare_cloud(
     pc.points = o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64))
     pc.colors = o3d.utility.Vector3dVector(np.clip(np.asarray(colors, dtype=np.float64), 0, 1))
     down = pc.voxel_down_sample(voxel)
+    down = remove_flying_points(down, voxel)
     down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.0 * voxel, max_nn=30))
     down.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=np.float64))
     fpfh = o3d.pipelines.registration.compute_fpfh_feature(
@@ -78,6 +57,26 @@ def prepare_cloud(
         chroma = chromaticity(np.asarray(down.colors))
         feats = np.concatenate([feats, color_weight * 100.0 * chroma], axis=1)
     return PreparedCloud(np.asarray(down.points), np.asarray(down.normals), np.asarray(down.colors), feats, down)
+
+
+def remove_flying_points(cloud, voxel: float):
+    """Drop isolated points (mixed depth at object edges, speckle) and far-away stray clusters.
+
+    A downsampled point needs at least 2 neighbours within 2.5 voxels; points farther than
+    3 robust radii from the median are dropped too. Falls back to the input if too little remains.
+    """
+    import open3d as o3d
+
+    if len(cloud.points) < 20:
+        return cloud
+    kept, _ = cloud.remove_radius_outlier(nb_points=3, radius=2.5 * voxel)
+    if len(kept.points) < 0.5 * len(cloud.points):
+        kept = cloud
+    P = np.asarray(kept.points)
+    med = np.median(P, axis=0)
+    r = np.linalg.norm(P - med, axis=1)
+    sel = np.nonzero(r < 3.0 * np.median(r) + 2 * voxel)[0]
+    return kept.select_by_index(o3d.utility.IntVector(sel.tolist())) if len(sel) >= 10 else kept
 
 
 def to_o3d_feature(features: np.ndarray):

@@ -23,11 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sinref_app.estimation.features import PreparedCloud, clean_cloud, prepare_cloud, to_o3d_feature
+from sinref_app.estimation.features import PreparedCloud, prepare_cloud, to_o3d_feature
 from sinref_app.estimation.interface import PoseEstimate
 from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
 from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose
+from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.io.reference import ReferenceRecord
@@ -43,9 +44,14 @@ class GeometricConfig:
     ransac_max_iteration: int = 40000
     ransac_confidence: float = 0.999
     use_keypoints: bool = True
+    use_support_plane: bool = True
+    n_yaw: int = 16
     try_flips: bool = True
     n_flip_seeds: int = 2
-    icp_max_iteration: int = 25
+    n_refine: int = 5
+    perturb_deg: float = 20.0
+    ransac_restarts: int = 2
+    icp_max_iteration: int = 24
     erode_px: int = 2
     min_query_points: int = 30
     min_score: float = 0.0
@@ -61,6 +67,8 @@ class _ReferenceState:
     R_ref: np.ndarray  # reference camera rotation (object -> reference camera)
     centroid_obj: np.ndarray
     flips: list[np.ndarray]  # 4x4 T_obj2obj 180-degree flips about principal axes through the centroid
+    up_obj: np.ndarray | None = None  # reference support-plane normal in the object frame
+    origin_height: float = 0.0  # object origin above the reference support plane, metres
 
 
 @dataclass
@@ -68,15 +76,28 @@ class _QueryState:
     cloud: PreparedCloud  # camera frame
     keypoints: Keypoints3D
     image: QueryImage
+    plane: Plane | None = None
+    tree: object = None  # scipy cKDTree over cloud.points
     best: np.ndarray | None = None
     best_score: PoseScore | None = None
     hypotheses: list[tuple[str, float]] = field(default_factory=list)
+    candidates: list = field(default_factory=list)  # (score, name, T_obj2cam, PoseScore), best first
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def points_cam(self) -> np.ndarray:
         """The downsampled camera-frame query points the loop solves the pose for."""
         return self.cloud.points
+
+
+def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
+    """T_obj2obj rotations by +-angle about the object axes through ``center`` (local search seeds)."""
+    out = []
+    for axis in np.eye(3):
+        for sign in (1.0, -1.0):
+            R = rotvec_to_R(axis * sign * np.radians(angle_deg))
+            out.append(make_T(R, center - R @ center))
+    return out
 
 
 def _principal_flips(points: np.ndarray) -> list[np.ndarray]:
@@ -105,18 +126,23 @@ class GeometricBackend:
         ref = self.reference
         d = ref.diameter_m
         voxel = d / self.config.voxels_per_diameter
-        keep = clean_cloud(reference_obj.points, reference_obj.colors, voxel)
         T_cam2obj = invert_T(ref.T_obj2cam)
         viewpoint = T_cam2obj[:3, 3]  # reference camera centre in the object frame
-        cloud = prepare_cloud(reference_obj.points[keep], reference_obj.colors[keep], voxel, viewpoint, self.config.color_feature_weight)
+        cloud = prepare_cloud(reference_obj.points, reference_obj.colors, voxel, viewpoint, self.config.color_feature_weight)
         kps = (
             detect_keypoints_3d(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, T_cam2obj)
             if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
         )
-        self._ref_state = _ReferenceState(
+        state = _ReferenceState(
             cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), _principal_flips(cloud.points)
         )
-        return self._ref_state
+        if self.config.use_support_plane:
+            plane = fit_support_plane(ref.depth_m, ref.mask, ref.intrinsics, d)
+            if plane is not None:
+                state.up_obj = ref.T_obj2cam[:3, :3].T @ plane.normal
+                state.origin_height = float(plane.height(ref.T_obj2cam[:3, 3]))
+        self._ref_state = state
+        return state
 
     # -- query ----------------------------------------------------------------------------
     def prepare_query(self, query_cam: CloudView) -> _QueryState:
@@ -124,14 +150,18 @@ class GeometricBackend:
         ref_state = self._ref_state
         if ref_state is None or query_cam.depth_m is None or query_cam.rgb is None or query_cam.intrinsics is None:
             raise ValueError("prepare_reference must run first and the query view needs rgb, depth and intrinsics")
-        keep = clean_cloud(query_cam.points, query_cam.colors, ref_state.voxel)
-        cloud = prepare_cloud(query_cam.points[keep], query_cam.colors[keep], ref_state.voxel, np.zeros(3), self.config.color_feature_weight)
+        cloud = prepare_cloud(query_cam.points, query_cam.colors, ref_state.voxel, np.zeros(3), self.config.color_feature_weight)
         kps = (
             detect_keypoints_3d(query_cam.rgb, query_cam.depth_m, query_cam.mask, query_cam.intrinsics)
             if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
         )
         image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics, cloud.points)
-        return _QueryState(cloud, kps, image)
+        plane = None
+        if self.config.use_support_plane and ref_state.up_obj is not None:
+            plane = fit_support_plane(query_cam.depth_m, query_cam.mask, query_cam.intrinsics, ref_state.d)
+        from scipy.spatial import cKDTree
+
+        return _QueryState(cloud, kps, image, plane, cKDTree(cloud.points))
 
     # -- global alignment -----------------------------------------------------------------
     def _ransac_fpfh(self, ref: _ReferenceState, q: _QueryState, mutual: bool) -> np.ndarray | None:
@@ -166,79 +196,125 @@ class GeometricBackend:
         n_inliers = len(res.correspondence_set)
         return np.asarray(res.transformation) if n_inliers >= 4 else None
 
-    def _icp(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> np.ndarray:
-        import open3d as o3d
+    def _icp(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray, iterations: int | None = None, fine: bool = False) -> np.ndarray:
+        """Visibility-aware robust ICP of the reference onto the query (point-to-plane foot points, WSVD).
 
-        reg = o3d.pipelines.registration
-        for scale in (3.0, 1.5):
-            dist = scale * ref.voxel
-            est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist))
-            T = np.asarray(reg.registration_icp(
-                ref.cloud.o3d_cloud, q.cloud.o3d_cloud, dist, T, est,
-                reg.ICPConvergenceCriteria(max_iteration=self.config.icp_max_iteration),
-            ).transformation)
+        Only reference points whose normals face the query camera under the current pose take
+        part: the reference's far side has no counterpart in the query, and letting it pull
+        makes ICP drift away from a correct pose when the two views overlap little.
+        """
+        from sinref_app.geometry.registration import weighted_procrustes
+
+        tree = q.tree
+        Pq, Nq = q.cloud.points, q.cloud.normals
+        Pr, Nr = ref.cloud.points, ref.cloud.normals
+        n_it = self.config.icp_max_iteration if iterations is None else iterations
+        for it in range(n_it):
+            # coarse-to-fine correspondence distance: 3 voxels, then 1.5 (then 1 for the final polish)
+            dist = (3.0 if it < n_it // 2 else (1.0 if fine and it >= 3 * n_it // 4 else 1.5)) * ref.voxel
+            R, t = T[:3, :3], T[:3, 3]
+            P = Pr @ R.T + t
+            facing = np.einsum("ij,ij->i", Nr @ R.T, P) < 0.2 * np.linalg.norm(P, axis=1)
+            if np.count_nonzero(facing) < 6:
+                break
+            idx = np.nonzero(facing)[0]
+            dd, nn = tree.query(P[idx], k=1, distance_upper_bound=dist)
+            ok = np.isfinite(dd)
+            if np.count_nonzero(ok) < 6:
+                break
+            idx, nn, dd = idx[ok], nn[ok], dd[ok]
+            # target: foot of the posed reference point on the query tangent plane
+            diff = P[idx] - Pq[nn]
+            foot = P[idx] - np.einsum("ij,ij->i", diff, Nq[nn])[:, None] * Nq[nn]
+            w = (1.0 - (dd / dist) ** 2) ** 2
+            T_new = weighted_procrustes(Pr[idx], foot, w)
+            step = np.linalg.norm(T_new[:3, 3] - T[:3, 3]) + np.linalg.norm(T_new[:3, :3] - T[:3, :3])
+            T = T_new
+            if step < 1e-5:
+                break
         return T
 
     def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
         return score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel)
 
     def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:
-        cfg = self.config
+        """Generate seeds, refine and score them in two rounds, return the best pose and its score."""
         import open3d as o3d
 
-        o3d.utility.random.seed(cfg.seed)
+        cfg = self.config
         seeds: list[tuple[str, np.ndarray]] = []
         t0 = time.perf_counter()
         c_q = q.cloud.points.mean(axis=0)
         seeds.append(("prior", make_T(ref.R_ref, c_q - ref.R_ref @ ref.centroid_obj)))
-        for mutual in (True, False):
-            T = self._ransac_fpfh(ref, q, mutual)
-            if T is not None:
-                seeds.append((f"fpfh{'-mutual' if mutual else ''}", T))
+        for k in range(cfg.ransac_restarts):
+            o3d.utility.random.seed(cfg.seed + k)
+            for mutual in (True, False):
+                T = self._ransac_fpfh(ref, q, mutual)
+                if T is not None:
+                    seeds.append((f"fpfh{'-mutual' if mutual else ''}", T))
         t1 = time.perf_counter()
         if cfg.use_keypoints:
             T = self._ransac_keypoints(ref, q)
             if T is not None:
                 seeds.append(("sift", T))
+        if q.plane is not None and ref.up_obj is not None:
+            for k, T in enumerate(resting_pose_hypotheses(ref.up_obj, ref.origin_height, ref.centroid_obj, q.plane, c_q, cfg.n_yaw)):
+                seeds.append((f"rest{k * 360 // cfg.n_yaw}", T))
         t2 = time.perf_counter()
-        scored: list[tuple[float, str, np.ndarray, PoseScore]] = []
-
-        def consider(name: str, T0: np.ndarray) -> None:
-            T = self._icp(ref, q, T0)
-            for _, _, T_old, _ in scored:  # skip duplicates of an already refined pose
-                if rotation_error_deg(T[:3, :3], T_old[:3, :3]) < 3 and np.linalg.norm(T[:3, 3] - T_old[:3, 3]) < 0.5 * ref.voxel:
-                    return
-            s = self._score(ref, q, T)
-            scored.append((s.score, name, T, s))
-
-        for name, T0 in seeds:
-            consider(name, T0)
-        if cfg.try_flips:
-            top = sorted(scored, key=lambda x: -x[0])[: cfg.n_flip_seeds]
-            for _, name, T, _ in top:
-                for k, F in enumerate(ref.flips):
-                    consider(f"{name}+flip{k}", T @ F)
+        short = max(4, cfg.icp_max_iteration // 3)
+        scored = self._refine_and_score(ref, q, seeds, short)
+        # round 2: the best few, plus their 180-degree flips and small rotations about their centroid
+        top = scored[: cfg.n_refine]
+        seeds2: list[tuple[str, np.ndarray]] = [(name, T) for _, name, T, _ in top]
+        for _, name, T, _ in top[: cfg.n_flip_seeds]:
+            if cfg.try_flips:
+                seeds2 += [(f"{name}+flip{k}", T @ F) for k, F in enumerate(ref.flips)]
+            seeds2 += [(f"{name}+rot{k}", T @ P) for k, P in enumerate(_perturbations(ref.centroid_obj, cfg.perturb_deg))]
+        refined = self._refine_and_score(ref, q, seeds2, short)
+        final = self._refine_and_score(ref, q, [(name, T) for _, name, T, _ in refined[:3]], cfg.icp_max_iteration, fine=True)
         t3 = time.perf_counter()
-        scored.sort(key=lambda x: -x[0])
-        q.hypotheses = [(name, sc) for sc, name, _, _ in scored]
-        q.timings.update({"ransac_fpfh": t1 - t0, "keypoints": t2 - t1, "refine_and_score": t3 - t2})
-        best = scored[0]
-        return best[2], best[3]
+        q.candidates = final + refined[3:] + scored
+        q.hypotheses = [(name, sc) for sc, name, _, _ in q.candidates]
+        q.timings.update({"ransac_fpfh": t1 - t0, "seeds_other": t2 - t1, "refine_and_score": t3 - t2, "n_seeds": float(len(seeds) + len(seeds2))})
+        return final[0][2], final[0][3]
+
+    def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
+        """ICP each seed, drop duplicates, score; best first."""
+        out: list[tuple[float, str, np.ndarray, PoseScore]] = []
+        for name, T0 in seeds:
+            T = self._icp(ref, q, T0, iterations, fine)
+            if any(rotation_error_deg(T[:3, :3], T_old[:3, :3]) < 3 and np.linalg.norm(T[:3, 3] - T_old[:3, 3]) < 0.5 * ref.voxel
+                   for _, _, T_old, _ in out):
+                continue
+            s = self._score(ref, q, T)
+            out.append((s.score, name, T, s))
+        out.sort(key=lambda x: -x[0])
+        return out
 
     # -- loop interface -------------------------------------------------------------------
     def correspond(self, ref: _ReferenceState, q: _QueryState, query_focal: np.ndarray, iteration: int) -> Correspondences:
+        """Iteration 0: global alignment. Later: visibility-aware point-to-plane soft correspondences."""
         from scipy.spatial import cKDTree
+
+        from sinref_app.geometry.registration import weighted_procrustes
 
         if iteration == 0:
             q.best, q.best_score = self.global_alignment(ref, q)
-            # express the query in the chosen object frame; the refine step below then turns
-            # the hypothesis into correspondences for the weighted SVD
-            query_focal = (q.cloud.points - q.best[:3, 3]) @ q.best[:3, :3]
+            T = q.best
+            # express the query in the chosen object frame; the step below turns the hypothesis
+            # into correspondences for the loop's weighted SVD
+            query_focal = (q.cloud.points - T[:3, 3]) @ T[:3, :3]
             dist = 1.5 * ref.voxel
         else:
+            # the current pose is the one that focalised the query (exact, from the two point sets)
+            T = weighted_procrustes(query_focal, q.cloud.points)
             dist = (1.5 if iteration == 1 else 1.0) * ref.voxel
-        tree = cKDTree(ref.cloud.points)
-        dd, nn = tree.query(query_focal, k=1)
+        # only reference points facing the query camera can correspond to query points
+        cam_obj = -T[:3, :3].T @ T[:3, 3]
+        facing = np.einsum("ij,ij->i", ref.cloud.normals, ref.cloud.points - cam_obj) < 0
+        idx_ref = np.nonzero(facing)[0] if np.count_nonzero(facing) >= 6 else np.arange(len(ref.cloud.points))
+        dd, nn_local = cKDTree(ref.cloud.points[idx_ref]).query(query_focal, k=1)
+        nn = idx_ref[nn_local]
         r = ref.cloud.points[nn]
         n = ref.cloud.normals[nn]
         # foot point of the focalised query point on the reference tangent plane (point-to-plane)
@@ -286,7 +362,8 @@ class GeometricEstimator:
         t_start = time.perf_counter()
         validate_query(query_rgb, query_depth_m, intrinsics, query_mask)
         depth = np.nan_to_num(np.asarray(query_depth_m, dtype=np.float64))
-        cloud = masked_point_cloud(depth, query_mask, intrinsics, query_rgb, min_points=1, erode_px=self.config.erode_px)
+        # min_points=0: a non-empty mask without enough depth is "no estimate", not bad input
+        cloud = masked_point_cloud(depth, query_mask, intrinsics, query_rgb, min_points=0, erode_px=self.config.erode_px)
         if len(cloud) < self.config.min_query_points:
             return PoseEstimate.none(f"query mask has only {len(cloud)} points with valid depth (need {self.config.min_query_points})")
         backend, ref_view = self._backend(reference)

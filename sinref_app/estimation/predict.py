@@ -59,7 +59,9 @@ def predict_dataset(
     from tqdm import tqdm
 
     results: list[PoseResult] = []
-    stats = {"targets": len(targets), "estimated": 0, "no_estimate": 0, "bad_input": 0, "reasons": {}}
+    stats = {"targets": len(targets), "estimated": 0, "no_estimate": 0, "bad_input": 0, "reasons": {},
+             # (scene_id, im_id, gt_index) of every target tried, so that a limited run is scored on what it tried
+             "target_keys": [(t[0].scene_id, t[1], t[2]) for t in targets]}
     frame_cache: dict[tuple[int, int], tuple] = {}
     try:
         for scene, im_id, gi, inst in tqdm(targets, desc=f"predict [{estimator.name}]", unit="pose", disable=not progress):

@@ -12,8 +12,10 @@ points into the query image (no model, no renderer needed):
 
 Only reference points whose normals face the query camera are counted as expected-visible.
 Colour agreement is measured on supported points in a chromaticity space that is robust to
-lighting changes. The combined score is in [0, 1]; a right pose scores high, a flipped or
-shifted one low, which lets callers reject bad estimates.
+lighting changes. The combined score ``support / (support + 3 violations) x (0.3 + 0.7 colour)`` is in
+[0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject bad
+estimates. ``coverage`` (the fraction of query points explained) is reported but not scored: it
+rewards poses that glue the reference onto whatever surface the query shows.
 """
 
 from __future__ import annotations
@@ -40,11 +42,14 @@ class PoseScore:
     expected: int
     coverage: float
     color: float
+    residual: float = 1.0  # mean |dz| of supported points / tau (0 = perfect fit)
+    n_points: int = 0  # reference points scored
 
     def as_dict(self) -> dict:
         return {
             "score": self.score, "support": self.support, "violations": self.violations,
             "expected": self.expected, "coverage": self.coverage, "color": self.color,
+            "residual": self.residual, "n_points": self.n_points,
         }
 
 
@@ -112,6 +117,11 @@ def score_pose(
 
     dqr, _ = cKDTree(P).query(query.points, k=1, distance_upper_bound=tau)
     coverage = float(np.mean(np.isfinite(dqr)))
-    geom = support / max(support + violations, 1)
-    score = float(geom * (0.35 + 0.65 * coverage) * (0.3 + 0.7 * color))
-    return PoseScore(score, support, violations, expected, coverage, color)
+    residual = float(np.mean(np.abs(zi - z_obs)[support_sel]) / tau) if support else 1.0
+    # Violations weigh three times a support: a wrong pose that glues the reference's surface onto
+    # a different query surface explains many points but also puts surface where the camera sees
+    # free space. (Weights chosen on a tuning set rendered with another seed than the benchmark.)
+    geom = support / max(support + 3 * violations, 1)
+    score = float(geom * (0.3 + 0.7 * color))
+    return PoseScore(score, support, violations, expected, coverage, color, residual, len(P))
+

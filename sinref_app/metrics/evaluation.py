@@ -111,8 +111,13 @@ def evaluate_results(
     refs: dict[int, tuple[int, int]] | None = None,
     obj_ids: set[int] | None = None,
     min_visib: float = 0.1,
+    target_keys: set[tuple[int, int, int]] | None = None,
 ) -> dict:
-    """Per-object and mean scores (see module docstring)."""
+    """Per-object and mean scores (see module docstring).
+
+    ``target_keys``: if given, only these (scene_id, im_id, gt_index) targets are scored (a run
+    limited to N queries per object is scored on the queries it tried).
+    """
     refs = load_refs(dataset) if refs is None else refs
     by_key: dict[tuple[int, int, int], list[PoseResult]] = defaultdict(list)
     for r in results:
@@ -121,7 +126,9 @@ def evaluate_results(
         obj_ids = {r.obj_id for r in results} or set(refs)
     scores: dict[int, ObjectScores] = {}
     model_pts: dict[int, np.ndarray] = {}
-    for scene, im_id, _gi, inst in iter_targets(dataset, split, obj_ids, refs, min_visib):
+    for scene, im_id, gi, inst in iter_targets(dataset, split, obj_ids, refs, min_visib):
+        if target_keys is not None and (scene.scene_id, im_id, gi) not in target_keys:
+            continue
         oid = inst.obj_id
         info = dataset.models_info[oid]
         if oid not in model_pts:

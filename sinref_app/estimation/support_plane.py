@@ -1,0 +1,109 @@
+"""The supporting plane (table) around an object, and pose hypotheses that keep the resting face.
+
+In a robot cell objects usually rest on a table. If the reference shows the object resting on a
+plane and the query shows it resting on a plane too, the object's "up" direction is known in both
+views; only the rotation about the plane normal (yaw) and the position on the plane remain. These
+hypotheses matter most when the query sees the object from a side the reference never saw, where
+feature matching has nothing to match. Non-planar placements (tilted, stacked) simply produce
+poor-scoring plane hypotheses and the others win.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sinref_app.geometry.camera import CameraIntrinsics
+from sinref_app.geometry.transforms import make_T, rotvec_to_R
+
+
+@dataclass(frozen=True)
+class Plane:
+    """Plane ``n . p = offset`` in the camera frame, ``n`` a unit normal pointing towards the camera."""
+
+    normal: np.ndarray
+    offset: float
+    inlier_fraction: float
+
+    def height(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance of points above the plane (towards the camera side), metres."""
+        return np.asarray(p) @ self.normal - self.offset
+
+
+def fit_support_plane(depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraIntrinsics, object_size: float) -> Plane | None:
+    """RANSAC plane through the depth in a ring around ``mask`` (the surface the object rests on).
+
+    Returns None if the ring has too little depth or no plane explains most of it.
+    """
+    import cv2
+    import open3d as o3d
+
+    m = (np.asarray(mask) > 0).astype(np.uint8)
+    ys, xs = np.nonzero(m)
+    if len(xs) == 0:
+        return None
+    size_px = max(xs.max() - xs.min(), ys.max() - ys.min(), 8)
+    outer = cv2.dilate(m, np.ones((3, 3), np.uint8), iterations=int(max(6, 0.35 * size_px)))
+    inner = cv2.dilate(m, np.ones((3, 3), np.uint8), iterations=3)
+    ring = (outer > 0) & (inner == 0) & (depth_m > 0)
+    v, u = np.nonzero(ring)
+    if len(u) < 100:
+        return None
+    if len(u) > 4000:  # keep it fast
+        sel = np.linspace(0, len(u) - 1, 4000).astype(int)
+        u, v = u[sel], v[sel]
+    z = depth_m[v, u]
+    P = np.stack([(u - intrinsics.cx) * z / intrinsics.fx, (v - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    (a, b, c, d), inliers = pc.segment_plane(distance_threshold=max(0.02 * object_size, 0.002), ransac_n=3, num_iterations=200)
+    frac = len(inliers) / len(P)
+    if frac < 0.5:
+        return None
+    n = np.array([a, b, c], dtype=np.float64)
+    norm = np.linalg.norm(n)
+    n, d = n / norm, d / norm
+    offset = -d
+    if offset > 0:  # orient the normal towards the camera (the camera at the origin is "above")
+        n, offset = -n, -offset
+    return Plane(n, float(offset), float(frac))
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Smallest rotation taking unit vector ``a`` onto unit vector ``b``."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis)
+    c = float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-9:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        return rotvec_to_R(perp / np.linalg.norm(perp) * np.pi)
+    return rotvec_to_R(axis / s * np.arctan2(s, c))
+
+
+def resting_pose_hypotheses(
+    up_obj: np.ndarray,
+    origin_height: float,
+    ref_centroid_obj: np.ndarray,
+    query_plane: Plane,
+    query_centroid: np.ndarray,
+    n_yaw: int = 12,
+) -> list[np.ndarray]:
+    """``T_obj2cam`` hypotheses that rest the object on the query plane with the reference's face down.
+
+    ``up_obj``: the reference plane normal in the object frame; ``origin_height``: height of the
+    object origin above the reference plane (metres). The object's centroid is placed over the
+    query centroid and its origin at ``origin_height`` above the query plane; yaw is sampled.
+    """
+    n_q = query_plane.normal
+    R_align = rotation_between(up_obj, n_q)
+    out = []
+    for k in range(n_yaw):
+        R = rotvec_to_R(n_q * (2 * np.pi * k / n_yaw)) @ R_align
+        t = query_centroid - R @ ref_centroid_obj
+        t = t + (origin_height - query_plane.height(t)) * n_q  # origin at its reference height
+        out.append(make_T(R, t))
+    return out
