@@ -79,6 +79,7 @@ class SceneJob:
     distractor_ids: tuple[int, ...]
     n_frames: int
     nonplanar_fraction: float
+    nonplanar_ids: tuple[int, ...] | None = None  # targets placed non-planar (None: drawn)
 
 
 @dataclass
@@ -133,12 +134,13 @@ def plan_jobs(cfg: SynthConfig) -> list[SceneJob]:
         for k, oid in enumerate(ids):
             jobs.append(SceneJob(k, "reference", (oid,), (), 1, 0.0))
         sid = len(ids)
+        seen = {oid: k for k, oid in enumerate(ids)}  # alternate planar / non-planar per object
         for r in range(cfg.rounds):
             perm = [ids[i] for i in rng.permutation(len(ids))]
             groups = [tuple(perm[i:i + 3]) for i in range(0, len(perm), 3)]
-            for g, grp in enumerate(groups):
-                nonplanar = 1.0 if (sid % 2 == 1) else 0.0
-                jobs.append(SceneJob(sid, "query", grp, dis(3), cfg.frames, nonplanar))
+            for grp in groups:
+                nonplanar_ids = tuple(o for o in grp if (seen[o] + r) % 2 == 1)
+                jobs.append(SceneJob(sid, "query", grp, dis(3), cfg.frames, 0.5, nonplanar_ids))
                 sid += 1
         return jobs
     for s in range(cfg.scenes):
@@ -196,7 +198,9 @@ class _Worker:
                 else:
                     lc = LayoutConfig(radius_m=0.16 + 0.02 * len(targets) - 0.08 * cfg.clutter, clutter=cfg.clutter,
                                       nonplanar_fraction=job.nonplanar_fraction)
-                placements, props = sample_layout(rng, targets, distractors, lc)
+                placements, props = sample_layout(
+                    rng, targets, distractors, lc,
+                    nonplanar_ids=set(job.nonplanar_ids) if job.nonplanar_ids is not None else None)
                 settled = settle(placements, props)
                 tg = [so for so in settled.objects if so.placement.role == "target"]
                 wanted = [so for so in tg if so.placement.kind not in ("planar", "inverted")]

@@ -484,7 +484,7 @@ class ObjectAsset:
         body = p.createMultiBody(m if collision else 0.0, cs, vs, basePosition=list(position),
                                  baseOrientation=list(quat_xyzw), physicsClientId=client)
         if collision:
-            p.changeDynamics(body, -1, lateralFriction=0.9, spinningFriction=0.002, rollingFriction=0.0005,
+            p.changeDynamics(body, -1, lateralFriction=0.9, spinningFriction=0.003, rollingFriction=0.002,
                              restitution=0.05, physicsClientId=client)
         return body
 

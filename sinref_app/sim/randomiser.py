@@ -86,15 +86,24 @@ def _place_xy(rng, taken: list[tuple[np.ndarray, float]], r: float, cfg: LayoutC
 
 
 def sample_layout(rng: np.random.Generator, targets: list[ObjectAsset], distractors: list[ObjectAsset],
-                  cfg: LayoutConfig, centre=SCENE_CENTRE) -> tuple[list[Placement], list[Prop]]:
-    """Initial poses for targets and distractors plus the static props non-planar kinds need."""
+                  cfg: LayoutConfig, centre=SCENE_CENTRE, nonplanar_ids: set[int] | None = None
+                  ) -> tuple[list[Placement], list[Prop]]:
+    """Initial poses for targets and distractors plus the static props non-planar kinds need.
+
+    ``nonplanar_ids`` fixes which targets get a non-planar kind; otherwise each target does with
+    probability ``cfg.nonplanar_fraction``. Distractors are always placed planar.
+    """
     placements: list[Placement] = []
     props: list[Prop] = []
     taken: list[tuple[np.ndarray, float]] = []
     centre = np.asarray(centre, float)
     items = [(a, "target") for a in targets] + [(a, "distractor") for a in distractors]
     for asset, role in items:
-        nonplanar = role == "target" and rng.random() < cfg.nonplanar_fraction
+        draw = rng.random()  # drawn for every item so fixed kinds keep the random stream aligned
+        if nonplanar_ids is not None:
+            nonplanar = role == "target" and asset.obj_id in nonplanar_ids
+        else:
+            nonplanar = role == "target" and draw < cfg.nonplanar_fraction
         kind = str(rng.choice(NONPLANAR_KINDS)) if nonplanar else ("inverted" if rng.random() < 0.15 else "planar")
         yaw = rng.uniform(-np.pi, np.pi)
         if kind == "inverted":

@@ -209,7 +209,7 @@ class SettleResult:
 
 
 def settle(placements: list[Placement], props: list[Prop], *, max_time_s: float = 3.0, dt: float = 1.0 / 240.0,
-           lin_tol: float = 0.005, ang_tol: float = 0.05) -> SettleResult:
+           lin_tol: float = 0.002, ang_tol: float = 0.02) -> SettleResult:
     """Drop the objects (in list order, all at once from their initial poses) and simulate until
     everything rests; returns resting poses and which body each object leans on.
 
