@@ -75,9 +75,10 @@ class LayoutConfig:
 
 
 def _place_xy(rng, taken: list[tuple[np.ndarray, float]], r: float, cfg: LayoutConfig, centre) -> np.ndarray:
-    gap = 0.03 * (1.0 - cfg.clutter)
-    for _ in range(60):
-        rho = cfg.radius_m * np.sqrt(rng.random())
+    gap = 0.003 + 0.03 * (1.0 - cfg.clutter)
+    for attempt in range(300):
+        grow = 1.0 + 0.25 * (attempt // 20)  # widen the layout rather than overlap
+        rho = cfg.radius_m * grow * np.sqrt(rng.random())
         phi = rng.uniform(0, 2 * np.pi)
         xy = centre[:2] + rho * np.array([np.cos(phi), np.sin(phi)])
         if all(np.linalg.norm(xy - c) > r + rc + gap for c, rc in taken):
@@ -117,7 +118,8 @@ def sample_layout(rng: np.random.Generator, targets: list[ObjectAsset], distract
         elif kind == "tilted":
             ang = np.radians(rng.uniform(12.0, 25.0))
             half = (max(r, 0.06) + 0.03, max(r, 0.06) + 0.03, 0.01)
-            xy = _place_xy(rng, taken, half[0] * 1.3, cfg, centre)
+            reserve = float(np.hypot(half[0], half[1])) + 0.01  # the slab's corners
+            xy = _place_xy(rng, taken, reserve, cfg, centre)
             Rw = _Rz(yaw) @ rotvec_to_R([ang, 0.0, 0.0])
             # wedge: a thin slab rotated about its local x; its lower edge rests on the table
             zc = half[1] * np.sin(ang) + half[2] * np.cos(ang)
@@ -129,12 +131,13 @@ def sample_layout(rng: np.random.Generator, targets: list[ObjectAsset], distract
             p0 = T_w[:3, 3] + top_n * half[2]
             pos = p0 + top_n * (rest_along(asset, R, top_n) + 0.003)
             placements.append(Placement(asset, kind, make_T(R, pos), role))
-            taken.append((xy, half[0] * 1.3))
+            taken.append((xy, reserve))
             continue
         elif kind == "leaning":
             h = rng.uniform(0.08, 0.15)
-            half = (0.03, 0.1, h / 2)
-            xy = _place_xy(rng, taken, r + 0.06, cfg, centre)
+            half = (0.02, 0.06, h / 2)
+            reserve = 0.06 + 2.0 * r + 0.02  # block (12 cm long) plus the object lying against it
+            xy = _place_xy(rng, taken, reserve, cfg, centre)
             T_b = make_T(_Rz(yaw), [xy[0], xy[1], h / 2])
             props.append(Prop(half, T_b, _prop_colour(rng)))
             ang = np.radians(rng.uniform(25.0, 50.0))
@@ -144,14 +147,16 @@ def sample_layout(rng: np.random.Generator, targets: list[ObjectAsset], distract
             pos = T_b[:3, 3] - _Rz(yaw)[:, 0] * (half[0] + d * 0.8)
             pos[2] = rest_height(asset, R) + 0.005
             placements.append(Placement(asset, kind, make_T(R, pos), role))
-            taken.append((xy, r + 0.06))
+            taken.append((xy, reserve))
             continue
         else:  # stacked
             h = rng.uniform(0.04, 0.12)
             half = (max(r, 0.05) + 0.01, max(r, 0.05) + 0.01, h / 2)
-            xy = _place_xy(rng, taken, half[0] * 1.3, cfg, centre)
+            reserve = float(np.hypot(half[0], half[1]))
+            xy = _place_xy(rng, taken, reserve, cfg, centre)
             props.append(Prop(half, make_T(_Rz(yaw), [xy[0], xy[1], h / 2]), _prop_colour(rng)))
             z = h + rest_height(asset, R) + 0.003
+            r = reserve
         taken.append((xy, r))
         placements.append(Placement(asset, kind, make_T(R, [xy[0], xy[1], z]), role))
     return placements, props
