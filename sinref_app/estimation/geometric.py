@@ -1,7 +1,8 @@
 """The geometric single-reference estimator: a classical backend of the SinRef loop.
 
 Iteration 1 (global): pose hypotheses from
-  (1) colour-augmented FPFH matching + RANSAC (open3d), with and without the mutual filter,
+  (1) colour-augmented FPFH matching (open3d features) + deterministic 3-point RANSAC, with and
+      without the mutual filter,
   (2) SIFT matches between reference and query images lifted to 3-D + 3-point RANSAC,
   (3) the reference rotation placed at the query centroid (the "same orientation" prior),
 each refined by robust point-to-plane ICP; the best ones are also tried flipped by 180 degrees
@@ -23,13 +24,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sinref_app.estimation.features import PreparedCloud, prepare_cloud, to_o3d_feature
+from sinref_app.estimation.features import PreparedCloud, prepare_cloud
 from sinref_app.estimation.interface import PoseEstimate
 from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
 from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose
 from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
+from sinref_app.geometry.registration import ransac_rigid
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.io.reference import ReferenceRecord
 
@@ -41,8 +43,7 @@ class GeometricConfig:
     iterations: int = 3
     voxels_per_diameter: float = 22.0
     color_feature_weight: float = 0.6
-    ransac_max_iteration: int = 40000
-    ransac_confidence: float = 0.999
+    ransac_hypotheses: int = 3000
     use_keypoints: bool = True
     use_support_plane: bool = True
     n_yaw: int = 16
@@ -78,6 +79,7 @@ class _QueryState:
     image: QueryImage
     plane: Plane | None = None
     tree: object = None  # scipy cKDTree over cloud.points
+    feature_pairs: tuple[np.ndarray, np.ndarray] | None = None
     best: np.ndarray | None = None
     best_score: PoseScore | None = None
     hypotheses: list[tuple[str, float]] = field(default_factory=list)
@@ -164,37 +166,34 @@ class GeometricBackend:
         return _QueryState(cloud, kps, image, plane, cKDTree(cloud.points))
 
     # -- global alignment -----------------------------------------------------------------
-    def _ransac_fpfh(self, ref: _ReferenceState, q: _QueryState, mutual: bool) -> np.ndarray | None:
-        import open3d as o3d
+    def _feature_pairs(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, np.ndarray]:
+        """(mutual, all) index pairs (ref, query) of nearest neighbours in feature space (cached per query)."""
+        if q.feature_pairs is None:
+            from scipy.spatial import cKDTree
 
-        reg = o3d.pipelines.registration
-        dist = 1.5 * ref.voxel
-        res = reg.registration_ransac_based_on_feature_matching(
-            ref.cloud.o3d_cloud, q.cloud.o3d_cloud, to_o3d_feature(ref.cloud.features), to_o3d_feature(q.cloud.features),
-            mutual, dist, reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
-            reg.RANSACConvergenceCriteria(self.config.ransac_max_iteration, self.config.ransac_confidence),
-        )
-        return None if res.fitness == 0 else np.asarray(res.transformation)
+            fr, fq = ref.cloud.features, q.cloud.features
+            _, r2q = cKDTree(fq).query(fr, k=1)
+            _, q2r = cKDTree(fr).query(fq, k=1)
+            fwd = np.stack([np.arange(len(fr)), r2q], axis=1)
+            bwd = np.stack([q2r, np.arange(len(fq))], axis=1)
+            mutual = fwd[q2r[r2q] == np.arange(len(fr))]
+            q.feature_pairs = (mutual, np.unique(np.concatenate([fwd, bwd]), axis=0))
+        return q.feature_pairs
 
-    def _ransac_keypoints(self, ref: _ReferenceState, q: _QueryState) -> np.ndarray | None:
-        import open3d as o3d
+    def _ransac_fpfh(self, ref: _ReferenceState, q: _QueryState, mutual: bool, rng: np.random.Generator) -> np.ndarray | None:
+        pairs = self._feature_pairs(ref, q)[0 if mutual else 1]
+        if len(pairs) < 3:
+            return None
+        T, inl = ransac_rigid(ref.cloud.points[pairs[:, 0]], q.cloud.points[pairs[:, 1]], 1.5 * ref.voxel, rng,
+                              self.config.ransac_hypotheses)
+        return T if T is not None and inl.sum() >= 4 else None
 
+    def _ransac_keypoints(self, ref: _ReferenceState, q: _QueryState, rng: np.random.Generator) -> np.ndarray | None:
         pairs = match_keypoints(ref.keypoints, q.keypoints)
         if len(pairs) < 4:
             return None
-        reg = o3d.pipelines.registration
-        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(ref.keypoints.points))
-        tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(q.keypoints.points))
-        dist = 1.5 * ref.voxel
-        res = reg.registration_ransac_based_on_correspondence(
-            src, tgt, o3d.utility.Vector2iVector(pairs.astype(np.int32)), dist,
-            reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
-            reg.RANSACConvergenceCriteria(5000, 0.999),
-        )
-        n_inliers = len(res.correspondence_set)
-        return np.asarray(res.transformation) if n_inliers >= 4 else None
+        T, inl = ransac_rigid(ref.keypoints.points[pairs[:, 0]], q.keypoints.points[pairs[:, 1]], 1.5 * ref.voxel, rng, 500)
+        return T if T is not None and inl.sum() >= 4 else None
 
     def _icp(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray, iterations: int | None = None, fine: bool = False) -> np.ndarray:
         """Visibility-aware robust ICP of the reference onto the query (point-to-plane foot points, WSVD).
@@ -239,22 +238,20 @@ class GeometricBackend:
 
     def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:
         """Generate seeds, refine and score them in two rounds, return the best pose and its score."""
-        import open3d as o3d
-
         cfg = self.config
+        rng = np.random.default_rng(cfg.seed)  # same input, same pose
         seeds: list[tuple[str, np.ndarray]] = []
         t0 = time.perf_counter()
         c_q = q.cloud.points.mean(axis=0)
         seeds.append(("prior", make_T(ref.R_ref, c_q - ref.R_ref @ ref.centroid_obj)))
-        for k in range(cfg.ransac_restarts):
-            o3d.utility.random.seed(cfg.seed + k)
+        for _ in range(cfg.ransac_restarts):
             for mutual in (True, False):
-                T = self._ransac_fpfh(ref, q, mutual)
+                T = self._ransac_fpfh(ref, q, mutual, rng)
                 if T is not None:
                     seeds.append((f"fpfh{'-mutual' if mutual else ''}", T))
         t1 = time.perf_counter()
         if cfg.use_keypoints:
-            T = self._ransac_keypoints(ref, q)
+            T = self._ransac_keypoints(ref, q, rng)
             if T is not None:
                 seeds.append(("sift", T))
         if q.plane is not None and ref.up_obj is not None:

@@ -37,7 +37,6 @@ def fit_support_plane(depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraI
     Returns None if the ring has too little depth or no plane explains most of it.
     """
     import cv2
-    import open3d as o3d
 
     m = (np.asarray(mask) > 0).astype(np.uint8)
     ys, xs = np.nonzero(m)
@@ -55,18 +54,29 @@ def fit_support_plane(depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraI
         u, v = u[sel], v[sel]
     z = depth_m[v, u]
     P = np.stack([(u - intrinsics.cx) * z / intrinsics.fx, (v - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
-    (a, b, c, d), inliers = pc.segment_plane(distance_threshold=max(0.02 * object_size, 0.002), ransac_n=3, num_iterations=200)
-    frac = len(inliers) / len(P)
+    n, offset, frac = _ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
     if frac < 0.5:
         return None
-    n = np.array([a, b, c], dtype=np.float64)
-    norm = np.linalg.norm(n)
-    n, d = n / norm, d / norm
-    offset = -d
     if offset > 0:  # orient the normal towards the camera (the camera at the origin is "above")
         n, offset = -n, -offset
     return Plane(n, float(offset), float(frac))
+
+
+def _ransac_plane(P: np.ndarray, dist: float, rng: np.random.Generator, n_hypotheses: int = 300) -> tuple[np.ndarray, float, float]:
+    """Deterministic plane RANSAC: (unit normal, offset with n.p = offset, inlier fraction), refit by SVD."""
+    idx = rng.integers(0, len(P), size=(n_hypotheses, 3))
+    A, B, C = P[idx[:, 0]], P[idx[:, 1]], P[idx[:, 2]]
+    N = np.cross(B - A, C - A)
+    norm = np.linalg.norm(N, axis=1)
+    ok = norm > 1e-12
+    N = N[ok] / norm[ok, None]
+    off = np.einsum("ij,ij->i", N, A[ok])
+    counts = (np.abs(P @ N.T - off) < dist).sum(axis=0)
+    best = int(np.argmax(counts))
+    inl = np.abs(P @ N[best] - off[best]) < dist
+    c = P[inl].mean(axis=0)
+    n = np.linalg.svd(P[inl] - c, full_matrices=False)[2][-1]
+    return n, float(n @ c), float(inl.mean())
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

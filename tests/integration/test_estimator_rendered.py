@@ -1,0 +1,58 @@
+"""The geometric estimator on rendered single-reference pairs from the simulated cell.
+
+A small BOP set is rendered (3 objects, 2 scenes x 4 frames, fixed seed); each object's
+reference is one frame, every other frame showing it is a query. The geometric estimator must
+clearly beat the centroid baseline, and its score must tell right poses from wrong ones.
+"""
+
+import numpy as np
+import pytest
+
+from sinref_app.estimation.predict import predict_dataset
+from sinref_app.estimation.registry import make_estimator
+from sinref_app.io.bop import BopDataset
+from sinref_app.metrics.evaluation import evaluate_results, load_refs
+from sinref_app.metrics.pose_errors import add_or_adds
+
+
+@pytest.fixture(scope="module")
+def rendered_set(tmp_path_factory):
+    from sinref_app.sim.generate import SynthConfig, generate
+    from sinref_app.sim.objects import resolve_objects
+
+    out = tmp_path_factory.mktemp("rendered")
+    cfg = SynthConfig(out=out, objects=tuple(resolve_objects(["ycb:cracker", "ycb:mustard", "lm:6"])), scenes=2, frames=4,
+                      seed=11, split="test", workers=1, nonplanar_fraction=0.0)
+    generate(cfg, progress=False)
+    ds = BopDataset(out)
+    return ds, load_refs(ds)
+
+
+def test_geometric_beats_the_centroid_baseline(rendered_set):
+    ds, refs = rendered_set
+    assert len(refs) == 3
+    recalls = {}
+    for name in ("geometric", "centroid"):
+        results, stats = predict_dataset(ds, make_estimator(name), refs, "test", progress=False)
+        assert stats["bad_input"] == 0
+        report = evaluate_results(ds, results, "test", refs)
+        assert report["mean"]["targets"] >= 12
+        recalls[name] = report["mean"]["add_s_01d"]
+    assert recalls["geometric"] >= 35.0, recalls
+    assert recalls["geometric"] >= recalls["centroid"] + 25.0, recalls
+
+
+def test_score_separates_right_from_wrong_poses(rendered_set):
+    ds, refs = rendered_set
+    results, _ = predict_dataset(ds, make_estimator("geometric"), refs, "test", progress=False)
+    right, wrong = [], []
+    for r in results:
+        scene = ds.scene(r.scene_id)
+        gt = next(g for g in scene.gt(r.im_id) if g.obj_id == r.obj_id)
+        info = ds.models_info[r.obj_id]
+        V = ds.load_model(r.obj_id).vertices[::10]
+        err = add_or_adds(r.T_obj2cam, gt.T_obj2cam, V, info.is_symmetric)
+        (right if err < 0.1 * info.diameter else wrong).append(r.score)
+    assert right and wrong
+    assert np.mean(right) > np.mean(wrong), (np.mean(right), np.mean(wrong))
+    assert all(0.0 <= s <= 1.0 for s in right + wrong)
