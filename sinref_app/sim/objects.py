@@ -25,7 +25,8 @@ Symmetries: YCB objects are listed **without** symmetries (their textures break 
 geometric symmetries, as in BOP's YCB-V); LM eggbox (10) and glue (11) carry BOP's discrete ones.
 
 Collision shapes are the convex hull of each mesh (Bullet's GEOM_MESH for dynamic bodies); that is
-exact for boxes, cans and bottles and keeps the other objects stable and graspable.
+exact for boxes, cans and bottles and keeps the other objects stable and graspable. pybullet_data
+objects that ship a VHACD convex decomposition (duck, lego, mug, teddy) use it as a compound shape.
 """
 
 from __future__ import annotations
@@ -71,6 +72,9 @@ PYBULLET_OBJECTS: tuple[tuple[str, str, float, tuple[float, float, float], tuple
 )
 # jenga's URDF scales its unit block anisotropically to 15 x 5 x 3 cm
 _ANISO_SCALE = {"jenga": (0.15, 0.05, 0.03)}
+# convex decompositions shipped with pybullet_data (VHACD): used as compound collision shapes
+_COLLISION_MESH = {"duck": "duck_vhacd.obj", "lego": "lego/lego_vhacd.obj", "mug": "objects/mug_col.obj",
+                   "teddy": "teddy2_VHACD_CHs.obj"}
 # random_urdfs colours are in the URDFs; read them at load time
 
 
@@ -105,6 +109,7 @@ class ObjectSpec:
     color_rgba: tuple[float, ...] | None = None
     mass_kg: float | None = None
     symmetries_discrete_mm: tuple[tuple[float, ...], ...] = ()
+    collision_path: Path | None = None  # a convex decomposition (same units/frame as mesh_path)
 
     def to_json(self) -> dict:
         return {"name": self.name, "source": self.source, "mesh": str(self.mesh_path)}
@@ -160,7 +165,9 @@ def pybullet_specs() -> list[ObjectSpec]:
         if rgba is None and name.startswith("random_"):
             rgba = _urdf_rgba(path.with_suffix(".urdf"))
         scale = _ANISO_SCALE.get(name, (s, s, s))
-        out.append(ObjectSpec(name, PYBULLET_FIRST_ID + i, path, "pybullet", scale=scale, rpy=rpy, color_rgba=rgba))
+        col = root / _COLLISION_MESH[name] if name in _COLLISION_MESH else None
+        out.append(ObjectSpec(name, PYBULLET_FIRST_ID + i, path, "pybullet", scale=scale, rpy=rpy, color_rgba=rgba,
+                              collision_path=col if col is not None and col.is_file() else None))
     return out
 
 
@@ -476,7 +483,13 @@ class ObjectAsset:
             vs = p.createVisualShape(p.GEOM_MESH, fileName=str(self.pybullet_obj()), physicsClientId=client)
             if vs < 0:
                 raise SimulationError(f"pybullet could not load the visual mesh of {self.name}")
-        if collision:
+        if collision and self.spec.collision_path is not None:
+            # each object ("o" group) of a VHACD file becomes one convex part of a compound shape
+            quat = p.getQuaternionFromEuler(list(self.spec.rpy))
+            cs = p.createCollisionShape(p.GEOM_MESH, fileName=str(self.spec.collision_path),
+                                        meshScale=list(self.spec.scale), collisionFramePosition=list(self.spec.offset_m),
+                                        collisionFrameOrientation=list(quat), physicsClientId=client)
+        elif collision:
             cs = p.createCollisionShape(p.GEOM_MESH, vertices=self.hull_vertices.tolist(), physicsClientId=client)
             if cs < 0:
                 raise SimulationError(f"pybullet could not build the collision hull of {self.name}")

@@ -253,8 +253,9 @@ def settle(placements: list[Placement], props: list[Prop], *, max_time_s: float 
         for b, pl in zip(bodies, placements):
             pos, q = p.getBasePositionAndOrientation(b, physicsClientId=c)
             contacts = {names.get(cp[2], "?") for cp in p.getContactPoints(bodyA=b, physicsClientId=c)}
-            on_table = bool(TABLE_X[0] < pos[0] < TABLE_X[1] and TABLE_Y[0] < pos[1] < TABLE_Y[1] and pos[2] > -0.05)
             T = T_from_pose(pos, q)
+            c_w = T[:3, :3] @ pl.asset.hull_vertices.mean(0) + T[:3, 3]  # the origin may lie outside the object
+            on_table = bool(TABLE_X[0] < c_w[0] < TABLE_X[1] and TABLE_Y[0] < c_w[1] < TABLE_Y[1] and c_w[2] > 0.0)
             planar = on_table and "table" in contacts and rests_alone(pl.asset, T)
             res.objects.append(SettledObject(pl, T, planar, tuple(sorted(contacts)), on_table))
         return res
