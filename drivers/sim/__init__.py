@@ -1,6 +1,6 @@
 """Simulated cell backends (``sim://`` URLs): camera, robot and gripper sharing one pybullet cell.
 
-URL: ``sim://[NAME][?seed=N&objects=ycb:003,lm:ape|none&board=0|1&scale=0.5&reach=1.44&noise=0|1]``.
+URL: ``sim://[NAME][?seed=N&objects=ycb:003,lm:ape|none&board=0|1&scale=0.5&reach=1.44&noise=0|1&force=140]``.
 All ``open_*`` calls with the same URL (same name and options) share ONE :class:`SimCell`, so
 robot motion moves the eye-in-hand camera and the gripper acts on the same objects.
 See :mod:`sinref_app.drivers.sim.cell` for the stand-ins (Franka Panda for the MOTOMAN-MH12,

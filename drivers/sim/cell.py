@@ -76,6 +76,7 @@ class CellConfig:
     image_scale: float = 1.0
     reach_m: float = MH12_REACH_M
     depth_noise: bool = True
+    max_force_n: float = PGI_MAX_FORCE_N  # gripper force at 100 % (the stroke is the fingers' 80 mm)
 
     @classmethod
     def from_url(cls, url: str) -> "CellConfig":
@@ -98,6 +99,8 @@ class CellConfig:
                 kw["reach_m"] = float(q["reach"])
             if "noise" in q:
                 kw["depth_noise"] = q["noise"] not in ("0", "false", "no")
+            if "force" in q:
+                kw["max_force_n"] = float(q["force"])
         except ValueError as e:
             raise SimulationError(f"bad option in {url!r}: {e}") from e
         return cls(**kw)
@@ -210,7 +213,7 @@ class SimCell:
         c = self.client
         p.setJointMotorControlArray(self.robot, list(ARM_JOINTS), p.POSITION_CONTROL,
                                     targetPositions=list(self.arm_targets), forces=[87.0] * 4 + [12.0] * 3,
-                                    positionGains=[0.08] * 7, physicsClientId=c)
+                                    positionGains=[0.3] * 7, physicsClientId=c)
         for j in FINGER_JOINTS:
             p.setJointMotorControl2(self.robot, j, p.POSITION_CONTROL, targetPosition=self.finger_target,
                                     force=self.finger_force_n, maxVelocity=self.finger_speed, positionGain=0.3,
@@ -291,7 +294,7 @@ _CELLS_LOCK = threading.Lock()
 
 def cell_key(url: str) -> tuple:
     cfg = CellConfig.from_url(url)
-    return (cfg.name, cfg.seed, cfg.objects, cfg.board, cfg.image_scale, cfg.reach_m, cfg.depth_noise)
+    return (cfg.name, cfg.seed, cfg.objects, cfg.board, cfg.image_scale, cfg.reach_m, cfg.depth_noise, cfg.max_force_n)
 
 
 def get_cell(url: str = "sim://") -> SimCell:

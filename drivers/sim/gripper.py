@@ -1,6 +1,7 @@
 """Simulated parallel gripper (``Gripper`` protocol): the Panda fingers as a DH PGI-140-80.
 
-``force`` in [0, 1] maps to the PGI's force register (clipped to its 20-100 % range) of 140 N and
+``force`` in [0, 1] maps to the PGI's force register (clipped to its 20-100 % range) of 140 N
+(``CellConfig.max_force_n``, URL option ``force=``) and
 becomes each finger motor's force limit; ``speed`` scales the finger speed (50 mm/s at 100 %, at least 10 %).
 ``position`` is the opening as a fraction of the 80 mm stroke (0 closed, 1 open), as the DH
 registers. A close that stops short of its target with both fingers touching the same object
@@ -16,7 +17,6 @@ import numpy as np
 from sinref_app.drivers.interfaces import GripperStatus, GripState
 from sinref_app.drivers.sim.cell import (
     PGI_MAX_FINGER_SPEED_M_S,
-    PGI_MAX_FORCE_N,
     PGI_MIN_FORCE_FRACTION,
     PGI_STROKE_M,
     SimCell,
@@ -53,15 +53,15 @@ class SimGripper:
     def _state(self) -> GripState:
         opening = self._opening_m()
         target_m = self._target * PGI_STROKE_M
-        if not self._settled():
-            return GripState.MOVING
         held = self._common_contact()
         blocked = opening > target_m + CAUGHT_GAP_M
+        if self._caught and not (blocked and held is not None):
+            return GripState.OBJECT_DROPPED  # the fingers moved on after a catch: the object slipped out
+        if not self._settled():
+            return GripState.MOVING
         if blocked and held is not None:
             self._caught, self._held = True, held
             return GripState.OBJECT_CAUGHT
-        if self._caught:
-            return GripState.OBJECT_DROPPED
         return GripState.ARRIVED
 
     # -- protocol ------------------------------------------------------------------------------
@@ -91,7 +91,7 @@ class SimGripper:
         with cell.lock:
             self._target = float(position)
             cell.finger_target = float(position) * PGI_STROKE_M / 2
-            cell.finger_force_n = max(float(force), PGI_MIN_FORCE_FRACTION) * PGI_MAX_FORCE_N
+            cell.finger_force_n = max(float(force), PGI_MIN_FORCE_FRACTION) * cell.config.max_force_n
             cell.finger_speed = max(float(speed), 0.1) * PGI_MAX_FINGER_SPEED_M_S  # slower would read as "stopped"
             self._caught, self._held = False, None
         if wait:

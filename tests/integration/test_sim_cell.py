@@ -106,3 +106,29 @@ def test_gripper_physically_lifts_a_box_from_a_planned_grasp_and_misses_5cm_off(
     z, closed, lifted = _pick(cell, robot, grip, "box", 0.05)
     assert closed is GripState.ARRIVED and lifted is GripState.ARRIVED
     assert abs(z - z0) < 0.005
+
+
+def test_grip_force_limit_decides_whether_a_heavy_slippery_box_is_held(cell):
+    robot, grip = sim.open_robot(URL), sim.open_gripper(URL)
+    grip.initialize()
+    # 2 kg with low friction: 20 % of 140 N per finger cannot hold its weight, 100 % can
+    cell.add_box("heavy", (0.05, 0.05, 0.06), make_T(np.eye(3), [0.45, -0.1, 0.03]), mass_kg=2.0, friction=0.2)
+    cell.step(60)
+    z0 = float(cell.object_pose("heavy")[2, 3])
+    results = {}
+    for force in (0.2, 1.0):
+        T_obj = cell.object_pose("heavy")
+        T_fl = make_T(DOWN, T_obj[:3, 3]) @ invert_T(cell.T_tcp2flange)
+        above = T_fl.copy()
+        above[2, 3] += 0.12
+        robot.move_linear(above, 0.3, 1.0)
+        grip.open()
+        robot.move_linear(T_fl, 0.1, 1.0)
+        assert grip.close(force=force).state is GripState.OBJECT_CAUGHT
+        assert grip.force_n == pytest.approx(140.0 * force)
+        robot.move_linear(above, 0.1, 1.0)
+        results[force] = (float(cell.object_pose("heavy")[2, 3]) - z0, grip.status().state)
+        grip.open()
+        cell.step(240)
+    assert results[0.2][0] < 0.03 and results[0.2][1] is GripState.OBJECT_DROPPED
+    assert results[1.0][0] > 0.10 and results[1.0][1] is GripState.OBJECT_CAUGHT
