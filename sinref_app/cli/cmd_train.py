@@ -30,6 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--checkpoint-every", type=float, default=None, help="seconds between checkpoints [default 180]")
+    p.add_argument("--pose-loss-weight", type=float, default=None,
+                   help="weight of the optional WSVD soft-ADD loss term [default 0: the published loss only]")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads per process")
     p.add_argument("--max-instances", type=int, default=None, help="load at most this many instances")
     p.add_argument("--no-progress", action="store_true")
@@ -41,7 +43,8 @@ def run(args) -> int:
 
     s = train(args.data, args.config, args.out, resume=args.resume, split=args.split, seed=args.seed,
               max_steps=args.steps, max_minutes=args.minutes, batch_size=args.batch_size, lr=args.lr,
-              checkpoint_every_s=args.checkpoint_every, threads=args.threads, max_instances=args.max_instances,
+              checkpoint_every_s=args.checkpoint_every, pose_loss_weight=args.pose_loss_weight,
+              threads=args.threads, max_instances=args.max_instances,
               progress=not args.no_progress)
     print(f"trained {s['step']} steps in {s['elapsed_s']:.0f} s; recent mean loss {s['recent_loss_mean']};"
           f" checkpoint in {args.out}/checkpoint")

@@ -92,6 +92,7 @@ class TrainConfig:
     warmup_steps: int = 100
     max_steps: int = 20000
     grad_clip: float = 5.0
+    pose_loss_weight: float = 0.0  # optional WSVD soft-ADD term (not in the published code)
     checkpoint_every_s: float = 180.0
     log_every: int = 10
     # augmentation

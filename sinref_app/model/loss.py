@@ -20,7 +20,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from sinref_app.model.wsvd import solve_pose
+from sinref_app.model.wsvd import dual_softmax, solve_pose, weighted_svd
 
 
 def correspondence_labels(q_pts: torch.Tensor, r_pts: torch.Tensor, R_gt: torch.Tensor, t_gt: torch.Tensor,
@@ -62,9 +62,30 @@ def noisy_pose(R: torch.Tensor, t: torch.Tensor, rot_std_deg: tuple[float, ...],
     return _euler_to_R(e).to(R) @ R, t + dt.to(t)
 
 
+def pose_loss(S: torch.Tensor, q: torch.Tensor, r: torch.Tensor, R_gt: torch.Tensor, t_gt: torch.Tensor) -> torch.Tensor:
+    """Soft-ADD of the pose solved by the differentiable weighted SVD (radius units, clamped at 2).
+
+    Uses the *ungated* dual-softmax correspondences (no argmax background masks, which have no
+    gradient), solved in float64: ``mean_j |R r_j + t - (R_gt r_j + t_gt)|`` over reference points.
+    Not in the published code; an optional auxiliary term (``pose_loss_weight``) that gives every
+    row of the affinity a gradient towards the right pose, which helps a short CPU run get out of
+    the "everything is background" start (see TRAINING.md of the shipped weights).
+    """
+    A = dual_softmax(S.double())[:, 1:, 1:]
+    w = A.sum(-1)
+    targets = (A / (w.unsqueeze(-1) + 1e-9)) @ r.double()
+    R, t = weighted_svd(targets, q.double(), w + 1e-9)
+    rd = r.double()
+    err = (rd @ R.transpose(1, 2) + t.unsqueeze(1) - (rd @ R_gt.double().transpose(1, 2) + t_gt.double().unsqueeze(1))).norm(dim=-1)
+    return err.mean(dim=1).clamp(max=2.0).mean().to(S.dtype)
+
+
 def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 10.0, 5.0, 1.25, 1.0),
-                     trans_std: float = 0.2, gen: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
-    """Loss and metrics for one batch (keys as produced by :mod:`sinref_app.model.data`)."""
+                     trans_std: float = 0.2, gen: torch.Generator | None = None,
+                     pose_loss_weight: float = 0.0) -> tuple[torch.Tensor, dict]:
+    """Loss and metrics for one batch (keys as produced by :mod:`sinref_app.model.data`).
+
+    ``pose_loss_weight`` > 0 adds :func:`pose_loss` of the last block of every iteration."""
     cfg = net.cfg
     q, r = batch["q_pts"], batch["r_pts"]  # (B, N, 3) radius units
     R_gt, t_gt = batch["R_gt"], batch["t_gt"]
@@ -86,6 +107,11 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
         sims = net.match(it, d_q, idx_q, geo_q, d_r, idx_r, geo_r, all_blocks=True)
         for S in sims:
             total = total + correspondence_loss(S, lab1, lab2)
+        if pose_loss_weight > 0:
+            pl = pose_loss(sims[-1], q if it == 0 else q, r, R_gt, t_gt)
+            if torch.isfinite(pl):
+                total = total + pose_loss_weight * pl
+            metrics[f"pose_loss_{it}"] = float(pl.detach())
         with torch.no_grad():
             S = sims[-1]
             pred = S[:, 1:, :].argmax(-1)

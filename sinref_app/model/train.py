@@ -34,7 +34,7 @@ from sinref_app.model.config import TRAIN_CONFIGS, TrainConfig, get_config
 from sinref_app.model.data import BopPairSampler, collate, make_pair
 from sinref_app.model.network import SinRefNet
 
-LOG_FIELDS = ("step", "loss", "acc_0", "acc_1", "rot_err_deg_0", "fg_frac", "lr", "elapsed_s")
+LOG_FIELDS = ("step", "loss", "acc_0", "acc_1", "rot_err_deg_0", "fg_frac", "pose_loss_0", "pose_loss_1", "lr", "elapsed_s")
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.01) -> float:
@@ -120,6 +120,7 @@ def _setup_ddp() -> tuple[int, int, torch.device, bool]:
 def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resume: str | os.PathLike | None = None,
           split: str | None = None, seed: int = 0, max_steps: int | None = None, max_minutes: float | None = None,
           batch_size: int | None = None, lr: float | None = None, checkpoint_every_s: float | None = None,
+          pose_loss_weight: float | None = None,
           threads: int | None = 2, max_instances: int | None = None, progress: bool = True,
           sampler: BopPairSampler | None = None, should_stop: Callable[[], bool] | None = None) -> dict:
     """Train ``config`` on the BOP dataset ``data``; returns the run summary (also in train_summary.json)."""
@@ -128,7 +129,7 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
     cfg = get_config(config)
     tcfg = TRAIN_CONFIGS.get(config, TrainConfig())
     over = {k: v for k, v in (("batch_size", batch_size), ("lr", lr), ("max_steps", max_steps),
-                              ("checkpoint_every_s", checkpoint_every_s)) if v is not None}
+                              ("checkpoint_every_s", checkpoint_every_s), ("pose_loss_weight", pose_loss_weight)) if v is not None}
     tcfg = dataclasses.replace(tcfg, **over)
     rank, world, device, created_group = _setup_ddp()
     ddp = _use_ddp()
@@ -157,6 +158,15 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
     if rank == 0 and (resume is None or not log_csv.exists()):
         with open(log_csv, "w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
+    elif rank == 0:  # resuming: bring an older log to the current columns
+        with open(log_csv, newline="") as f:
+            old_rows = list(csv.DictReader(f))
+        if old_rows and tuple(old_rows[0].keys()) != LOG_FIELDS:
+            with open(log_csv, "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(LOG_FIELDS)
+                for r in old_rows:
+                    w.writerow([r.get(k, "") or "nan" for k in LOG_FIELDS])
     stop = {"flag": False}
 
     def _on_term(signum, frame):  # finish the step, checkpoint, exit cleanly
@@ -167,11 +177,12 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
     last_ckpt = t_start
     step = start_step
     recent: list[float] = []
+    skipped = 0
 
     def _state() -> dict:
         return {"step": step, "seed": seed, "data": str(data), "split": sampler.split, "instances": len(sampler),
                 "elapsed_s": elapsed0 + time.perf_counter() - t_start, "train_config": tcfg.to_dict(), "world_size": world,
-                "recent_loss_mean": float(np.mean(recent[-50:])) if recent else None}
+                "recent_loss_mean": float(np.mean(recent[-50:])) if recent else None, "skipped_steps": skipped}
 
     try:
         from tqdm import tqdm
@@ -191,12 +202,15 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
                 g["lr"] = tcfg.lr * lr_factor(step, tcfg.warmup_steps, tcfg.max_steps)
             gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
             # through model(...) so that DDP's backward hooks average the gradients across ranks
-            loss, metrics = model(batch, tcfg.rot_noise_deg, tcfg.trans_noise, gen)
+            loss, metrics = model(batch, tcfg.rot_noise_deg, tcfg.trans_noise, gen, tcfg.pose_loss_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            if tcfg.grad_clip:
-                torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip)
-            opt.step()
+            gnorm = torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip or float("inf"))
+            if torch.isfinite(gnorm):
+                opt.step()
+            else:  # a degenerate SVD can give a non-finite gradient: skip the update, keep training
+                metrics["skipped"] = 1.0
+                skipped += 1
             step += 1
             recent.append(metrics["loss"])
             if bar is not None:
