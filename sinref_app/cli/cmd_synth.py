@@ -28,13 +28,14 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=None, help="worker processes [default: min(2, CPUs)]")
     p.add_argument("--image-scale", type=float, default=1.0, help="render at this fraction of 640x480")
     p.add_argument("--no-board", action="store_true", help="no ChArUco board on the table")
+    p.add_argument("--force", action="store_true", help="replace a non-empty --out (old folder kept as .bak)")
     p.add_argument("--nonplanar", type=float, default=0.3, help="fraction of non-planar target placements")
     p.add_argument("--clutter", type=float, default=0.5, help="0 = well separated ... 1 = touching (more occlusion)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from sinref_app.sim.generate import SynthConfig, default_workers, generate
+    from sinref_app.sim.generate import SynthConfig, default_workers, generate, prepare_out_dir
     from sinref_app.sim.objects import resolve_objects
 
     bench = args.preset == "bench"
@@ -46,6 +47,9 @@ def run(args) -> int:
         image_scale=args.image_scale, workers=args.workers or default_workers(), board=not args.no_board,
         nonplanar_fraction=args.nonplanar, clutter=args.clutter,
     )
+    bak = prepare_out_dir(args.out, force=args.force)
+    if bak is not None:
+        print(f"kept the previous dataset as {bak}")
     res = generate(cfg)
     n_obj = len({d["obj_id"] for d in res.instances})
     print(f"wrote {res.frames} frames in {res.scenes} scenes ({len(res.instances)} annotated instances,"

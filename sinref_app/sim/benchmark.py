@@ -77,17 +77,21 @@ def format_statistics(st: dict) -> str:
 def run_synth_benchmark(out_dir: str | Path, *, generate_data: bool = True, workers: int | None = None,
                         seed: int = 2026, image_scale: float = 1.0, rounds: int = 5, frames: int = 8,
                         progress: bool = True, print_fn=print) -> dict:
-    """Generate the bench preset into ``out_dir`` (unless ``generate_data`` is False and it exists),
+    """Generate the bench preset into ``out_dir`` (unless ``generate_data`` is False and it exists;
+    an existing folder is renamed to ``.bak`` first),
     print generation frames/s and the set's statistics, and return them as a dict.
 
     Keys: everything of :func:`dataset_statistics` plus ``frames_per_s``, ``seconds``, ``workers``.
     """
-    from sinref_app.sim.generate import bench_config, default_workers, generate
+    from sinref_app.sim.generate import bench_config, default_workers, generate, prepare_out_dir
 
     out_dir = Path(out_dir)
     res: dict = {}
     if generate_data or not (out_dir / "refs.json").exists():
         w = workers or default_workers()
+        bak = prepare_out_dir(out_dir, force=True)
+        if bak is not None:
+            print_fn(f"kept the previous dataset as {bak}")
         cfg = bench_config(out_dir, seed=seed, workers=w, image_scale=image_scale, rounds=rounds, frames=frames)
         g = generate(cfg, progress=progress)
         res.update(frames_per_s=g.frames_per_s, steady_frames_per_s=g.steady_frames_per_s, seconds=g.seconds,

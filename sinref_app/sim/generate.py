@@ -374,5 +374,24 @@ def generate(cfg: SynthConfig, *, progress: bool = True) -> GenerationResult:
                             sum(r.get("cpu_seconds", 0.0) for r in results))
 
 
+def prepare_out_dir(out: Path, *, force: bool) -> Path | None:
+    """Refuse to write into a non-empty folder unless ``force``; then the old folder is renamed
+    to ``NAME.<timestamp>.bak`` (nothing generated earlier is lost). Returns the backup path."""
+    out = Path(out)
+    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
+        return None
+    if not force:
+        raise SimulationError(f"{out} exists and is not empty; pass --force to replace it"
+                              " (the old folder is kept as a .bak)")
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    bak = out.with_name(f"{out.name}.{stamp}.bak")
+    n = 1
+    while bak.exists():
+        bak = out.with_name(f"{out.name}.{stamp}.{n}.bak")
+        n += 1
+    out.rename(bak)
+    return bak
+
+
 def default_workers() -> int:
     return max(1, min(2, os.cpu_count() or 1))

@@ -128,3 +128,19 @@ def test_dataset_statistics_count_queries_without_reference_frames(dataset):
     assert sum(st["visib_fract_hist"].values()) == st["queries"]
     assert st["frames"] == res.frames and st["objects"] == 3
     assert "queries" in format_statistics(st)
+
+
+def test_cli_refuses_to_overwrite_a_dataset_without_force(dataset, tmp_path, capsys):
+    from sinref_app.cli.main import main
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "keep.txt").write_text("operator data")
+    args = ["synth", "--objects", "lm:ape", "--out", str(out), "--scenes", "1", "--frames", "1", "--image-scale", "0.5",
+            "--workers", "1", "--no-board"]
+    assert main(args) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main(args + ["--force"]) == 0
+    baks = list(tmp_path.glob("busy.*.bak"))
+    assert len(baks) == 1 and (baks[0] / "keep.txt").read_text() == "operator data"
+    assert (out / "refs.json").is_file()
