@@ -132,3 +132,31 @@ def test_grip_force_limit_decides_whether_a_heavy_slippery_box_is_held(cell):
         cell.step(240)
     assert results[0.2][0] < 0.03 and results[0.2][1] is GripState.OBJECT_DROPPED
     assert results[1.0][0] > 0.10 and results[1.0][1] is GripState.OBJECT_CAUGHT
+
+
+def test_hand_eye_calibration_on_sim_frames_recovers_the_camera_mount(cell):
+    """Eye-in-hand consistency: robot poses + board detections give back T_CAM2FLANGE."""
+    from sinref_app.geometry.transforms import look_at
+
+    robot, cam = sim.open_robot(URL), sim.open_camera(URL)
+    cam.start()
+    T_b2w = cell.T_board2world
+    centre = T_b2w[:3, :3] @ np.array([0.1, 0.14, 0.0]) + T_b2w[:3, 3]
+    board = charuco_board()
+    det = cv2.aruco.CharucoDetector(board)
+    R_g2b, t_g2b, R_t2c, t_t2c = [], [], [], []
+    for dx, dy in ((0.0, 0.0), (0.12, 0.0), (-0.1, 0.05), (0.05, 0.12), (0.0, -0.1), (-0.08, -0.08)):
+        T_cam = look_at(centre + [dx, dy, 0.36], centre, up=(1.0, 0.3, 0.0))
+        robot.move_linear(T_cam @ invert_T(T_CAM2FLANGE), 0.4, 1.0)
+        frame = cam.get_frame()
+        cc, ids, _, _ = det.detectBoard(cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY))
+        assert ids is not None and len(ids) >= 10
+        ok, rvec, tvec = cv2.solvePnP(board.getChessboardCorners()[ids.ravel()], cc, frame.intrinsics.K, None)
+        T_g = robot.T_flange2base()
+        R_g2b.append(T_g[:3, :3])
+        t_g2b.append(T_g[:3, 3:])
+        R_t2c.append(cv2.Rodrigues(rvec)[0])
+        t_t2c.append(tvec)
+    R, t = cv2.calibrateHandEye(R_g2b, t_g2b, R_t2c, t_t2c, method=cv2.CALIB_HAND_EYE_PARK)
+    assert np.linalg.norm(t.ravel() - T_CAM2FLANGE[:3, 3]) < 0.005
+    assert rotation_angle(R.T @ T_CAM2FLANGE[:3, :3]) < np.radians(1.0)
