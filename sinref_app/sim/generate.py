@@ -17,7 +17,10 @@ reference is a random well-visible instance (the training protocol).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -305,6 +308,22 @@ def _run_job(job: SceneJob) -> dict:
 # Driver
 
 
+@contextlib.contextmanager
+def _scratch_env():
+    """One scratch folder for the meshes of all workers, removed when generation ends (pool
+    workers are terminated, so their own exit handlers cannot be relied on)."""
+    if os.environ.get("SINREF_SIM_CACHE"):
+        yield
+        return
+    d = tempfile.mkdtemp(prefix="sinref_synth_")
+    os.environ["SINREF_SIM_CACHE"] = d
+    try:
+        yield
+    finally:
+        os.environ.pop("SINREF_SIM_CACHE", None)
+        shutil.rmtree(d, ignore_errors=True)
+
+
 def choose_refs(cfg: SynthConfig, instances: list[dict]) -> dict[int, tuple[int, int]]:
     """Reference frame per object: the reference scene (bench) or a random well-visible instance."""
     refs: dict[int, tuple[int, int]] = {}
@@ -340,23 +359,24 @@ def generate(cfg: SynthConfig, *, progress: bool = True) -> GenerationResult:
     bar = tqdm(total=n_frames, unit="frame", desc="synth", disable=not progress)
     t1 = time.perf_counter()
     workers = max(1, min(int(cfg.workers), len(jobs)))
-    if workers == 1:
-        _init_worker(cfg)
-        try:
-            for j in jobs:
-                results.append(_run_job(j))
-                bar.update(j.n_frames)
-        finally:
-            if _WORKER is not None:
-                _WORKER.world.close()
-    else:
-        import multiprocessing as mp
+    with _scratch_env():
+        if workers == 1:
+            _init_worker(cfg)
+            try:
+                for j in jobs:
+                    results.append(_run_job(j))
+                    bar.update(j.n_frames)
+            finally:
+                if _WORKER is not None:
+                    _WORKER.world.close()
+        else:
+            import multiprocessing as mp
 
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg,)) as pool:
-            for r in pool.imap_unordered(_run_job, jobs):
-                results.append(r)
-                bar.update(r["frames"])
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg,)) as pool:
+                for r in pool.imap_unordered(_run_job, jobs):
+                    results.append(r)
+                    bar.update(r["frames"])
     bar.close()
     seconds = time.perf_counter() - t1
     instances = [d for r in sorted(results, key=lambda r: r["scene_id"]) for d in r["instances"]]

@@ -433,7 +433,7 @@ class ObjectAsset:
         pybullet loads textures through the OBJ's material; meshes without a texture get a small
         per-face colour atlas so per-vertex colours (LineMOD) survive.
         """
-        if "obj" in self._pb_files:
+        if "obj" in self._pb_files and self._pb_files["obj"].is_file():  # scratch folders can be removed
             return self._pb_files["obj"]
         d = Path(tempfile.mkdtemp(prefix=f"{self.spec.source}_{self.obj_id}_", dir=_cache_dir()))
         import cv2
@@ -506,7 +506,14 @@ _CACHE: list[Path] = []
 
 
 def _cache_dir() -> Path:
-    """Per-process scratch folder for pybullet-ready meshes (removed at exit)."""
+    """Scratch folder for pybullet-ready meshes: ``$SINREF_SIM_CACHE`` when set (the dataset
+    generator points its worker processes at one folder it removes itself), else a per-process
+    temporary folder removed at exit."""
+    env = os.environ.get("SINREF_SIM_CACHE")
+    if env:
+        d = Path(env)
+        d.mkdir(parents=True, exist_ok=True)
+        return d
     if not _CACHE or not _CACHE[0].is_dir():
         d = Path(tempfile.mkdtemp(prefix="sinref_sim_"))
         _CACHE[:] = [d]
