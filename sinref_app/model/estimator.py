@@ -5,10 +5,13 @@ loop. The reference's features (Point SSM of the focalised reference + RGB SSM, 
 embedding) are computed once per reference record and cached; the query's RGB features and
 structure embedding once per query; every loop iteration re-runs the Point SSM on the focalised
 query and the stage for that iteration (coarse at 0, refine after), and returns the soft
-correspondences of the dual-softmax affinity (background-assigned points get weight 0). The
-loop's weighted SVD solves the pose. Score (as SAM-6D; the published SinRef-6D returns 1): the
-fraction of foreground query points within ``0.15 r`` of the reference under the final pose,
-times the fraction of query points not assigned to the background.
+correspondences of the dual-softmax affinity (background-assigned points get weight 0; if that
+leaves fewer than 3, the ungated foreground mass is used and the iteration is listed in
+``details["fallback_iterations"]``). The loop's weighted SVD solves the pose. Score (as SAM-6D;
+the published SinRef-6D returns 1): the fraction of query points within ``0.15 r`` of the
+reference under the final pose, times the soft foreground fraction (mean probability of not
+being background; SAM-6D uses the hard fraction, which is 0 for every query of a network that
+calls everything background).
 
 ``hybrid``: the learned pose, then geometric point-to-plane refinement (the refine iterations of
 :class:`~sinref_app.estimation.geometric.GeometricBackend`); the geometric render-free score
@@ -38,7 +41,7 @@ from sinref_app.io.reference import ReferenceRecord
 from sinref_app.model.checkpoint import load_checkpoint
 from sinref_app.model.data import square_crop
 from sinref_app.model.network import SinRefNet
-from sinref_app.model.wsvd import soft_correspondences
+from sinref_app.model.wsvd import soft_correspondences, soft_foreground, ungated_correspondences
 
 #: the shipped checkpoint (trained here by ``sinref train``; see TRAINING.md beside it)
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "assets" / "weights" / "cpu-small"
@@ -74,15 +77,18 @@ class _QueryState:
     geo_q: torch.Tensor
     idx_q: torch.Tensor
     fg_frac: list[float] = field(default_factory=list)
+    soft_fg: list[float] = field(default_factory=list)
+    fallback: list[int] = field(default_factory=list)
 
 
 class LearnedBackend:
     """AlignmentBackend around a :class:`SinRefNet` (see module docstring)."""
 
-    def __init__(self, net: SinRefNet, seed: int = 0) -> None:
+    def __init__(self, net: SinRefNet, seed: int = 0, min_correspondences: int = 3) -> None:
         self.net = net
         self.cfg = net.cfg
         self.seed = seed
+        self.min_correspondences = min_correspondences
         self._radius: float | None = None
 
     def _sample(self, n_avail: int) -> np.ndarray:
@@ -129,10 +135,17 @@ class LearnedBackend:
         qf = torch.from_numpy(np.asarray(query_focal) / ref.radius).float()[None]
         d_q = self.net.dense_features(qf, q.f_img)
         S = self.net.match(iteration, d_q, q.idx_q, q.geo_q, ref.d_r, ref.idx_r, ref.geo_r)[-1]
-        targets, w, fg = soft_correspondences(S.double(), ref.r_n.double())
+        S = S.double()
+        targets, w, fg = soft_correspondences(S, ref.r_n.double())
         q.fg_frac.append(float(fg.double().mean()))
+        q.soft_fg.append(float(soft_foreground(S)[0]))
+        if int((w[0] > 0).sum()) < self.min_correspondences:
+            # the argmax masks call (almost) every point background: fall back to the ungated
+            # foreground mass (the pose is then flagged and scores low through soft_fg)
+            targets, w = ungated_correspondences(S, ref.r_n.double())
+            q.fallback.append(iteration)
         return Correspondences(np.arange(len(q.points_cam)), targets[0].numpy() * ref.radius, w[0].numpy(),
-                               {"fg_frac": q.fg_frac[-1]})
+                               {"fg_frac": q.fg_frac[-1], "soft_fg": q.soft_fg[-1]})
 
 
 def _validate_query(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> None:
@@ -218,10 +231,10 @@ class SinRefEstimator:
         q: _QueryState | None = result.query_state
         if result.T_obj2cam is None or q is None:
             return PoseEstimate.none(result.reason or "no pose found", timings), qview
-        fg = q.fg_frac[-1] if q.fg_frac else 0.0
+        fg = q.soft_fg[-1] if q.soft_fg else 0.0
         score, inl = inlier_score(result.T_obj2cam, q.points_cam, ref_state.pts_obj, ref_state.radius, fg)
-        details = {"inlier_ratio": inl, "fg_frac": fg, "fg_frac_per_iteration": list(q.fg_frac),
-                   "config": self.net.cfg.name, "weights": self.weights_path}
+        details = {"inlier_ratio": inl, "soft_fg": fg, "fg_frac_per_iteration": list(q.fg_frac),
+                   "fallback_iterations": list(q.fallback), "config": self.net.cfg.name, "weights": self.weights_path}
         return PoseEstimate(result.T_obj2cam, score, timings, "", details), qview
 
     def estimate(self, reference: ReferenceRecord, query_rgb: np.ndarray, query_depth_m: np.ndarray,

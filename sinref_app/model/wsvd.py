@@ -49,6 +49,20 @@ def soft_correspondences(S: torch.Tensor, ref_pts: torch.Tensor) -> tuple[torch.
     return targets, rs, lab1 > 0
 
 
+def ungated_correspondences(S: torch.Tensor, ref_pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Targets and weights from the dual-softmax foreground block without the argmax background
+    masks (every row keeps its foreground mass as weight); used by the training pose term and as
+    the estimator's fallback when the masks leave too few correspondences."""
+    A = dual_softmax(S)[:, 1:, 1:]
+    w = A.sum(-1)
+    return (A / (w.unsqueeze(-1) + 1e-12)) @ ref_pts, w
+
+
+def soft_foreground(S: torch.Tensor) -> torch.Tensor:
+    """(B,) mean probability that a query point is *not* background (row softmax)."""
+    return 1.0 - torch.softmax(S, dim=2)[:, 1:, 0].mean(dim=1)
+
+
 def solve_pose(S: torch.Tensor, query_pts: torch.Tensor, ref_pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Pose mapping reference (object frame) onto query points: query ~ R ref + t."""
     targets, w, _ = soft_correspondences(S, ref_pts)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sinref_app.errors import InvalidMaskError, ModelError
+from sinref_app.errors import EstimationError, InvalidMaskError, ModelError
 from sinref_app.estimation.interface import PoseEstimator
 from sinref_app.geometry.transforms import check_T
 from sinref_app.io.bop import BopScene, load_json
@@ -62,7 +62,7 @@ def test_estimator_runs_on_the_real_frame(frame, sinref):
         assert est.ok, est.reason
         check_T(est.T_obj2cam, atol=1e-6)
         assert 0.0 <= est.score <= 1.0
-        assert est.timings["total_s"] > 0 and len(est.details["fg_frac_per_iteration"]) == 3
+        assert est.timings["total_s"] > 0 and len(est.details["fg_frac_per_iteration"]) == 3 and 0 <= est.details["soft_fg"] <= 1
         # the estimate stays near the object (the query cloud is ~1 m away, objects are < 0.3 m)
         assert np.linalg.norm(est.T_obj2cam[:3, 3] - sc.gt(3)[gi].T_obj2cam[:3, 3]) < 0.3
         scores.append(est.score)
@@ -83,7 +83,7 @@ def test_bad_inputs_are_typed_errors(frame, sinref, tmp_path):
         sinref.estimate(_reference(frame, 3), rgb, depth, K, np.zeros(depth.shape, bool))
     with pytest.raises(ModelError, match="checkpoint folder not found"):
         make_estimator("sinref", str(tmp_path / "missing"))
-    with pytest.raises(ModelError):
+    with pytest.raises(EstimationError, match="unknown learned estimator 'nope'"):
         make_estimator("nope")
 
 
