@@ -28,7 +28,8 @@ from sinref_app.estimation.features import PreparedCloud, prepare_cloud
 from sinref_app.estimation.interface import PoseEstimate
 from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
-from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose
+from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose, score_poses_batch
+from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
 from sinref_app.geometry.registration import ransac_rigid
@@ -52,6 +53,8 @@ class GeometricConfig:
     n_refine: int = 5
     perturb_deg: float = 20.0
     ransac_restarts: int = 2
+    n_grid: int = 600
+    grid_keep: int = 16
     icp_max_iteration: int = 24
     erode_px: int = 2
     min_query_points: int = 30
@@ -119,6 +122,7 @@ class GeometricBackend:
         self.config = config
         self.reference = reference
         self._ref_state: _ReferenceState | None = None
+        self._grid: np.ndarray | None = None
 
     # -- reference ------------------------------------------------------------------------
     def prepare_reference(self, reference_obj: CloudView) -> _ReferenceState:
@@ -257,6 +261,8 @@ class GeometricBackend:
         if q.plane is not None and ref.up_obj is not None:
             for k, T in enumerate(resting_pose_hypotheses(ref.up_obj, ref.origin_height, ref.centroid_obj, q.plane, c_q, cfg.n_yaw)):
                 seeds.append((f"rest{k * 360 // cfg.n_yaw}", T))
+        if cfg.n_grid > 0:
+            seeds += self._grid_seeds(ref, q)
         t2 = time.perf_counter()
         short = max(4, cfg.icp_max_iteration // 3)
         scored = self._refine_and_score(ref, q, seeds, short)
@@ -274,6 +280,35 @@ class GeometricBackend:
         q.hypotheses = [(name, sc) for sc, name, _, _ in q.candidates]
         q.timings.update({"ransac_fpfh": t1 - t0, "seeds_other": t2 - t1, "refine_and_score": t3 - t2, "n_seeds": float(len(seeds) + len(seeds2))})
         return final[0][2], final[0][3]
+
+    def _grid_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:
+        """Exhaustive coarse search: a near-uniform rotation grid, each placed by a few
+        translation-only ICP steps and ranked by the vectorised silhouette/free-space score.
+
+        Feature matching finds nothing when the views share little texture or shape; the grid
+        guarantees a seed within ~15 degrees of any rotation and the score picks plausible ones.
+        """
+        cfg = self.config
+        if self._grid is None:
+            self._grid = super_fibonacci_rotations(cfg.n_grid)
+        Rs = self._grid
+        sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
+        Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
+        t = q.cloud.points.mean(axis=0)[None] - Rs @ ref.centroid_obj  # (n, 3)
+        for _ in range(3):  # translation-only ICP of the camera-facing points
+            P = np.einsum("nij,mj->nmi", Rs, Pr) + t[:, None]
+            facing = np.einsum("nij,mj,nmi->nm", Rs, Nr, P) < 0
+            dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
+            ok = np.isfinite(dd).reshape(facing.shape) & facing
+            nn = np.where(np.isfinite(dd), nn, 0).reshape(facing.shape)
+            delta = (q.cloud.points[nn] - P) * ok[..., None]
+            cnt = ok.sum(axis=1)
+            t = t + delta.sum(axis=1) / np.maximum(cnt, 1)[:, None]
+        Ts = np.tile(np.eye(4), (len(Rs), 1, 1))
+        Ts[:, :3, :3] = Rs
+        Ts[:, :3, 3] = t
+        scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel)
+        return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores)[: cfg.grid_keep]]
 
     def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
         """ICP each seed, drop duplicates, score; best first."""

@@ -5,12 +5,13 @@ points into the query image (no model, no renderer needed):
 
 - **support**: the point lands inside the query mask and its depth agrees with the measured
   depth within ``tau`` — the query sees that surface where the pose puts it;
-- **violation**: free-space contradiction — the point lies clearly *in front of* the measured
-  surface (the camera would have seen it), or lands outside the mask on a pixel whose measured
-  depth is farther away (the object would be visible there but is not);
+- **violation**: a visible (camera-facing) point lies clearly *in front of* the measured surface
+  (free space: the camera would have seen it), or ANY point, visible or not, lands outside the
+  object's mask on a pixel where nothing occludes it (the silhouette constraint, which holds
+  however little the two views overlap);
 - otherwise neutral: behind the observed surface (self-occlusion or occlusion).
 
-Only reference points whose normals face the query camera are counted as expected-visible.
+Only reference points whose normals face the query camera count as support.
 Colour agreement is measured on supported points in a chromaticity space that is robust to
 lighting changes. The combined score ``support / (support + 3 violations) x (0.3 + 0.7 colour)`` is in
 [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject bad
@@ -82,32 +83,36 @@ def score_pose(
     R = T_obj2cam[:3, :3]
     P = ref_points_obj @ R.T + T_obj2cam[:3, 3]
     z = P[:, 2]
-    ok = z > 1e-6
+    front_of_cam = z > 1e-6
+    facing = front_of_cam.copy()
     if ref_normals_obj is not None:
         n = ref_normals_obj @ R.T
         # a surface point is expected visible if its normal faces the camera (view ray . n < 0)
-        ok &= np.einsum("ij,ij->i", n, P) < 0.1 * np.linalg.norm(P, axis=1)
+        facing &= np.einsum("ij,ij->i", n, P) < 0.1 * np.linalg.norm(P, axis=1)
     K = query.intrinsics
-    u = np.round(K.fx * P[:, 0] / np.where(ok, z, 1) + K.cx).astype(np.int64)
-    v = np.round(K.fy * P[:, 1] / np.where(ok, z, 1) + K.cy).astype(np.int64)
-    inside = ok & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    expected = int(np.count_nonzero(ok))
-    out_of_image = int(np.count_nonzero(ok & ~inside))
-    ui, vi, zi = u[inside], v[inside], z[inside]
-    z_obs = query.depth_m[vi, ui]
-    in_mask = query.mask[vi, ui]
-    has_depth = z_obs > 0
-    agree = has_depth & (np.abs(zi - z_obs) < tau)
-    support_sel = in_mask & agree
-    front = has_depth & (zi < z_obs - tau)  # free space: camera sees through where the point should be
-    outside_visible = (~in_mask) & has_depth & (z_obs > zi - tau)  # object would be visible outside its mask
-    violations = int(np.count_nonzero(front | outside_visible)) + out_of_image
+    zs = np.where(front_of_cam, z, 1.0)
+    u = np.round(K.fx * P[:, 0] / zs + K.cx).astype(np.int64)
+    v = np.round(K.fy * P[:, 1] / zs + K.cy).astype(np.int64)
+    inside = front_of_cam & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    expected = int(np.count_nonzero(facing))
+    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
+    z_obs = query.depth_m[vc, uc]
+    in_mask = query.mask[vc, uc] & inside
+    has_depth = (z_obs > 0) & inside
+    occluded = has_depth & (z_obs < z - tau)  # something in front of the point
+    agree = has_depth & (np.abs(z - z_obs) < tau)
+    support_sel = facing & in_mask & agree
+    # free space: the camera sees through where a visible surface point should be
+    front = facing & has_depth & (z < z_obs - tau)
+    # silhouette: EVERY object point, visible or not, projects inside the object's mask unless
+    # something occludes it; this holds however little the two views overlap
+    off_silhouette = front_of_cam & ~in_mask & ~occluded
+    violations = int(np.count_nonzero(front | off_silhouette)) + int(np.count_nonzero(~front_of_cam))
     support = int(np.count_nonzero(support_sel))
     # colour agreement on supported points
     if support > 0:
-        idx = np.nonzero(inside)[0][support_sel]
-        c_ref = chromaticity(ref_colors[idx])
-        c_q = chromaticity(query.rgb01[vi[support_sel], ui[support_sel]])
+        c_ref = chromaticity(ref_colors[support_sel])
+        c_q = chromaticity(query.rgb01[vc[support_sel], uc[support_sel]])
         d2 = np.sum((c_ref[:, :2] - c_q[:, :2]) ** 2, axis=1) + 0.25 * (c_ref[:, 2] - c_q[:, 2]) ** 2
         color = float(np.mean(np.exp(-d2 / (2 * color_sigma**2))))
     else:
@@ -117,7 +122,7 @@ def score_pose(
 
     dqr, _ = cKDTree(P).query(query.points, k=1, distance_upper_bound=tau)
     coverage = float(np.mean(np.isfinite(dqr)))
-    residual = float(np.mean(np.abs(zi - z_obs)[support_sel]) / tau) if support else 1.0
+    residual = float(np.mean(np.abs(z - z_obs)[support_sel]) / tau) if support else 1.0
     # Violations weigh three times a support: a wrong pose that glues the reference's surface onto
     # a different query surface explains many points but also puts surface where the camera sees
     # free space. (Weights chosen on a tuning set rendered with another seed than the benchmark.)
@@ -125,3 +130,29 @@ def score_pose(
     score = float(geom * (0.3 + 0.7 * color))
     return PoseScore(score, support, violations, expected, coverage, color, residual, len(P))
 
+
+
+def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_obj: np.ndarray, query: QueryImage, tau: float) -> np.ndarray:
+    """Geometric part of :func:`score_pose` (support / (support + 3 violations)) for (n, 4, 4) poses at once.
+
+    Used to rank many coarse hypotheses cheaply before the expensive refinement.
+    """
+    R = Ts[:, :3, :3]
+    P = np.einsum("nij,mj->nmi", R, ref_points_obj) + Ts[:, None, :3, 3]  # (n, M, 3)
+    z = P[..., 2]
+    front_of_cam = z > 1e-6
+    facing = front_of_cam & (np.einsum("nij,mj,nmi->nm", R, ref_normals_obj, P) < 0.1 * np.linalg.norm(P, axis=-1))
+    K = query.intrinsics
+    zs = np.where(front_of_cam, z, 1.0)
+    u = np.round(K.fx * P[..., 0] / zs + K.cx).astype(np.int64)
+    v = np.round(K.fy * P[..., 1] / zs + K.cy).astype(np.int64)
+    inside = front_of_cam & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
+    z_obs = query.depth_m[vc, uc]
+    in_mask = query.mask[vc, uc] & inside
+    has_depth = (z_obs > 0) & inside
+    occluded = has_depth & (z_obs < z - tau)
+    support = (facing & in_mask & has_depth & (np.abs(z - z_obs) < tau)).sum(axis=1)
+    violations = ((facing & has_depth & (z < z_obs - tau)) | (front_of_cam & ~in_mask & ~occluded)).sum(axis=1)
+    violations = violations + (~front_of_cam).sum(axis=1)
+    return support / np.maximum(support + 3 * violations, 1)

@@ -1,0 +1,75 @@
+"""Render-free pose scoring and the rotation grid used for exhaustive seeds."""
+
+import numpy as np
+
+from sinref_app.estimation.scoring import make_query_image, score_pose, score_poses_batch
+from sinref_app.geometry import CameraIntrinsics, make_T, rotation_error_deg, rotvec_to_R
+from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
+
+K = CameraIntrinsics(500.0, 500.0, 160.0, 120.0, 320, 240)
+
+
+def _box_scene():
+    """A 10 x 6 x 4 cm box 0.5 m in front of the camera: its depth image, mask and model surface."""
+    rng = np.random.default_rng(0)
+    half = np.array([0.05, 0.03, 0.02])
+    pts, nrm = [], []
+    for axis in range(3):
+        for sign in (-1, 1):
+            p = rng.uniform(-half, half, size=(300, 3))
+            p[:, axis] = sign * half[axis]
+            n = np.zeros((300, 3))
+            n[:, axis] = sign
+            pts.append(p)
+            nrm.append(n)
+    P, N = np.concatenate(pts), np.concatenate(nrm)
+    T_gt = make_T(rotvec_to_R([0.3, -0.4, 0.2]), [0.0, 0.0, 0.5])
+    # rasterise the box by ray casting against its 6 faces
+    v, u = np.mgrid[0:240, 0:320]
+    rays = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u, float)], axis=-1)
+    R, t = T_gt[:3, :3], T_gt[:3, 3]
+    o = -R.T @ t  # camera centre in the box frame
+    d = rays @ R  # ray directions in the box frame
+    depth = np.full((240, 320), np.inf)
+    for axis in range(3):
+        for sign in (-1, 1):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = (sign * half[axis] - o[axis]) / d[..., axis]
+            hit = o + s[..., None] * d
+            other = [a for a in range(3) if a != axis]
+            ok = (s > 0) & np.all(np.abs(hit[..., other]) <= half[other], axis=-1)
+            depth = np.where(ok & (s < depth), s, depth)
+    mask = np.isfinite(depth)
+    depth = np.where(mask, depth, 0.8)  # a wall behind the box
+    rgb = np.full((240, 320, 3), 128, np.uint8)
+    q = make_query_image(depth, mask, rgb, K, np.zeros((10, 3)))
+    return P, N, T_gt, q
+
+
+def test_score_prefers_the_true_pose_over_shifted_and_rotated_ones():
+    P, N, T_gt, q = _box_scene()
+    cols = np.full((len(P), 3), 128 / 255)
+    tau = 0.005
+    s_gt = score_pose(T_gt, P, N, cols, q, tau)
+    shifted = T_gt.copy()
+    shifted[0, 3] += 0.03
+    s_shift = score_pose(shifted, P, N, cols, q, tau)
+    rotated = T_gt @ make_T(rotvec_to_R([0, 0, np.pi / 2]), [0, 0, 0])
+    s_rot = score_pose(rotated, P, N, cols, q, tau)
+    assert s_gt.score > 0.8 and s_gt.violations < 0.05 * len(P)
+    assert s_gt.score > s_shift.score + 0.3 and s_gt.score > s_rot.score + 0.2
+    # the batched ranking agrees with the single-pose score on which pose is best
+    batch = score_poses_batch(np.stack([T_gt, shifted, rotated]), P, N, q, tau)
+    assert np.argmax(batch) == 0 and batch[0] > 0.8
+
+
+def test_rotation_grid_is_deterministic_and_covers_so3():
+    A = super_fibonacci_rotations(600)
+    np.testing.assert_array_equal(A, super_fibonacci_rotations(600))
+    np.testing.assert_allclose(np.einsum("nij,nkj->nik", A, A), np.tile(np.eye(3), (600, 1, 1)), atol=1e-9)
+    rng = np.random.default_rng(1)
+    from sinref_app.geometry import random_rotation
+
+    # every random rotation has a grid rotation within 25 degrees
+    worst = max(min(rotation_error_deg(R, G) for G in A[::1]) for R in (random_rotation(rng) for _ in range(30)))
+    assert worst < 25.0
