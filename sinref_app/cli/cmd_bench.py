@@ -32,10 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     pp.add_argument("--min-visib", type=float, default=0.1)
     pp.add_argument("--out", default="bench_out", help="folder for results CSVs, report JSON and plot")
     pp.set_defaults(func=run_pose)
-    ps = bsub.add_parser("synth", help="synthetic data generation speed and bench-preset statistics")
-    ps.add_argument("--out", default="bench_synth")
-    ps.add_argument("--scenes", type=int, default=4)
-    ps.add_argument("--seed", type=int, default=0)
+    ps = bsub.add_parser("synth", help="generate the bench preset; print frames/s and the set's statistics")
+    ps.add_argument("--out", default="bench_synth", help="output folder (an existing one is kept as .bak)")
+    ps.add_argument("--seed", type=int, default=2026, help="2026 is the standard benchmark set")
+    ps.add_argument("--workers", type=int, default=None)
+    ps.add_argument("--existing", action="store_true", help="only print the statistics of an existing set")
     ps.set_defaults(func=run_synth)
     pm = bsub.add_parser("model", help="parameter counts and per-object inference time of the learned configurations")
     pm.add_argument("--configs", default="cpu-small,paper")
@@ -124,7 +125,7 @@ def run_synth(args: argparse.Namespace) -> int:
         from sinref_app.sim.benchmark import run_synth_benchmark
     except ModuleNotFoundError as e:
         raise EstimationError(f"the simulated cell is not available: {e}") from e
-    run_synth_benchmark(args.out, scenes=args.scenes, seed=args.seed)
+    run_synth_benchmark(args.out, generate_data=not args.existing, workers=args.workers, seed=args.seed)
     return 0
 
 
