@@ -31,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pp.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
     pp.add_argument("--min-visib", type=float, default=0.1)
     pp.add_argument("--out", default="bench_out", help="folder for results CSVs, report JSON and plot")
+    pp.add_argument("--overlays", type=int, default=1, help="pose overlay images per object and estimator (0 = none)")
     pp.set_defaults(func=run_pose)
     ps = bsub.add_parser("synth", help="generate the bench preset; print frames/s and the set's statistics")
     ps.add_argument("--out", default="bench_synth", help="output folder (an existing one is kept as .bak)")
@@ -81,6 +82,8 @@ def run_pose(args: argparse.Namespace) -> int:
         stats.pop("target_keys")
         report["predict_stats"] = stats
         reports[name] = report
+        if args.overlays > 0:
+            _write_overlays(dataset, refs, results, out / "overlays", name, args.overlays, args.split)
         print(format_table(report, f"\n== {name} =="))
     print("\n== summary (mean over objects; time = median per pose) ==")
     print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'time_s':>7} {'targets':>7}")
@@ -92,6 +95,28 @@ def run_pose(args: argparse.Namespace) -> int:
     _plot_curves(out, reports, names)
     print(f"\nreport: {out / 'report.json'}  plot: {out / 'add_curve.png'}", file=sys.stderr)
     return 0
+
+
+def _write_overlays(dataset, refs, results, folder: Path, name: str, per_object: int, split: str) -> None:
+    """Estimated pose (green: posed reference points and box) and ground-truth box (blue) over the query."""
+    from sinref_app.estimation.overlay import draw_pose_overlay
+    from sinref_app.estimation.predict import build_references
+    from sinref_app.io.atomic import atomic_write_image
+
+    references = build_references(dataset, refs, split)
+    done: dict[int, int] = {}
+    for r in results:
+        if done.get(r.obj_id, 0) >= per_object:
+            continue
+        done[r.obj_id] = done.get(r.obj_id, 0) + 1
+        scene = dataset.scene(r.scene_id, split)
+        ref = references[r.obj_id]
+        K = scene.camera(r.im_id).intrinsics
+        gt = next(g for g in scene.gt(r.im_id) if g.obj_id == r.obj_id)
+        pts, _ = ref.cloud_obj()
+        img = draw_pose_overlay(scene.load_rgb(r.im_id), K, gt.T_obj2cam, pts[:0], ref.box_size_m, ref.box_center_m, color=(0, 120, 255))
+        img = draw_pose_overlay(img, K, r.T_obj2cam, pts, ref.box_size_m, ref.box_center_m)
+        atomic_write_image(folder / f"{name}_s{r.scene_id}_i{r.im_id}_o{r.obj_id}.png", img)
 
 
 def _plot_curves(out: Path, reports: dict, names: list[str]) -> None:
