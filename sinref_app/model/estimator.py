@@ -6,7 +6,7 @@ embedding) are computed once per reference record and cached; the query's RGB fe
 structure embedding once per query; every loop iteration re-runs the Point SSM on the focalised
 query and the stage for that iteration (coarse at 0, refine after), and returns the soft
 correspondences of the dual-softmax affinity (background-assigned points get weight 0; if that
-leaves fewer than 3, the ungated foreground mass is used and the iteration is listed in
+leaves fewer than 5 % of the points, the ungated foreground mass is used and the iteration is listed in
 ``details["fallback_iterations"]``). The loop's weighted SVD solves the pose. Score (as SAM-6D;
 the published SinRef-6D returns 1): the fraction of query points within ``0.15 r`` of the
 reference under the final pose, times the soft foreground fraction (mean probability of not
@@ -84,11 +84,13 @@ class _QueryState:
 class LearnedBackend:
     """AlignmentBackend around a :class:`SinRefNet` (see module docstring)."""
 
-    def __init__(self, net: SinRefNet, seed: int = 0, min_correspondences: int = 3) -> None:
+    def __init__(self, net: SinRefNet, seed: int = 0, min_correspondences: int | None = None) -> None:
         self.net = net
         self.cfg = net.cfg
         self.seed = seed
-        self.min_correspondences = min_correspondences
+        # below this many gated correspondences (default 5 % of the points) the pose would rest
+        # on a handful of points: use the ungated fallback instead
+        self.min_correspondences = max(3, int(0.05 * self.cfg.n_points)) if min_correspondences is None else min_correspondences
         self._radius: float | None = None
 
     def _sample(self, n_avail: int) -> np.ndarray:

@@ -96,6 +96,7 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
     geo_r, idx_r = net.encode_geometry(r, batch["r_sidx"])
     d_r = net.dense_features(r, f_img_r)  # the reference is already in the object frame
     total = q.new_zeros(())
+    ce_total = 0.0
     metrics: dict[str, float] = {}
     for it in range(cfg.train_iterations):
         if it == 0:
@@ -106,7 +107,9 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
         d_q = net.dense_features(q_focal, f_img_q)
         sims = net.match(it, d_q, idx_q, geo_q, d_r, idx_r, geo_r, all_blocks=True)
         for S in sims:
-            total = total + correspondence_loss(S, lab1, lab2)
+            ce = correspondence_loss(S, lab1, lab2)
+            ce_total += float(ce.detach())
+            total = total + ce
         if pose_loss_weight > 0:
             pl = pose_loss(sims[-1], q if it == 0 else q, r, R_gt, t_gt)
             if torch.isfinite(pl):
@@ -122,4 +125,5 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
                 metrics["rot_err_deg_0"] = float(torch.rad2deg(torch.arccos(cos.clamp(-1, 1))).mean())
     metrics["fg_frac"] = float((lab1 > 0).float().mean())
     metrics["loss"] = float(total.detach())
+    metrics["ce"] = ce_total
     return total, metrics

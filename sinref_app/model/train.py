@@ -34,7 +34,7 @@ from sinref_app.model.config import TRAIN_CONFIGS, TrainConfig, get_config
 from sinref_app.model.data import BopPairSampler, collate, make_pair
 from sinref_app.model.network import SinRefNet
 
-LOG_FIELDS = ("step", "loss", "acc_0", "acc_1", "rot_err_deg_0", "fg_frac", "pose_loss_0", "pose_loss_1", "lr", "elapsed_s")
+LOG_FIELDS = ("step", "loss", "ce", "acc_0", "acc_1", "rot_err_deg_0", "fg_frac", "pose_loss_0", "pose_loss_1", "lr", "elapsed_s")
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.01) -> float:
@@ -62,8 +62,19 @@ def sample_batch(sampler: BopPairSampler, cfg, tcfg: TrainConfig, rng: np.random
     return collate(samples)
 
 
+def _smooth(x: np.ndarray, k: int) -> np.ndarray:
+    x = np.asarray(x, float)
+    ok = np.isfinite(x)
+    if k <= 1 or ok.sum() < k:
+        return x
+    c = np.convolve(np.where(ok, x, 0.0), np.ones(k), mode="same")
+    n = np.convolve(ok.astype(float), np.ones(k), mode="same")
+    return np.where(n > 0, c / np.maximum(n, 1), np.nan)
+
+
 def plot_loss(log_csv: Path, png: Path) -> None:
-    """Loss (and coarse-stage accuracy) against step, matplotlib Agg."""
+    """Loss curve (matplotlib Agg): correspondence CE and the optional pose term; label accuracy
+    of the refine stage beside the accuracy of calling every point background (1 - fg fraction)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -73,18 +84,23 @@ def plot_loss(log_csv: Path, png: Path) -> None:
         rows = list(csv.DictReader(f))
     if not rows:
         return
-    steps = np.array([float(r["step"]) for r in rows])
-    loss = np.array([float(r["loss"]) for r in rows])
-    acc = np.array([float(r["acc_0"]) for r in rows])
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    ax[0].plot(steps, loss, lw=0.6, alpha=0.5, label="logged")
-    k = max(1, len(loss) // 30)
-    if len(loss) >= k:
-        sm = np.convolve(loss, np.ones(k) / k, mode="valid")
-        ax[0].plot(steps[k - 1:], sm, lw=1.5, label=f"mean of {k}")
-    ax[0].set_xlabel("step"); ax[0].set_ylabel("correspondence CE (sum over blocks)"); ax[0].legend(); ax[0].grid(alpha=0.3)
-    ax[1].plot(steps, acc, lw=0.8)
-    ax[1].set_xlabel("step"); ax[1].set_ylabel("coarse-stage label accuracy"); ax[1].grid(alpha=0.3)
+
+    def col(name: str) -> np.ndarray:
+        return np.array([float(r.get(name) or "nan") for r in rows])
+
+    steps = col("step")
+    ce = col("ce") if "ce" in rows[0] else col("loss")
+    k = max(1, len(rows) // 40)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].plot(steps, ce, lw=0.5, alpha=0.35, color="C0")
+    ax[0].plot(steps, _smooth(ce, k), lw=1.6, color="C0", label=f"correspondence CE (sum of terms), mean of {k}")
+    pl = col("pose_loss_0") + col("pose_loss_1")
+    if np.isfinite(pl).any():
+        ax[0].plot(steps, _smooth(pl, k) * 10, lw=1.2, color="C3", label="WSVD soft-ADD (it. 0 + 1) x 10, radius units")
+    ax[0].set_xlabel("step"); ax[0].legend(fontsize=8); ax[0].grid(alpha=0.3)
+    ax[1].plot(steps, _smooth(col("acc_1"), k), color="C2", label="refine-stage argmax label accuracy")
+    ax[1].plot(steps, _smooth(1 - col("fg_frac"), k), color="grey", ls="--", label="all-background baseline (1 - fg fraction)")
+    ax[1].set_xlabel("step"); ax[1].set_ylim(0, 1); ax[1].legend(fontsize=8); ax[1].grid(alpha=0.3)
     fig.suptitle(f"SinRef-6D training ({log_csv.parent.name})")
     fig.tight_layout()
     tmp = png.with_name(f".{png.stem}.tmp.png")
