@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "train",
     "calib",
     "device",
+    "demo",
 )
 
 EXIT_USAGE = 2
