@@ -93,7 +93,8 @@ def _move_to_first_reachable(safe, poses: list[np.ndarray], speed: float) -> Non
             return
         except DeviceFaultError as e:  # no IK solution: refused before anything moved
             last = e
-            safe.acknowledge_fault() if safe.fault else None
+            if safe.fault:
+                safe.acknowledge_fault()
     raise DeviceFaultError(f"none of the {len(poses)} teach views is reachable: {last}")
 
 
@@ -242,8 +243,17 @@ def run_grasp_demo(
             rep.grasp, rep.lifted_mm = _grasp_one(cell, safe, gripper, name, rec, T_obj2base, drop + [0.0, 0.1 * k, 0.0], speed)
         except SinrefError as e:
             rep.grasp, rep.reason = "failed", str(e)
-            safe.acknowledge_fault() if safe.fault else None
+            if safe.fault:  # the safety layer stopped the arm; the operator's "acknowledge" in the app
+                safe.acknowledge_fault()
             gripper.open()
+            try:  # retreat straight up, then home, before the next object
+                up = safe.T_flange2base()
+                up[2, 3] += 0.1
+                safe.move_linear(up, 0.1, 1.0)
+                safe.move_linear(T_home, speed, 1.0)
+            except SinrefError as e2:
+                report.safety_events.append(f"stopped the job: cannot retreat after a failed grasp ({e2})")
+                break
     report.timings_s["grasp"] = time.perf_counter() - t2
     atomic_write_json(out / "report.json", report.to_json())
     return report
