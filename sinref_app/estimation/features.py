@@ -77,11 +77,3 @@ def remove_flying_points(cloud, voxel: float):
     r = np.linalg.norm(P - med, axis=1)
     sel = np.nonzero(r < 3.0 * np.median(r) + 2 * voxel)[0]
     return kept.select_by_index(o3d.utility.IntVector(sel.tolist())) if len(sel) >= 10 else kept
-
-
-def to_o3d_feature(features: np.ndarray):
-    import open3d as o3d
-
-    f = o3d.pipelines.registration.Feature()
-    f.data = np.ascontiguousarray(features.T, dtype=np.float64)
-    return f

@@ -1,19 +1,23 @@
 """The geometric single-reference estimator: a classical backend of the SinRef loop.
 
-Iteration 1 (global): pose hypotheses from
-  (1) colour-augmented FPFH matching (open3d features) + deterministic 3-point RANSAC, with and
-      without the mutual filter,
-  (2) SIFT matches between reference and query images lifted to 3-D + 3-point RANSAC,
+Iteration 1 (global alignment), seeds from
+  (1) colour-augmented FPFH matching + deterministic 3-point RANSAC, with and without the mutual
+      filter (two restarts),
+  (2) SIFT matches between the reference and query images lifted to 3-D + 3-point RANSAC,
   (3) the reference rotation placed at the query centroid (the "same orientation" prior),
-each refined by robust point-to-plane ICP; the best ones are also tried flipped by 180 degrees
-about the reference's principal axes (boxes, cans: geometry cannot tell, appearance can).
-Every hypothesis is scored render-free against the query depth, mask and colour
-(:mod:`sinref_app.estimation.scoring`) and the best one gives the correspondences.
-Iterations 2..T (refine): point-to-plane soft correspondences (the foot point of each focalised
-query point on the nearest reference tangent plane), weighted by a robust kernel on distance and
-by colour agreement, solved by the loop's weighted SVD.
+  (4) resting-pose hypotheses: the object on the query's support plane with the reference's
+      face down, yaw sampled (:mod:`sinref_app.estimation.support_plane`),
+  (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
+each seed is refined by visibility-aware robust ICP and scored render-free against the query's
+depth, mask (silhouette) and colour (:mod:`sinref_app.estimation.scoring`). A second round
+refines the best few plus their 180-degree flips about the reference's principal axes and small
+rotations (boxes, cans: geometry cannot tell, appearance and the silhouette can); a final polish
+at a tighter distance picks the pose. Iterations 2..T (refine): point-to-plane soft
+correspondences of the focalised query against the camera-facing reference points, weighted by a
+robust kernel and by colour agreement, solved by the loop's weighted SVD.
 
-All distances scale with the object size ``d`` (the annotated box diagonal, metres).
+All distances scale with the object size ``d`` (the annotated box diagonal, metres), and the
+result is deterministic for a given input (seeded RNG, no multi-threaded RANSAC).
 """
 
 from __future__ import annotations
@@ -29,10 +33,10 @@ from sinref_app.estimation.interface import PoseEstimate
 from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
 from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose, score_poses_batch
-from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
 from sinref_app.geometry.registration import ransac_rigid
+from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.io.reference import ReferenceRecord
 
