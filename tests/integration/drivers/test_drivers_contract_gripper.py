@@ -46,7 +46,9 @@ def test_out_of_range_arguments_are_refused_not_clamped(gripper_and_emu):
 def test_object_caught(gripper_and_emu):
     g, emu = gripper_and_emu
     if emu is None:
-        pytest.skip("placing an object needs the emulator's test controls")
+        # sim:// catches objects by physics only; tests/integration/test_sim_cell.py grasps and lifts a
+        # real box there. Hardware: needs an operator to hold a part between the fingers.
+        pytest.skip("placing an object between the fingers needs the emulator's test controls")
     g.initialize(timeout_s=5)
     emu.place_object(0.4)
     st = g.close(0.5, 1.0, timeout_s=5)
