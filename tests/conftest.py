@@ -13,7 +13,15 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(os.environ.get("SINREF_SHARED_DATA", REPO_ROOT.parent / "shared" / "data"))
+
+
+def _shared_data() -> Path:
+    from sinref_app.paths import shared_data_root  # $SINREF_DATA, ../shared/data, /work/shared/data
+
+    return shared_data_root()
+
+
+SHARED_DATA = _shared_data()
 
 
 def pytest_addoption(parser):
@@ -39,7 +47,7 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
-        pytest.fail(f"shared data folder not found at {SHARED_DATA}; set SINREF_SHARED_DATA")
+        pytest.fail(f"shared data folder not found at {SHARED_DATA}; set SINREF_DATA")
     return SHARED_DATA
 
 

@@ -79,11 +79,10 @@ _COLLISION_MESH = {"duck": "duck_vhacd.obj", "lego": "lego/lego_vhacd.obj", "mug
 
 
 def default_data_root() -> Path:
-    """``shared/data`` next to the repository (``$SINREF_DATA`` overrides)."""
-    env = os.environ.get("SINREF_DATA")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[2].parent / "shared" / "data"
+    """The shared third-party data folder (see :func:`sinref_app.paths.shared_data_root`)."""
+    from sinref_app.paths import shared_data_root
+
+    return shared_data_root()
 
 
 def pybullet_data_root() -> Path:

@@ -6,6 +6,8 @@ import json
 import shutil
 from pathlib import Path
 
+from sinref_app.paths import shared_data_root
+
 import numpy as np
 import pytest
 
@@ -14,7 +16,7 @@ from sinref_app.calibration.store import load_calibration
 from sinref_app.cli.main import main
 from sinref_app.geometry.transforms import invert_T, make_T, rotvec_to_R
 
-CALIB = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "calib"
+CALIB = shared_data_root() / "calib"
 PHOTOS = CALIB / "charuco_photos"
 
 

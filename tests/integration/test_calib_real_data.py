@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from sinref_app.paths import shared_data_root
+
 import numpy as np
 import pytest
 
@@ -17,7 +19,7 @@ from sinref_app.calibration.pose_files import read_tabb_dataset
 from sinref_app.calibration.workflows import handeye_from_folders
 from sinref_app.geometry.transforms import invert_T, make_T, quat_xyzw_to_R, rotation_error_deg, translation_error
 
-CALIB = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "calib"
+CALIB = shared_data_root() / "calib"
 ROSI = CALIB / "rosi_charuco_handeye"
 
 # cal_data.yaml guesses (the source's own estimate): T_camera2base and T_target2flange (old board frame)

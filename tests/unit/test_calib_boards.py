@@ -8,6 +8,8 @@ import struct
 import zlib
 from pathlib import Path
 
+from sinref_app.paths import shared_data_root
+
 import cv2
 import numpy as np
 import pytest
@@ -17,7 +19,7 @@ from sinref_app.calibration.boards import BoardSpec, T_board2legacy, board_from_
 from sinref_app.calibration.charuco import cv_board, detect_board
 from sinref_app.calibration.errors import BoardDefinitionError
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+SHARED = shared_data_root()
 
 
 def test_shipped_boards_load_and_match_opencv():

@@ -6,6 +6,8 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+from sinref_app.paths import shared_data_root
+
 import numpy as np
 import pytest
 
@@ -20,7 +22,7 @@ from sinref_app.errors import CalibrationError
 from sinref_app.geometry.transforms import look_at, invert_T, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.io.images import read_rgb
 
-PHOTOS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "calib" / "charuco_photos"
+PHOTOS = shared_data_root() / "calib" / "charuco_photos"
 
 
 @pytest.fixture(scope="module")

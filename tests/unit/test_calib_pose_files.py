@@ -6,6 +6,8 @@ import json
 import re
 from pathlib import Path
 
+from sinref_app.paths import shared_data_root
+
 import numpy as np
 import pytest
 
@@ -16,7 +18,7 @@ from sinref_app.calibration.pose_files import read_pairs, read_pose_file, write_
 from sinref_app.errors import CorruptFileError, InputError, IntrinsicsError, MissingFileError
 from sinref_app.geometry.transforms import make_T, quat_xyzw_to_R, rotvec_to_R
 
-CALIB = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "calib"
+CALIB = shared_data_root() / "calib"
 
 
 def test_rosi_yaml_pose_read_by_key_name():
