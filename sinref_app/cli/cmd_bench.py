@@ -45,14 +45,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _environment() -> dict:
-    import torch  # noqa: F401  (the learned estimators need it; the number of threads matters for timing)
-
-    return {
-        "cpu_count": os.cpu_count(),
-        "machine": platform.machine(),
-        "python": platform.python_version(),
-        "torch_threads": __import__("torch").get_num_threads(),
-    }
+    """What the timings depend on (torch's thread count only if a learned estimator loaded it)."""
+    env = {"cpu_count": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version()}
+    if "torch" in sys.modules:
+        env["torch_threads"] = sys.modules["torch"].get_num_threads()
+    if hasattr(os, "getloadavg"):
+        env["load_average_1min"] = os.getloadavg()[0]  # timings on a busy machine are not comparable
+    return env
 
 
 def run_pose(args: argparse.Namespace) -> int:
