@@ -57,6 +57,7 @@ class GeometricConfig:
     n_refine: int = 5
     perturb_deg: float = 20.0
     ransac_restarts: int = 2
+    max_seeds: int = 24  # refine only the best seeds by the cheap score (0 = all)
     n_grid: int = 600
     grid_keep: int = 16
     icp_max_iteration: int = 24
@@ -269,6 +270,12 @@ class GeometricBackend:
             seeds += self._grid_seeds(ref, q)
         t2 = time.perf_counter()
         short = max(4, cfg.icp_max_iteration // 3)
+        if cfg.max_seeds and len(seeds) > cfg.max_seeds:
+            # rank the unrefined seeds with the cheap vectorised score and refine only the best
+            sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
+            pre = score_poses_batch(np.stack([T for _, T in seeds]), ref.cloud.points[sub], ref.cloud.normals[sub],
+                                    q.image, tau=3.0 * ref.voxel)
+            seeds = [seeds[i] for i in np.argsort(-pre, kind="stable")[: cfg.max_seeds]]
         scored = self._refine_and_score(ref, q, seeds, short)
         # round 2: the best few, plus their 180-degree flips and small rotations about their centroid
         top = scored[: cfg.n_refine]
