@@ -13,6 +13,17 @@ from sinref_app.io.reference import ReferenceRecord
 from sinref_app.model.estimator import default_weights_path, make_estimator
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """One intra-op thread: on a shared 2-core machine 2 threads spin and run several times slower."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
 @pytest.fixture(scope="module")
 def frame(shared_data):
     sc = BopScene(shared_data / "real" / "lmo_scene2_im3", 2)

@@ -19,6 +19,15 @@ from sinref_app.errors import ModelError
 TINY = get_config("tiny")
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """One intra-op thread: on a shared 2-core machine 2 threads spin and run several times slower."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
 @pytest.fixture(scope="module")
 def tiny_bop(tmp_path_factory, shared_data) -> Path:
     """A BOP root whose test split is the real LM-O frame (linked, not copied)."""
