@@ -15,8 +15,7 @@ import time
 
 import numpy as np
 
-from sinref_app.estimation.geometric import validate_query
-from sinref_app.estimation.interface import PoseEstimate
+from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
 from sinref_app.geometry.transforms import make_T
 from sinref_app.io.reference import ReferenceRecord

@@ -29,12 +29,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sinref_app.estimation.features import PreparedCloud, prepare_cloud
-from sinref_app.estimation.interface import PoseEstimate
+from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
 from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose, score_poses_batch
 from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
-from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
+from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
 from sinref_app.geometry.registration import ransac_rigid
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
@@ -428,15 +428,3 @@ class GeometricEstimator:
         if final.score < self.config.min_score:
             return PoseEstimate.none(f"best pose scores {final.score:.2f} < min_score {self.config.min_score:.2f}", timings)
         return PoseEstimate(T, final.score, timings, "", {"score": final.as_dict(), "hypotheses": q_state.hypotheses[:8]})
-
-
-def validate_query(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> None:
-    """Typed errors for unusable query input (sizes, all-invalid depth, empty mask)."""
-    from sinref_app.errors import InvalidMaskError
-
-    intrinsics.check_image(rgb, "query rgb")
-    intrinsics.check_image(depth_m, "query depth")
-    intrinsics.check_image(mask, "query mask")
-    check_depth_valid(np.nan_to_num(np.asarray(depth_m, dtype=np.float64)), "query depth")
-    if not np.any(np.asarray(mask) > 0):
-        raise InvalidMaskError("query mask is empty (no object pixel)")

@@ -63,3 +63,17 @@ class PoseEstimator(Protocol):
         intrinsics: CameraIntrinsics,
         query_mask: np.ndarray,
     ) -> PoseEstimate: ...
+
+
+def validate_query(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> None:
+    """Typed errors for unusable query input, shared by every estimator: image sizes that do not
+    fit the intrinsics, depth with no valid pixel, an empty mask."""
+    from sinref_app.errors import InvalidMaskError
+    from sinref_app.geometry.camera import check_depth_valid
+
+    intrinsics.check_image(rgb, "query rgb")
+    intrinsics.check_image(depth_m, "query depth")
+    intrinsics.check_image(mask, "query mask")
+    check_depth_valid(np.nan_to_num(np.asarray(depth_m, dtype=np.float64)), "query depth")
+    if not np.any(np.asarray(mask) > 0):
+        raise InvalidMaskError("query mask is empty (no object pixel)")

@@ -91,17 +91,24 @@ def atomic_write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     return atomic_write_bytes(path, buf.tobytes())
 
 
-def backup_existing(path: str | os.PathLike) -> Path | None:
-    """Copy an existing file or folder to a timestamped ``.bak`` sibling; return the copy's path."""
+def backup_name(path: str | os.PathLike) -> Path:
+    """A free sibling name ``NAME.YYYYmmddTHHMMSS[.n].bak`` for keeping an earlier version of ``path``."""
     path = Path(path)
-    if not path.exists():
-        return None
     stamp = time.strftime("%Y%m%dT%H%M%S")
     dest = path.with_name(f"{path.name}.{stamp}.bak")
     n = 1
     while dest.exists():
         dest = path.with_name(f"{path.name}.{stamp}.{n}.bak")
         n += 1
+    return dest
+
+
+def backup_existing(path: str | os.PathLike) -> Path | None:
+    """Copy an existing file or folder to a timestamped ``.bak`` sibling; return the copy's path."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    dest = backup_name(path)
     if path.is_dir():
         shutil.copytree(path, dest)
     else:

@@ -403,12 +403,9 @@ def prepare_out_dir(out: Path, *, force: bool) -> Path | None:
     if not force:
         raise SimulationError(f"{out} exists and is not empty; pass --force to replace it"
                               " (the old folder is kept as a .bak)")
-    stamp = time.strftime("%Y%m%dT%H%M%S")
-    bak = out.with_name(f"{out.name}.{stamp}.bak")
-    n = 1
-    while bak.exists():
-        bak = out.with_name(f"{out.name}.{stamp}.{n}.bak")
-        n += 1
+    from sinref_app.io.atomic import backup_name
+
+    bak = backup_name(out)
     out.rename(bak)
     return bak
 
