@@ -33,9 +33,10 @@ import numpy as np
 import torch
 
 from sinref_app.errors import EstimationError, ModelError
-from sinref_app.estimation.interface import PoseEstimate
+from sinref_app.assets import asset_path
+from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.estimation.loop import CloudView, Correspondences, focalise, run_sinref_loop
-from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
+from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
 from sinref_app.geometry.pointcloud import farthest_point_sample_indices
 from sinref_app.io.reference import ReferenceRecord
 from sinref_app.model.checkpoint import load_checkpoint
@@ -43,20 +44,13 @@ from sinref_app.model.data import square_crop
 from sinref_app.model.network import SinRefNet
 from sinref_app.model.wsvd import soft_correspondences, soft_foreground, ungated_correspondences
 
-#: the shipped checkpoint (trained here by ``sinref train``; see TRAINING.md beside it)
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "assets" / "weights" / "cpu-small"
+#: the shipped checkpoint (trained here by ``sinref train``; see TRAINING.md beside it), found
+#: through the sinref_app.assets package so the path is right in a checkout and in an installed wheel
+DEFAULT_WEIGHTS = asset_path("weights", "cpu-small")
 
 
 def default_weights_path() -> Path:
     """The shipped cpu-small checkpoint folder (``sinref_app.assets`` package data)."""
-    try:
-        import importlib.resources as ir
-
-        p = Path(str(ir.files("sinref_app.assets") / "weights" / "cpu-small"))
-        if p.is_dir():
-            return p
-    except (ModuleNotFoundError, TypeError):  # pragma: no cover - assets not installed
-        pass
     return DEFAULT_WEIGHTS
 
 
@@ -150,17 +144,6 @@ class LearnedBackend:
                                {"fg_frac": q.fg_frac[-1], "soft_fg": q.soft_fg[-1]})
 
 
-def _validate_query(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> None:
-    from sinref_app.errors import InvalidMaskError
-
-    intrinsics.check_image(rgb, "query rgb")
-    intrinsics.check_image(depth_m, "query depth")
-    intrinsics.check_image(mask, "query mask")
-    check_depth_valid(np.nan_to_num(np.asarray(depth_m, dtype=np.float64)), "query depth")
-    if not np.any(np.asarray(mask) > 0):
-        raise InvalidMaskError("query mask is empty (no object pixel)")
-
-
 def inlier_score(T_obj2cam: np.ndarray, query_pts_cam: np.ndarray, ref_pts_obj: np.ndarray, radius: float,
                  fg_frac: float, thres: float = 0.15) -> tuple[float, float]:
     """(score, inlier ratio): query points within ``thres * radius`` of the reference under the pose."""
@@ -213,7 +196,7 @@ class SinRefEstimator:
             intrinsics: CameraIntrinsics, query_mask: np.ndarray):
         """(PoseEstimate, query CloudView) — the view is reused by the hybrid."""
         t0 = time.perf_counter()
-        _validate_query(query_rgb, query_depth_m, intrinsics, query_mask)
+        validate_query(query_rgb, query_depth_m, intrinsics, query_mask)
         depth = np.nan_to_num(np.asarray(query_depth_m, dtype=np.float64))
         cloud = masked_point_cloud(depth, query_mask, intrinsics, query_rgb, min_points=1, erode_px=self.erode_px)
         if len(cloud) < self.min_query_points:
