@@ -57,6 +57,7 @@ class GeometricConfig:
     n_refine: int = 5
     perturb_deg: float = 20.0
     ransac_restarts: int = 2
+    score_color_sigma: float = 0.06  # chromaticity difference scale of the colour agreement
     max_seeds: int = 24  # refine only the best seeds by the cheap score (0 = all)
     n_grid: int = 600
     grid_keep: int = 16
@@ -243,7 +244,8 @@ class GeometricBackend:
         return T
 
     def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
-        return score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel)
+        return score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel,
+                          color_sigma=self.config.score_color_sigma)
 
     def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:
         """Generate seeds, refine and score them in two rounds, return the best pose and its score."""
