@@ -13,7 +13,7 @@ focalised reference points from the object-frame origin), so every length here
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from sinref_app.errors import ModelError
 

@@ -353,8 +353,6 @@ class RenderWorld:
         p.resetBasePositionAndOrientation(body, PARK_POSITION, [0, 0, 0, 1], physicsClientId=self.client)
 
     def add_props(self, props: list[Prop]) -> list[int]:
-        import pybullet as p
-
         self._props += [add_prop(self.client, pr, collision=False) for pr in props]
         return list(self._props)
 

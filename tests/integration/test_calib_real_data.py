@@ -5,7 +5,6 @@ The numbers are printed (``pytest -s``) for the report.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 from sinref_app.paths import shared_data_root
 

@@ -6,7 +6,6 @@ import json
 import re
 import struct
 import zlib
-from pathlib import Path
 
 from sinref_app.paths import shared_data_root
 
