@@ -192,7 +192,10 @@ def test_safety_layer_wraps_the_simulated_robot(pose_close):
             safe.move_linear(far, 0.2, 1.0)
         back = T.copy()
         back[2, 3] -= 0.1
-        safe.move_linear(back, 0.02, 1.0, wait=False)  # 5 s at 20 mm/s, and nobody kicks the watchdog
+        # 50 s of motion at 2 mm/s, and nobody kicks the watchdog. The sim runs faster than real time
+        # on an idle machine, so the move must be long in simulated time too for the 0.1 s heartbeat
+        # to fire before it ends (at 20 mm/s it sometimes finished first).
+        safe.move_linear(back, 0.002, 1.0, wait=False)
         with pytest.raises(SafetyViolation, match="no heartbeat"):
             safe.wait_idle(10)
         deadline = time.monotonic() + 3.0
