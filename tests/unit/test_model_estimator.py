@@ -13,15 +13,7 @@ from sinref_app.io.reference import ReferenceRecord
 from sinref_app.model.estimator import default_weights_path, make_estimator
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine 2 threads spin and run several times slower."""
-    import torch
-
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
