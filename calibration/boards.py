@@ -17,7 +17,6 @@ Definitions live as JSON in ``sinref_app/assets/boards/``::
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,6 +26,8 @@ from numpy.typing import NDArray
 
 from sinref_app.assets import asset_path
 from sinref_app.calibration.errors import BoardDefinitionError
+from sinref_app.errors import CorruptFileError
+from sinref_app.io.bop import load_json
 
 BOARD_SCHEMA = "sinref.charuco_board"
 BOARD_VERSION = 1
@@ -164,9 +165,9 @@ def load_board(name_or_path: str | os.PathLike) -> BoardSpec:
     if not p.is_file():
         raise BoardDefinitionError(f"board definition file not found: {p}")
     try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise BoardDefinitionError(f"cannot read board definition {p}: {e}") from e
+        d = load_json(p)
+    except CorruptFileError as e:
+        raise BoardDefinitionError(f"cannot read board definition: {e}") from e
     if isinstance(d, dict) and "board" in d and isinstance(d["board"], dict) and "squares_x" not in d:
         d = {"name": p.stem, **d["board"]}
         d.pop("schema", None)

@@ -39,10 +39,9 @@ from sinref_app.calibration.errors import (
     ResultRejectedError,
     TooFewPosesError,
 )
-from sinref_app.errors import InputError
+from sinref_app.calibration.pose_files import checked_poses
 from sinref_app.geometry.transforms import (
     R_to_rotvec,
-    check_T,
     invert_T,
     make_T,
     orthonormalize,
@@ -190,16 +189,6 @@ class HandEyeResult:
             "motion": self.motion.to_dict(), "n_pairs": self.n_pairs, "warnings": list(self.warnings),
             "refinement": dict(self.refinement),
         }
-
-
-def _as_poses(poses: Sequence[ArrayLike], what: str) -> list[NDArray[np.float64]]:
-    out = []
-    for i, T in enumerate(poses):
-        try:
-            out.append(check_T(T, atol=1e-4))
-        except ValueError as e:
-            raise InputError(f"{what}[{i}] is not a rigid 4x4 transform: {e}") from e
-    return out
 
 
 def mean_pose(Ts: Sequence[np.ndarray]) -> NDArray[np.float64]:
@@ -361,8 +350,8 @@ def calibrate_hand_eye(
     unknown = [m for m in methods if m not in ALL_METHODS]
     if unknown or not methods:
         raise ValueError(f"unknown hand-eye method(s) {unknown}; choose from {ALL_METHODS}")
-    robot = _as_poses(T_flange2base, "T_flange2base")
-    cams = _as_poses(T_board2cam, "T_board2cam")
+    robot = checked_poses(T_flange2base, "T_flange2base")
+    cams = checked_poses(T_board2cam, "T_board2cam")
     mounts = robot if setup == "eye-in-hand" else [invert_T(T) for T in robot]
     points = default_test_points() if board_points_m is None else np.asarray(board_points_m, float).reshape(-1, 3)
 

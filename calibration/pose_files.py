@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from sinref_app.errors import CorruptFileError, InputError, MissingFileError
 from sinref_app.geometry.transforms import check_T, make_T, quat_xyzw_to_R
+from sinref_app.io.bop import load_json
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
@@ -70,15 +71,21 @@ def read_pose_file(path: str | os.PathLike) -> NDArray[np.float64]:
     return pose_from_mapping(d, str(p))
 
 
+def checked_poses(poses, what: str) -> list[NDArray[np.float64]]:
+    """Each pose as a validated rigid 4x4 float64 transform; :class:`InputError` names the bad one."""
+    out = []
+    for i, T in enumerate(poses):
+        try:
+            out.append(check_T(T, atol=1e-4))
+        except ValueError as e:
+            raise InputError(f"{what}[{i}] is not a rigid 4x4 transform: {e}") from e
+    return out
+
+
 def read_pairs(path: str | os.PathLike) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
     """``(T_flange2base list, T_board2cam list)`` from a pairs JSON file (metres)."""
     p = Path(path)
-    if not p.is_file():
-        raise MissingFileError(f"pairs file not found: {p}")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CorruptFileError(f"cannot read pairs file {p}: {e}") from e
+    data = load_json(p)  # MissingFileError / CorruptFileError
     if not isinstance(data, list):
         raise InputError(f"{p}: expected a JSON list of {{'T_flange2base', 'T_board2cam'}} objects")
     robot, cams = [], []

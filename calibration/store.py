@@ -23,9 +23,10 @@ from typing import Any
 import numpy as np
 
 from sinref_app.calibration.errors import CalibrationFileError
-from sinref_app.errors import MissingFileError
+from sinref_app.errors import CorruptFileError
 from sinref_app.geometry.transforms import check_T
-from sinref_app.io.atomic import atomic_write_json, backup_existing
+from sinref_app.io.atomic import atomic_write_json, backup_existing, to_json_text
+from sinref_app.io.bop import load_json
 
 SCHEMA = "sinref.calibration"
 VERSION = 1
@@ -68,16 +69,8 @@ def make_record(kind: str, result: dict, residuals: dict, inputs: dict, warnings
            "created_utc": created_utc or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "software": _software(), "units": dict(UNITS), "frames": frames, "result": result,
            "residuals": residuals, "inputs": inputs, "warnings": list(warnings)}
-    validate_record(json.loads(json.dumps(rec, default=_np_default)), "new record")
+    validate_record(json.loads(to_json_text(rec, indent=None)), "new record")
     return rec
-
-
-def _np_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    raise TypeError(type(o).__name__)
 
 
 def validate_record(rec: Any, source: str) -> dict:
@@ -126,7 +119,7 @@ def save_calibration(path: str | os.PathLike, record: dict) -> tuple[Path, Path 
 
     Returns ``(path, backup_path_or_None)``.
     """
-    validate_record(json.loads(json.dumps(record, default=_np_default)), "record to save")
+    validate_record(json.loads(to_json_text(record, indent=None)), "record to save")
     path = Path(path)
     backup = backup_existing(path) if path.exists() else None
     atomic_write_json(path, record)
@@ -141,12 +134,10 @@ def load_calibration(path: str | os.PathLike, kind: str | None = None) -> dict:
     MissingFileError, CalibrationFileError
     """
     p = Path(path)
-    if not p.is_file():
-        raise MissingFileError(f"calibration file not found: {p}")
     try:
-        rec = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CalibrationFileError(f"cannot read calibration file {p}: {e}") from e
+        rec = load_json(p)  # MissingFileError passes through
+    except CorruptFileError as e:
+        raise CalibrationFileError(f"cannot read calibration file: {e}") from e
     validate_record(rec, str(p))
     if kind is not None and rec["kind"] != kind:
         raise CalibrationFileError(f"{p}: is a {rec['kind']} calibration, expected {kind}")

@@ -28,6 +28,7 @@ from sinref_app.calibration.errors import (
     ResultRejectedError,
     TooFewPosesError,
 )
+from sinref_app.calibration.pose_files import checked_poses
 from sinref_app.errors import InputError
 from sinref_app.geometry.transforms import check_T, invert_T, make_T, rotation_angle
 
@@ -68,16 +69,6 @@ class TcpResult:
                 "max_rotation_deg": self.max_rotation_deg, "orientation_source": self.orientation_source}
 
 
-def _poses(poses: Sequence[ArrayLike], what: str) -> list[NDArray[np.float64]]:
-    out = []
-    for i, T in enumerate(poses):
-        try:
-            out.append(check_T(T, atol=1e-4))
-        except ValueError as e:
-            raise InputError(f"{what}[{i}] is not a rigid 4x4 transform: {e}") from e
-    return out
-
-
 def solve_tool_point(T_flange2base: Sequence[ArrayLike]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float, float]:
     """Least-squares tool point: ``(t_flange, c_base, residuals_m, condition, max_rotation_deg)``.
 
@@ -85,7 +76,7 @@ def solve_tool_point(T_flange2base: Sequence[ArrayLike]) -> tuple[NDArray[np.flo
     ------
     TooFewPosesError, DegenerateMotionError
     """
-    Ts = _poses(T_flange2base, "T_flange2base")
+    Ts = checked_poses(T_flange2base, "T_flange2base")
     if len(Ts) < MIN_TCP_POSES:
         raise TooFewPosesError(f"TCP calibration needs at least {MIN_TCP_POSES} touch poses, got {len(Ts)}")
     max_rot = max(np.degrees(rotation_angle(a[:3, :3].T @ b[:3, :3])) for i, a in enumerate(Ts) for b in Ts[i + 1:])
