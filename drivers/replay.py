@@ -13,7 +13,7 @@ from pathlib import Path
 
 from sinref_app.drivers.interfaces import RGBDFrame
 from sinref_app.drivers.realsense import frame_from_arrays
-from sinref_app.errors import DeviceConnectionError, DeviceTimeoutError, DriverError
+from sinref_app.errors import DeviceConnectionError, DeviceTimeoutError
 from sinref_app.geometry.camera import CameraIntrinsics
 
 
@@ -51,7 +51,7 @@ class ReplayCamera:
 
     def get_frame(self, timeout_s: float = 2.0) -> RGBDFrame:
         if not self._started:
-            raise DriverError("camera not started; call start() first")
+            raise DeviceConnectionError(f"camera {self._serial} is not started; call start() first")
         if self._next >= len(self._ids):
             if not self.loop:
                 raise DeviceTimeoutError(f"recording {self.folder} has no more frames")
