@@ -55,7 +55,7 @@ def _environment() -> dict:
 
 
 def run_pose(args: argparse.Namespace) -> int:
-    from sinref_app.estimation.predict import predict_dataset
+    from sinref_app.estimation.predict import build_references, predict_dataset
     from sinref_app.estimation.registry import make_estimator
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.bop import BopDataset
@@ -72,9 +72,11 @@ def run_pose(args: argparse.Namespace) -> int:
     if not names:
         raise EstimationError("--estimators is empty")
     reports = {}
+    references = build_references(dataset, refs, args.split)  # once for every estimator
     for name in names:
         estimator = make_estimator(name, args.weights)
-        results, stats = predict_dataset(dataset, estimator, refs, args.split, "gt", args.min_visib, args.limit)
+        results, stats = predict_dataset(dataset, estimator, refs, args.split, "gt", args.min_visib, args.limit,
+                                         references=references)
         write_results(out / f"results_{name}.csv", results)
         keys = {tuple(k) for k in stats["target_keys"]} if args.limit is not None else None
         report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, keys)
@@ -82,7 +84,7 @@ def run_pose(args: argparse.Namespace) -> int:
         report["predict_stats"] = stats
         reports[name] = report
         if args.overlays > 0:
-            _write_overlays(dataset, refs, results, out / "overlays", name, args.overlays, args.split)
+            _write_overlays(dataset, references, results, out / "overlays", name, args.overlays, args.split)
         print(format_table(report, f"\n== {name} =="))
     print("\n== summary (mean over objects; time = median per pose) ==")
     print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'time_s':>7} {'targets':>7}")
@@ -96,13 +98,11 @@ def run_pose(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_overlays(dataset, refs, results, folder: Path, name: str, per_object: int, split: str) -> None:
+def _write_overlays(dataset, references, results, folder: Path, name: str, per_object: int, split: str) -> None:
     """Estimated pose (green: posed reference points and box) and ground-truth box (blue) over the query."""
     from sinref_app.estimation.overlay import draw_pose_overlay
-    from sinref_app.estimation.predict import build_references
     from sinref_app.io.atomic import atomic_write_image
 
-    references = build_references(dataset, refs, split)
     done: dict[int, int] = {}
     for r in results:
         if done.get(r.obj_id, 0) >= per_object:

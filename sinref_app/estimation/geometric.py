@@ -91,9 +91,13 @@ class _QueryState:
     feature_pairs: tuple[np.ndarray, np.ndarray] | None = None
     best: np.ndarray | None = None
     best_score: PoseScore | None = None
-    hypotheses: list[tuple[str, float]] = field(default_factory=list)
     candidates: list = field(default_factory=list)  # (score, name, T_obj2cam, PoseScore), best first
     timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def hypotheses(self) -> list[tuple[str, float]]:
+        """(seed name, score) of the refined candidates, best first (diagnostics)."""
+        return [(name, sc) for sc, name, _, _ in self.candidates]
 
     @property
     def points_cam(self) -> np.ndarray:
@@ -167,7 +171,7 @@ class GeometricBackend:
             detect_keypoints_3d(query_cam.rgb, query_cam.depth_m, query_cam.mask, query_cam.intrinsics)
             if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
         )
-        image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics, cloud.points)
+        image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics)
         plane = None
         if self.config.use_support_plane and ref_state.up_obj is not None:
             plane = fit_support_plane(query_cam.depth_m, query_cam.mask, query_cam.intrinsics, ref_state.d)
@@ -290,7 +294,6 @@ class GeometricBackend:
         final = self._refine_and_score(ref, q, [(name, T) for _, name, T, _ in refined[:3]], cfg.icp_max_iteration, fine=True)
         t3 = time.perf_counter()
         q.candidates = final + refined[3:] + scored
-        q.hypotheses = [(name, sc) for sc, name, _, _ in q.candidates]
         q.timings.update({"ransac_fpfh": t1 - t0, "seeds_other": t2 - t1, "refine_and_score": t3 - t2, "n_seeds": float(len(seeds) + len(seeds2))})
         return final[0][2], final[0][3]
 

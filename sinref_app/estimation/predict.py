@@ -41,11 +41,17 @@ def predict_dataset(
     limit_per_object: int | None = None,
     progress: bool = True,
     cancelled: Callable[[], bool] = lambda: False,
+    references: dict[int, ReferenceRecord] | None = None,
 ) -> tuple[list[PoseResult], dict]:
-    """Estimate every target; returns (results, stats) where stats counts failures by reason."""
+    """Estimate every target; returns (results, stats) where stats counts failures by reason.
+
+    ``references``: records already built by :func:`build_references` (a benchmark running several
+    estimators builds them once).
+    """
     if masks != "gt":
         raise DatasetError(f"mask source {masks!r} is not available yet; use --masks gt (instance segmentation is a separate issue)")
-    references = build_references(dataset, refs, split)
+    if references is None:
+        references = build_references(dataset, refs, split)
     targets = list(iter_targets(dataset, split, set(references), refs, min_visib))
     if limit_per_object is not None:
         seen: dict[int, int] = {}

@@ -15,8 +15,8 @@ Only reference points whose normals face the query camera count as support.
 Colour agreement is measured on supported points in a chromaticity space that is robust to
 lighting changes. The combined score ``support / (support + 3 violations) x (0.3 + 0.7 colour)`` is in
 [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject bad
-estimates. ``coverage`` (the fraction of query points explained) is reported but not scored: it
-rewards poses that glue the reference onto whatever surface the query shows.
+estimates. The fraction of query points a pose explains is deliberately not scored: it rewards poses
+that glue the reference onto whatever surface the query shows.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ class PoseScore:
     support: int
     violations: int
     expected: int
-    coverage: float
     color: float
     residual: float = 1.0  # mean |dz| of supported points / tau (0 = perfect fit)
     n_points: int = 0  # reference points scored
@@ -49,25 +48,23 @@ class PoseScore:
     def as_dict(self) -> dict:
         return {
             "score": self.score, "support": self.support, "violations": self.violations,
-            "expected": self.expected, "coverage": self.coverage, "color": self.color,
+            "expected": self.expected, "color": self.color,
             "residual": self.residual, "n_points": self.n_points,
         }
 
 
 @dataclass
 class QueryImage:
-    """Query data the scorer needs: metric depth (H, W), bool mask, RGB in [0,1], intrinsics,
-    and the (downsampled) query cloud (N, 3) for coverage."""
+    """Query data the scorer needs: metric depth (H, W), bool mask, RGB in [0, 1], intrinsics."""
 
     depth_m: np.ndarray
     mask: np.ndarray
     rgb01: np.ndarray
     intrinsics: CameraIntrinsics
-    points: np.ndarray
 
 
-def make_query_image(depth_m: np.ndarray, mask: np.ndarray, rgb: np.ndarray, intrinsics: CameraIntrinsics, points: np.ndarray) -> QueryImage:
-    return QueryImage(depth_m, np.asarray(mask) > 0, np.asarray(rgb, dtype=np.float64) / 255.0, intrinsics, points)
+def make_query_image(depth_m: np.ndarray, mask: np.ndarray, rgb: np.ndarray, intrinsics: CameraIntrinsics) -> QueryImage:
+    return QueryImage(depth_m, np.asarray(mask) > 0, np.asarray(rgb, dtype=np.float64) / 255.0, intrinsics)
 
 
 def score_pose(
@@ -117,18 +114,13 @@ def score_pose(
         color = float(np.mean(np.exp(-d2 / (2 * color_sigma**2))))
     else:
         color = 0.0
-    # coverage: fraction of query points explained by the posed reference
-    from scipy.spatial import cKDTree
-
-    dqr, _ = cKDTree(P).query(query.points, k=1, distance_upper_bound=tau)
-    coverage = float(np.mean(np.isfinite(dqr)))
     residual = float(np.mean(np.abs(z - z_obs)[support_sel]) / tau) if support else 1.0
     # Violations weigh three times a support: a wrong pose that glues the reference's surface onto
     # a different query surface explains many points but also puts surface where the camera sees
     # free space. (Weights chosen on a tuning set rendered with another seed than the benchmark.)
     geom = support / max(support + 3 * violations, 1)
     score = float(geom * (0.3 + 0.7 * color))
-    return PoseScore(score, support, violations, expected, coverage, color, residual, len(P))
+    return PoseScore(score, support, violations, expected, color, residual, len(P))
 
 
 

@@ -42,7 +42,7 @@ def _box_scene():
     mask = np.isfinite(depth)
     depth = np.where(mask, depth, 0.8)  # a wall behind the box
     rgb = np.full((240, 320, 3), 128, np.uint8)
-    q = make_query_image(depth, mask, rgb, K, np.zeros((10, 3)))
+    q = make_query_image(depth, mask, rgb, K)
     return P, N, T_gt, q
 
 
