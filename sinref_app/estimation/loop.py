@@ -23,7 +23,7 @@ import numpy as np
 
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.registration import weighted_procrustes
-from sinref_app.geometry.transforms import apply_T, make_T
+from sinref_app.geometry.transforms import make_T
 
 
 @dataclass
@@ -130,8 +130,3 @@ def run_sinref_loop(
         history.append(T)
         timings[f"iteration_{i + 1}"] = time.perf_counter() - ti
     return LoopResult(T, history, corr, "", timings, query_state)
-
-
-def transform_cloud(view: CloudView, T_a2b: np.ndarray) -> CloudView:
-    """Copy of ``view`` with points mapped by ``T_a2b``."""
-    return CloudView(apply_T(T_a2b, view.points), view.colors, view.pixels, view.rgb, view.mask, view.intrinsics, view.depth_m)

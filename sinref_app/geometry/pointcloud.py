@@ -1,4 +1,4 @@
-"""Point-cloud utilities in NumPy: downsampling, radii, nearest neighbours.
+"""Point-cloud utilities in NumPy: voxel and farthest-point downsampling.
 
 Convention: point arrays are (N, 3) float64 in metres; optional per-point attributes (colours,
 features) are (N, C) arrays with the same row order and are subsampled with the same indices.
@@ -66,30 +66,3 @@ def sample_to_n_indices(points: ArrayLike, n: int, rng: np.random.Generator | No
     rng = rng or np.random.default_rng(0)
     extra = rng.choice(len(P), n - len(P), replace=True)
     return np.concatenate([np.arange(len(P)), extra])
-
-
-def cloud_radius(points: ArrayLike, center: ArrayLike | None = None) -> float:
-    """Max distance of the points from ``center`` (default: centroid), metres."""
-    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    c = P.mean(0) if center is None else np.asarray(center, dtype=np.float64)
-    return float(np.max(np.linalg.norm(P - c, axis=1))) if len(P) else 0.0
-
-
-def cloud_extent(points: ArrayLike, percentile: float = 98.0) -> float:
-    """Robust size of a cloud: distance between the (100-p) and p percentile corners, metres.
-
-    Used to scale estimator parameters to the object (outliers at depth edges are ignored).
-    """
-    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    lo = np.percentile(P, 100 - percentile, axis=0)
-    hi = np.percentile(P, percentile, axis=0)
-    return float(np.linalg.norm(hi - lo))
-
-
-def nearest_neighbor_distances(source: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
-    """For each source point, distance to its nearest target point (scipy cKDTree)."""
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(np.asarray(target, dtype=np.float64).reshape(-1, 3))
-    d, _ = tree.query(np.asarray(source, dtype=np.float64).reshape(-1, 3), k=1)
-    return d
