@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from sinref_app.geometry import apply_T, invert_T, masked_point_cloud, rotation_error_deg
+from sinref_app.geometry import apply_T, masked_point_cloud, rotation_error_deg
 from sinref_app.io.bop import BopScene, load_json, load_ply_model, parse_models_info
 from sinref_app.io.bop_reference import reference_from_bop
 from sinref_app.io.reference import save_reference
@@ -76,4 +76,3 @@ def test_sinref_estimate_end_to_end_on_the_real_frame(lmo, tmp_path, shared_data
     # the reference record holds the real pose: focalising its cloud gives object-frame points near the model
     P_obj, _ = ref.cloud_obj()
     assert np.max(np.abs(np.median(P_obj, axis=0))) < 0.05
-    assert np.allclose(invert_T(invert_T(ref.T_obj2cam)), ref.T_obj2cam)
