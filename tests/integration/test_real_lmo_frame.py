@@ -76,3 +76,8 @@ def test_sinref_estimate_end_to_end_on_the_real_frame(lmo, tmp_path, shared_data
     # the reference record holds the real pose: focalising its cloud gives object-frame points near the model
     P_obj, _ = ref.cloud_obj()
     assert np.max(np.abs(np.median(P_obj, axis=0))) < 0.05
+    # ... and lie on the model surface in the model frame (was: a tautological double-inverse check)
+    from scipy.spatial import cKDTree
+
+    model = load_ply_model(shared_data / "objects" / "lm" / "models" / "obj_000006.ply")
+    assert np.median(cKDTree(model.vertices).query(P_obj)[0]) < 0.006
