@@ -14,34 +14,31 @@ from sinref_app.drivers.sim.cell import CellConfig, SimCell, close_cell, get_cel
 __all__ = ["CellConfig", "SimCell", "close_cell", "get_cell", "open_camera", "open_gripper", "open_robot"]
 
 
+def _device(url: str, attr: str, factory):
+    """The cell's single device stored as ``cell.<attr>``, created on first use."""
+    cell = get_cell(url)
+    with cell.lock:
+        if getattr(cell, attr, None) is None:
+            setattr(cell, attr, factory(cell))
+        return getattr(cell, attr)
+
+
 def open_camera(url: str = "sim://"):
     """The cell's eye-in-hand :class:`~sinref_app.drivers.sim.camera.SimCamera` (one per cell)."""
     from sinref_app.drivers.sim.camera import SimCamera
 
-    cell = get_cell(url)
-    with cell.lock:
-        if getattr(cell, "_camera", None) is None:
-            cell._camera = SimCamera(cell)
-        return cell._camera
+    return _device(url, "_camera", SimCamera)
 
 
 def open_robot(url: str = "sim://"):
     """The cell's :class:`~sinref_app.drivers.sim.robot.SimRobot` (one per cell)."""
     from sinref_app.drivers.sim.robot import SimRobot
 
-    cell = get_cell(url)
-    with cell.lock:
-        if getattr(cell, "_robot", None) is None:
-            cell._robot = SimRobot(cell)
-        return cell._robot
+    return _device(url, "_robot", SimRobot)
 
 
 def open_gripper(url: str = "sim://"):
     """The cell's :class:`~sinref_app.drivers.sim.gripper.SimGripper` (one per cell)."""
     from sinref_app.drivers.sim.gripper import SimGripper
 
-    cell = get_cell(url)
-    with cell.lock:
-        if getattr(cell, "_gripper", None) is None:
-            cell._gripper = SimGripper(cell)
-        return cell._gripper
+    return _device(url, "_gripper", SimGripper)
