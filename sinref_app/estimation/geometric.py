@@ -32,7 +32,9 @@ from sinref_app.estimation.features import PreparedCloud, prepare_cloud
 from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
-from sinref_app.estimation.scoring import PoseScore, QueryImage, chromaticity, make_query_image, score_pose, score_poses_batch
+from sinref_app.estimation.scoring import (
+    PoseScore, QueryImage, ReferenceHull, chromaticity, make_query_image, score_pose, score_poses_batch,
+)
 from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
 from sinref_app.geometry.registration import ransac_rigid
@@ -60,6 +62,7 @@ class GeometricConfig:
     score_color_sigma: float = 0.06  # chromaticity difference scale of the colour agreement
     max_seeds: int = 24  # refine only the best seeds by the cheap score (0 = all)
     n_grid: int = 600
+    use_hull: bool = True  # check query points against the reference view's free space and the box
     grid_keep: int = 16
     icp_max_iteration: int = 24
     erode_px: int = 2
@@ -77,6 +80,7 @@ class _ReferenceState:
     R_ref: np.ndarray  # reference camera rotation (object -> reference camera)
     centroid_obj: np.ndarray
     flips: list[np.ndarray]  # 4x4 T_obj2obj 180-degree flips about principal axes through the centroid
+    hull: ReferenceHull | None = None  # where the reference view and the box allow the object to be
     up_obj: np.ndarray | None = None  # reference support-plane normal in the object frame
     origin_height: float = 0.0  # object origin above the reference support plane, metres
 
@@ -104,6 +108,12 @@ class _QueryState:
         """The downsampled camera-frame query points the loop solves the pose for."""
         return self.cloud.points
 
+    @property
+    def sub_points(self) -> np.ndarray:
+        """At most 100 evenly picked query points (camera frame) for the batched coarse scores."""
+        P = self.cloud.points
+        return P[np.linspace(0, len(P) - 1, min(len(P), 100)).astype(int)]
+
 
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
     """T_obj2obj rotations by +-angle about the object axes through ``center`` (local search seeds)."""
@@ -113,6 +123,26 @@ def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
             R = rotvec_to_R(axis * sign * np.radians(angle_deg))
             out.append(make_T(R, center - R @ center))
     return out
+
+
+def box_fit_translations(Rs: np.ndarray, query_points_cam: np.ndarray, box_center: np.ndarray, box_half: np.ndarray) -> np.ndarray:
+    """(n, 3) translations t that put the query points, seen through rotation ``Rs[k]``
+    (object -> camera), inside the object's box with the box extending *away* from the camera.
+
+    The query sees the object's near side, so its centroid is not the object's: for each box axis
+    the points' 3rd-97th percentile extent must fit the box, and along the viewing direction the
+    camera-side face of the box touches the nearest points. Works however little of the query
+    surface the reference saw (no correspondences needed). Metres, camera frame.
+    """
+    X = np.einsum("nji,mj->nmi", Rs, query_points_cam)  # R^T q, (n, m, 3)
+    lo, hi = np.percentile(X, 3, axis=1), np.percentile(X, 97, axis=1)
+    # s = R^T t must satisfy c - h <= R^T q - s <= c + h for the points' extent
+    s_min, s_max = hi - box_center - box_half, lo - box_center + box_half
+    mid, half_width = (s_min + s_max) / 2, np.maximum((s_max - s_min) / 2, 0.0)
+    view = np.einsum("nji,j->ni", Rs, query_points_cam.mean(axis=0))  # camera -> object direction, object frame
+    view /= np.linalg.norm(view, axis=1, keepdims=True) + 1e-12
+    s = mid + np.clip(2.0 * view, -1.0, 1.0) * half_width
+    return np.einsum("nij,nj->ni", Rs, s)
 
 
 def _principal_flips(points: np.ndarray) -> list[np.ndarray]:
@@ -149,8 +179,11 @@ class GeometricBackend:
             detect_keypoints_3d(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, T_cam2obj)
             if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
         )
+        hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, np.asarray(ref.mask) > 0, ref.intrinsics,
+                             np.asarray(ref.box_center_m, float), np.asarray(ref.box_size_m, float) / 2)
         state = _ReferenceState(
-            cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), _principal_flips(cloud.points)
+            cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), _principal_flips(cloud.points),
+            hull if self.config.use_hull else None,
         )
         if self.config.use_support_plane:
             plane = fit_support_plane(ref.depth_m, ref.mask, ref.intrinsics, d)
@@ -249,7 +282,7 @@ class GeometricBackend:
 
     def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
         return score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel,
-                          color_sigma=self.config.score_color_sigma)
+                          color_sigma=self.config.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
 
     def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:
         """Generate seeds, refine and score them in two rounds, return the best pose and its score."""
@@ -280,7 +313,7 @@ class GeometricBackend:
             # rank the unrefined seeds with the cheap vectorised score and refine only the best
             sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
             pre = score_poses_batch(np.stack([T for _, T in seeds]), ref.cloud.points[sub], ref.cloud.normals[sub],
-                                    q.image, tau=3.0 * ref.voxel)
+                                    q.image, tau=3.0 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
             seeds = [seeds[i] for i in np.argsort(-pre, kind="stable")[: cfg.max_seeds]]
         scored = self._refine_and_score(ref, q, seeds, short)
         # round 2: the best few, plus their 180-degree flips and small rotations about their centroid
@@ -320,11 +353,16 @@ class GeometricBackend:
             delta = (q.cloud.points[nn] - P) * ok[..., None]
             cnt = ok.sum(axis=1)
             t = t + delta.sum(axis=1) / np.maximum(cnt, 1)[:, None]
-        Ts = np.tile(np.eye(4), (len(Rs), 1, 1))
-        Ts[:, :3, :3] = Rs
-        Ts[:, :3, 3] = t
-        scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel)
-        return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores)[: cfg.grid_keep]]
+        Ts = np.tile(np.eye(4), (2 * len(Rs), 1, 1))
+        Ts[:, :3, :3] = np.concatenate([Rs, Rs])
+        Ts[: len(Rs), :3, 3] = t
+        if ref.hull is not None:
+            Ts[len(Rs):, :3, 3] = box_fit_translations(Rs, q.sub_points, ref.hull.box_center, ref.hull.box_half)
+        else:
+            Ts = Ts[: len(Rs)]
+        scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
+        n = len(Rs)
+        return [(f"grid{int(i) % n}{'box' if i >= n else ''}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
     def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
         """ICP each seed, drop duplicates, score; best first."""

@@ -44,12 +44,15 @@ class PoseScore:
     color: float
     residual: float = 1.0  # mean |dz| of supported points / tau (0 = perfect fit)
     n_points: int = 0  # reference points scored
+    hull_violations: int = 0  # query points the pose puts where the reference saw no object
+    n_query: int = 0  # query points checked against the reference hull (0 = not checked)
 
     def as_dict(self) -> dict:
         return {
             "score": self.score, "support": self.support, "violations": self.violations,
             "expected": self.expected, "color": self.color,
             "residual": self.residual, "n_points": self.n_points,
+            "hull_violations": self.hull_violations, "n_query": self.n_query,
         }
 
 
@@ -75,8 +78,15 @@ def score_pose(
     query: QueryImage,
     tau: float,
     color_sigma: float = 0.06,
+    hull: "ReferenceHull | None" = None,
+    query_points_cam: np.ndarray | None = None,
 ) -> PoseScore:
-    """Score ``T_obj2cam`` (see module docstring). ``tau``: depth tolerance in metres."""
+    """Score ``T_obj2cam`` (see module docstring). ``tau``: depth tolerance in metres.
+
+    With ``hull`` and ``query_points_cam`` (the query's points, camera frame, metres) the check
+    runs both ways: query points the pose puts outside the reference hull count as violations too
+    (scaled to the number of reference points), see :class:`ReferenceHull`.
+    """
     R = T_obj2cam[:3, :3]
     P = ref_points_obj @ R.T + T_obj2cam[:3, 3]
     z = P[:, 2]
@@ -115,17 +125,31 @@ def score_pose(
     else:
         color = 0.0
     residual = float(np.mean(np.abs(z - z_obs)[support_sel]) / tau) if support else 1.0
-    # Violations weigh three times a support: a wrong pose that glues the reference's surface onto
-    # a different query surface explains many points but also puts surface where the camera sees
-    # free space. (Weights chosen on a tuning set rendered with another seed than the benchmark.)
-    geom = support / max(support + 3 * violations, 1)
-    score = float(geom * (0.3 + 0.7 * color))
-    return PoseScore(score, support, violations, expected, color, residual, len(P))
+    hull_v, n_q = 0, 0
+    if hull is not None and query_points_cam is not None and len(query_points_cam):
+        hull_v = int(hull_violations_batch(T_obj2cam[None], query_points_cam, hull, tau)[0])
+        n_q = len(query_points_cam)
+    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * (COLOR_FLOOR + (1 - COLOR_FLOOR) * color))
+    return PoseScore(score, support, violations, expected, color, residual, len(P), hull_v, n_q)
+
+
+# Violations weigh more than a support: a wrong pose that glues the reference's surface onto a
+# different query surface explains many points but also puts surface where the camera sees free
+# space (or query surface where the reference saw free space). Weights chosen on tuning sets
+# rendered with other seeds than the benchmark (7 and 8; the bench preset uses 2026).
+VIOLATION_WEIGHT = 3.0
+HULL_VIOLATION_WEIGHT = 2.0
+COLOR_FLOOR = 0.3
+
+
+def _combine(support, violations, hull_violations_scaled):
+    return support / np.maximum(support + VIOLATION_WEIGHT * violations + HULL_VIOLATION_WEIGHT * hull_violations_scaled, 1)
 
 
 
-def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_obj: np.ndarray, query: QueryImage, tau: float) -> np.ndarray:
-    """Geometric part of :func:`score_pose` (support / (support + 3 violations)) for (n, 4, 4) poses at once.
+def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_obj: np.ndarray, query: QueryImage, tau: float,
+                      hull: "ReferenceHull | None" = None, query_points_cam: np.ndarray | None = None) -> np.ndarray:
+    """Geometric part of :func:`score_pose` (no colour) for (n, 4, 4) poses at once.
 
     Used to rank many coarse hypotheses cheaply before the expensive refinement.
     """
@@ -147,4 +171,56 @@ def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_ob
     support = (facing & in_mask & has_depth & (np.abs(z - z_obs) < tau)).sum(axis=1)
     violations = ((facing & has_depth & (z < z_obs - tau)) | (front_of_cam & ~in_mask & ~occluded)).sum(axis=1)
     violations = violations + (~front_of_cam).sum(axis=1)
-    return support / np.maximum(support + 3 * violations, 1)
+    hull_v = np.zeros(len(Ts))
+    if hull is not None and query_points_cam is not None and len(query_points_cam):
+        hull_v = hull_violations_batch(Ts, query_points_cam, hull, tau) * len(ref_points_obj) / len(query_points_cam)
+    return _combine(support, violations, hull_v)
+
+
+@dataclass
+class ReferenceHull:
+    """What the reference view says about where the object's surface can be, in the object frame.
+
+    The reference camera saw free space in front of the observed surface and around the
+    object's silhouette, and the annotated box bounds the object. Under a right pose every
+    *query* point, mapped into the object frame, lies inside the box and behind (or on) the
+    reference surface inside the reference mask. This checks a pose from the query's side and,
+    unlike support, does not vanish when the query shows surfaces the reference never saw.
+
+    ``T_obj2cam``: the reference's annotated pose; ``depth_m`` metres (0 = no depth); ``mask``
+    bool; ``box_center`` / ``box_half`` in the object frame, metres.
+    """
+
+    T_obj2cam: np.ndarray
+    depth_m: np.ndarray
+    mask: np.ndarray
+    intrinsics: CameraIntrinsics
+    box_center: np.ndarray
+    box_half: np.ndarray
+
+
+def hull_violations_batch(Ts: np.ndarray, query_points_cam: np.ndarray, hull: ReferenceHull, tau: float) -> np.ndarray:
+    """(n,) number of query points that pose ``Ts[k]`` (T_obj2cam, (n, 4, 4)) puts where the
+    reference says there is no object: outside the box (+ tau), in front of the reference
+    surface by more than ``tau``, or outside the reference silhouette where nothing occludes it.
+    Points projecting outside the reference image or onto pixels without depth are neutral."""
+    R, t = Ts[:, :3, :3], Ts[:, :3, 3]
+    X = np.einsum("nji,nmj->nmi", R, query_points_cam[None] - t[:, None])  # (n, m, 3) object frame
+    out_box = np.any(np.abs(X - hull.box_center) > hull.box_half + tau, axis=-1)
+    Rr, tr = hull.T_obj2cam[:3, :3], hull.T_obj2cam[:3, 3]
+    Y = X @ Rr.T + tr  # reference camera frame
+    z = Y[..., 2]
+    ok_z = z > 1e-6
+    zs = np.where(ok_z, z, 1.0)
+    K = hull.intrinsics
+    u = np.round(K.fx * Y[..., 0] / zs + K.cx).astype(np.int64)
+    v = np.round(K.fy * Y[..., 1] / zs + K.cy).astype(np.int64)
+    inside = ok_z & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
+    z_obs = hull.depth_m[vc, uc]
+    has_depth = inside & (z_obs > 0)
+    in_mask = inside & hull.mask[vc, uc]
+    occluded = has_depth & (z_obs < z - tau)
+    free = has_depth & (z < z_obs - tau)  # in front of what the reference camera saw
+    off_sil = has_depth & ~in_mask & ~occluded
+    return (out_box | free | off_sil).sum(axis=1)
