@@ -115,6 +115,9 @@ class _QueryState:
         return P[np.linspace(0, len(P) - 1, min(len(P), 100)).astype(int)]
 
 
+GRID_KDTREE_STEPS = 3
+
+
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
     """T_obj2obj rotations by +-angle about the object axes through ``center`` (local search seeds)."""
     out = []
@@ -123,26 +126,6 @@ def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
             R = rotvec_to_R(axis * sign * np.radians(angle_deg))
             out.append(make_T(R, center - R @ center))
     return out
-
-
-def box_fit_translations(Rs: np.ndarray, query_points_cam: np.ndarray, box_center: np.ndarray, box_half: np.ndarray) -> np.ndarray:
-    """(n, 3) translations t that put the query points, seen through rotation ``Rs[k]``
-    (object -> camera), inside the object's box with the box extending *away* from the camera.
-
-    The query sees the object's near side, so its centroid is not the object's: for each box axis
-    the points' 3rd-97th percentile extent must fit the box, and along the viewing direction the
-    camera-side face of the box touches the nearest points. Works however little of the query
-    surface the reference saw (no correspondences needed). Metres, camera frame.
-    """
-    X = np.einsum("nji,mj->nmi", Rs, query_points_cam)  # R^T q, (n, m, 3)
-    lo, hi = np.percentile(X, 3, axis=1), np.percentile(X, 97, axis=1)
-    # s = R^T t must satisfy c - h <= R^T q - s <= c + h for the points' extent
-    s_min, s_max = hi - box_center - box_half, lo - box_center + box_half
-    mid, half_width = (s_min + s_max) / 2, np.maximum((s_max - s_min) / 2, 0.0)
-    view = np.einsum("nji,j->ni", Rs, query_points_cam.mean(axis=0))  # camera -> object direction, object frame
-    view /= np.linalg.norm(view, axis=1, keepdims=True) + 1e-12
-    s = mid + np.clip(2.0 * view, -1.0, 1.0) * half_width
-    return np.einsum("nij,nj->ni", Rs, s)
 
 
 def _principal_flips(points: np.ndarray) -> list[np.ndarray]:
@@ -343,26 +326,44 @@ class GeometricBackend:
         Rs = self._grid
         sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
-        t = q.cloud.points.mean(axis=0)[None] - Rs @ ref.centroid_obj  # (n, 3)
-        for _ in range(3):  # translation-only ICP of the camera-facing points
-            P = np.einsum("nij,mj->nmi", Rs, Pr) + t[:, None]
-            facing = np.einsum("nij,mj,nmi->nm", Rs, Nr, P) < 0
-            dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
-            ok = np.isfinite(dd).reshape(facing.shape) & facing
-            nn = np.where(np.isfinite(dd), nn, 0).reshape(facing.shape)
-            delta = (q.cloud.points[nn] - P) * ok[..., None]
-            cnt = ok.sum(axis=1)
-            t = t + delta.sum(axis=1) / np.maximum(cnt, 1)[:, None]
-        Ts = np.tile(np.eye(4), (2 * len(Rs), 1, 1))
-        Ts[:, :3, :3] = np.concatenate([Rs, Rs])
-        Ts[: len(Rs), :3, 3] = t
-        if ref.hull is not None:
-            Ts[len(Rs):, :3, 3] = box_fit_translations(Rs, q.sub_points, ref.hull.box_center, ref.hull.box_half)
-        else:
-            Ts = Ts[: len(Rs)]
+        Ts = np.tile(np.eye(4), (len(Rs), 1, 1))
+        Ts[:, :3, :3] = Rs
+        Ts[:, :3, 3] = self._grid_translation_icp(ref, q, Rs, Pr[::2], Nr[::2])  # half the points: coarse placement
         scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
-        n = len(Rs)
-        return [(f"grid{int(i) % n}{'box' if i >= n else ''}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
+        return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
+
+    @staticmethod
+    def _grid_translation_icp(ref: _ReferenceState, q: _QueryState, Rs: np.ndarray, Pr: np.ndarray, Nr: np.ndarray) -> np.ndarray:
+        """(n, 3) translations: centroids aligned, then 3 translation-only ICP steps of the
+        camera-facing points with projective association (a posed point's partner is the query
+        surface point seen at its pixel: O(1) per point instead of a KD-tree query)."""
+        img, K = q.image, q.image.intrinsics
+        t = q.cloud.points.mean(axis=0)[None] - Rs @ ref.centroid_obj  # (n, 3)
+        RP = np.einsum("nij,mj->nmi", Rs, Pr)
+        facing_dir = np.einsum("nij,mj->nmi", Rs, Nr)
+        max_d2 = (4 * ref.voxel) ** 2
+        for it in range(3):
+            P = RP + t[:, None]
+            if it < GRID_KDTREE_STEPS:
+                # nearest query point: pulls points that project off the mask back onto the object
+                dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
+                ok = (np.isfinite(dd).reshape(P.shape[:2])) & (np.einsum("nmi,nmi->nm", facing_dir, P) < 0)
+                nn = np.where(np.isfinite(dd), nn, 0).reshape(P.shape[:2])
+                delta = q.cloud.points[nn] - P
+                t = t + (delta * ok[..., None]).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)[:, None]
+                continue
+            z = P[..., 2]
+            zs = np.where(z > 1e-6, z, 1.0)
+            u = np.clip(np.round(K.fx * P[..., 0] / zs + K.cx).astype(np.int64), 0, K.width - 1)
+            v = np.clip(np.round(K.fy * P[..., 1] / zs + K.cy).astype(np.int64), 0, K.height - 1)
+            z_obs = img.depth_m[v, u]
+            target = np.stack([(u - K.cx) * z_obs / K.fx, (v - K.cy) * z_obs / K.fy, z_obs], axis=-1)
+            delta = target - P
+            ok = (img.mask[v, u] & (z_obs > 0) & (z > 1e-6) & (np.einsum("nmi,nmi->nm", facing_dir, P) < 0)
+                  & (np.einsum("nmi,nmi->nm", delta, delta) < max_d2))
+            cnt = ok.sum(axis=1)
+            t = t + (delta * ok[..., None]).sum(axis=1) / np.maximum(cnt, 1)[:, None]
+        return t
 
     def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
         """ICP each seed, drop duplicates, score; best first."""
