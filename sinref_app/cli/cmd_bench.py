@@ -60,7 +60,8 @@ def run_pose(args: argparse.Namespace) -> int:
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.bop import BopDataset
     from sinref_app.io.results_csv import write_results
-    from sinref_app.metrics.evaluation import evaluate_results, format_table, load_refs
+    from sinref_app.metrics.evaluation import evaluate_results, format_table, iter_targets, load_refs
+    from sinref_app.metrics.overlap import LOW_OVERLAP, reference_overlaps
 
     dataset = BopDataset(args.dataset)
     refs = load_refs(dataset, args.refs)
@@ -73,13 +74,14 @@ def run_pose(args: argparse.Namespace) -> int:
         raise EstimationError("--estimators is empty")
     reports = {}
     references = build_references(dataset, refs, args.split)  # once for every estimator
+    overlaps = reference_overlaps(dataset, refs, iter_targets(dataset, args.split, set(refs), refs, args.min_visib), args.split)
     for name in names:
         estimator = make_estimator(name, args.weights)
         results, stats = predict_dataset(dataset, estimator, refs, args.split, "gt", args.min_visib, args.limit,
                                          references=references)
         write_results(out / f"results_{name}.csv", results)
         keys = {tuple(k) for k in stats["target_keys"]} if args.limit is not None else None
-        report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, keys)
+        report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, keys, overlaps)
         stats.pop("target_keys")
         report["predict_stats"] = stats
         reports[name] = report
@@ -87,11 +89,16 @@ def run_pose(args: argparse.Namespace) -> int:
             _write_overlays(dataset, references, results, out / "overlays", name, args.overlays, args.split)
         print(format_table(report, f"\n== {name} =="))
     print("\n== summary (mean over objects; time = median per pose) ==")
-    print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'time_s':>7} {'targets':>7}")
+    low_hdr, high_hdr = f"ov<{LOW_OVERLAP:g}", f"ov>={LOW_OVERLAP:g}"
+    print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'time_s':>7} {'targets':>7}"
+          f" {low_hdr:>8} {high_hdr:>8}")
     for name, rep in reports.items():
-        m = rep["mean"]
+        m, b = rep["mean"], rep["by_overlap"]
         print(f"{name:>12} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} "
-              f"{m['median_time_s']:>7.3f} {m['targets']:>7}")
+              f"{m['median_time_s']:>7.3f} {m['targets']:>7} {b['low']['add_s_01d']:>8.1f} {b['high']['add_s_01d']:>8.1f}")
+    some = next(iter(reports.values()))["by_overlap"]
+    print(f"(ov = reference overlap, the share of the query's visible surface the reference also saw; ADD(-S)-0.1d recall"
+          f" pooled over {some['low']['targets']} targets below {LOW_OVERLAP:g} and {some['high']['targets']} at or above)")
     atomic_write_json(out / "report.json", {"dataset": str(dataset.root), "environment": _environment(), "reports": reports})
     _plot_curves(out, reports, names)
     print(f"\nreport: {out / 'report.json'}  plot: {out / 'add_curve.png'}", file=sys.stderr)

@@ -112,11 +112,15 @@ def evaluate_results(
     obj_ids: set[int] | None = None,
     min_visib: float = 0.1,
     target_keys: set[tuple[int, int, int]] | None = None,
+    overlaps: dict[tuple[int, int, int], float] | None = None,
 ) -> dict:
     """Per-object and mean scores (see module docstring).
 
     ``target_keys``: if given, only these (scene_id, im_id, gt_index) targets are scored (a run
     limited to N queries per object is scored on the queries it tried).
+    ``overlaps``: {(scene_id, im_id, gt_index): reference overlap} from
+    :func:`sinref_app.metrics.overlap.reference_overlaps`; adds ``by_overlap``, the ADD(-S)-0.1d
+    recall pooled over targets below and above :data:`sinref_app.metrics.overlap.LOW_OVERLAP`.
     """
     refs = load_refs(dataset) if refs is None else refs
     by_key: dict[tuple[int, int, int], list[PoseResult]] = defaultdict(list)
@@ -126,6 +130,7 @@ def evaluate_results(
         obj_ids = {r.obj_id for r in results} or set(refs)
     scores: dict[int, ObjectScores] = {}
     model_pts: dict[int, np.ndarray] = {}
+    passed: dict[tuple[int, int, int], bool] = {}  # target -> ADD(-S) < 0.1 d
     for scene, im_id, gi, inst in iter_targets(dataset, split, obj_ids, refs, min_visib):
         if target_keys is not None and (scene.scene_id, im_id, gi) not in target_keys:
             continue
@@ -138,6 +143,8 @@ def evaluate_results(
         s = scores[oid]
         s.n_targets += 1
         cands = by_key.get((scene.scene_id, im_id, oid), [])
+        key = (scene.scene_id, im_id, gi)
+        passed[key] = False
         if not cands:
             for lst in (s.add_errors, s.mssd_errors, s.mspd_errors, s.rot_errors, s.trans_errors_mm):
                 lst.append(float("inf"))
@@ -147,6 +154,7 @@ def evaluate_results(
         syms = info.symmetry_transforms()
         best = min(cands, key=lambda r: add_or_adds(r.T_obj2cam, inst.T_obj2cam, pts, info.is_symmetric))
         s.add_errors.append(add_or_adds(best.T_obj2cam, inst.T_obj2cam, pts, info.is_symmetric))
+        passed[key] = s.add_errors[-1] < 0.1 * info.diameter
         s.mssd_errors.append(mssd(best.T_obj2cam, inst.T_obj2cam, pts, syms) / info.diameter)
         s.mspd_errors.append(mspd(best.T_obj2cam, inst.T_obj2cam, pts, cam.intrinsics.K, syms) * 640.0 / cam.intrinsics.width)
         s.rot_errors.append(rotation_error_deg(best.T_obj2cam[:3, :3], inst.T_obj2cam[:3, :3]))
@@ -160,7 +168,21 @@ def evaluate_results(
     mean["median_time_s"] = float(np.median(all_times)) if all_times else float("nan")
     mean["targets"] = int(sum(o["targets"] for o in per_obj))
     mean["estimated"] = int(sum(o["estimated"] for o in per_obj))
-    return {"split": split, "per_object": per_obj, "mean": mean}
+    report = {"split": split, "per_object": per_obj, "mean": mean}
+    if overlaps is not None:
+        report["by_overlap"] = recall_by_overlap(passed, overlaps)
+    return report
+
+
+def recall_by_overlap(passed: dict[tuple[int, int, int], bool], overlaps: dict[tuple[int, int, int], float]) -> dict:
+    """ADD(-S)-0.1d recall (%) pooled over the targets below / at or above the low-overlap threshold."""
+    from sinref_app.metrics.overlap import LOW_OVERLAP
+
+    out = {"threshold": LOW_OVERLAP}
+    for name, sel in (("low", lambda o: o < LOW_OVERLAP), ("high", lambda o: o >= LOW_OVERLAP)):
+        hits = [ok for k, ok in passed.items() if k in overlaps and sel(overlaps[k])]
+        out[name] = {"targets": len(hits), "add_s_01d": 100.0 * float(np.mean(hits)) if hits else float("nan")}
+    return out
 
 
 def format_table(report: dict, title: str = "") -> str:

@@ -56,3 +56,22 @@ def test_score_separates_right_from_wrong_poses(rendered_set):
     assert right and wrong
     assert np.mean(right) > np.mean(wrong), (np.mean(right), np.mean(wrong))
     assert all(0.0 <= s <= 1.0 for s in right + wrong)
+
+
+def test_reference_overlap_is_one_for_the_reference_view_and_splits_the_recall(rendered_set):
+    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.metrics.overlap import reference_overlaps
+
+    ds, refs = rendered_set
+    targets = list(iter_targets(ds, "test", set(refs), refs, 0.1))
+    overlaps = reference_overlaps(ds, refs, targets)
+    assert len(overlaps) == len(targets) and all(0.0 <= v <= 1.0 for v in overlaps.values())
+    # the reference frame against itself: everything it shows, it saw
+    oid, (sid, im) = next(iter(refs.items()))
+    scene = ds.scene(sid)
+    gi = next(k for k, g in enumerate(scene.gt(im)) if g.obj_id == oid)
+    self_overlap = reference_overlaps(ds, refs, [(scene, im, gi, scene.gt(im)[gi])])
+    assert self_overlap[(sid, im, gi)] > 0.95
+    results, _ = predict_dataset(ds, make_estimator("centroid"), refs, "test", progress=False)
+    split = evaluate_results(ds, results, "test", refs, overlaps=overlaps)["by_overlap"]
+    assert split["low"]["targets"] + split["high"]["targets"] == len(targets)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from sinref_app.estimation.scoring import make_query_image, score_pose, score_poses_batch
+from sinref_app.estimation.scoring import ReferenceHull, hull_violations_batch, make_query_image, score_pose, score_poses_batch
 from sinref_app.geometry import CameraIntrinsics, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 
@@ -44,6 +44,33 @@ def _box_scene():
     rgb = np.full((240, 320, 3), 128, np.uint8)
     q = make_query_image(depth, mask, rgb, K)
     return P, N, T_gt, q
+
+
+def _visible_points(q):
+    """Back-projected masked depth of a query image: camera frame, metres."""
+    v, u = np.nonzero(q.mask)
+    z = q.depth_m[v, u]
+    return np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
+
+
+def test_reference_hull_accepts_the_true_pose_and_rejects_shifted_and_rotated_ones():
+    P, N, T_gt, q = _box_scene()
+    half = np.abs(P).max(axis=0)
+    # the reference is the same view: its depth, mask and pose; the query points are what it sees
+    hull = ReferenceHull(T_gt, q.depth_m, q.mask, K, np.zeros(3), half)
+    Q = _visible_points(q)[::7]
+    shifted = T_gt.copy()
+    shifted[2, 3] -= 0.03  # towards the camera: the points end up behind the box's far side
+    rotated = T_gt @ make_T(rotvec_to_R([0, 0, np.pi / 2]), [0, 0, 0])  # 10 x 6 cm footprint turned
+    v_gt, v_shift, v_rot = hull_violations_batch(np.stack([T_gt, shifted, rotated]), Q, hull, tau=0.004)
+    assert v_gt <= 0.02 * len(Q)
+    assert v_shift > 0.15 * len(Q) and v_rot > 0.15 * len(Q), (v_shift, v_rot, len(Q))
+    # and the single-pose score counts them
+    cols = np.full((len(P), 3), 128 / 255)
+    s_gt = score_pose(T_gt, P, N, cols, q, 0.004, hull=hull, query_points_cam=Q)
+    s_rot = score_pose(rotated, P, N, cols, q, 0.004, hull=hull, query_points_cam=Q)
+    assert s_gt.hull_violations == v_gt and s_rot.hull_violations == v_rot and s_gt.n_query == len(Q)
+    assert s_gt.score > s_rot.score
 
 
 def test_score_prefers_the_true_pose_over_shifted_and_rotated_ones():

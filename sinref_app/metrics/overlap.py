@@ -1,0 +1,66 @@
+"""How much of what a query shows did the single reference see? (a property of the data, not of an estimator)
+
+For a target (an object instance in a query frame) the *reference overlap* is the fraction of the
+model surface visible in the query that is also visible in the object's reference frame. Below
+about 0.2 the query shows sides the reference never saw: no single-reference method can match
+them, and texture-less symmetric shapes (a can's unseen label, a box's unseen faces) leave the
+pose ambiguous. Benchmarks report recall split by this value so that a number on a set with many
+such views is not mistaken for a weak matcher, and so that operators learn to take the reference
+from the side the robot will see.
+
+Visibility of a model point in a frame: it projects inside the instance's visible mask and its
+depth under the GT pose agrees with the measured depth within ``max(1 % of the diameter, 3 mm)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sinref_app.geometry.camera import CameraIntrinsics
+from sinref_app.geometry.pointcloud import farthest_point_sample_indices
+from sinref_app.io.bop import BopDataset
+
+LOW_OVERLAP = 0.2  # below this the query mostly shows surface the reference never saw
+N_SURFACE_POINTS = 1000
+
+
+def visible_points(points_obj: np.ndarray, T_obj2cam: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
+                   intrinsics: CameraIntrinsics, tol_m: float) -> np.ndarray:
+    """(N,) bool: which model points (object frame, metres) the frame sees (mask and depth agree)."""
+    P = points_obj @ T_obj2cam[:3, :3].T + T_obj2cam[:3, 3]
+    z = P[:, 2]
+    ok = z > 1e-6
+    zs = np.where(ok, z, 1.0)
+    K = intrinsics
+    u = np.round(K.fx * P[:, 0] / zs + K.cx).astype(np.int64)
+    v = np.round(K.fy * P[:, 1] / zs + K.cy).astype(np.int64)
+    ok &= (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
+    m = np.asarray(mask) > 0
+    return ok & m[vc, uc] & (np.abs(depth_m[vc, uc] - z) < tol_m)
+
+
+def reference_overlaps(dataset: BopDataset, refs: dict[int, tuple[int, int]], targets, split: str = "test") -> dict[tuple[int, int, int], float]:
+    """{(scene_id, im_id, gt_index): overlap in [0, 1]} for ``targets`` = iterable of
+    (scene, im_id, gt_index, instance) as :func:`sinref_app.metrics.evaluation.iter_targets` yields.
+    A query that sees none of the model gets 0."""
+    surface: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+    out: dict[tuple[int, int, int], float] = {}
+    for scene, im_id, gi, inst in targets:
+        oid = inst.obj_id
+        if oid not in surface:
+            V = dataset.load_model(oid).vertices
+            pts = V[farthest_point_sample_indices(V, min(N_SURFACE_POINTS, len(V)))]
+            tol = max(0.01 * dataset.models_info[oid].diameter, 0.003)
+            sid, rim = refs[oid]
+            rsc = dataset.scene(sid, split)
+            r_gi = next(k for k, g in enumerate(rsc.gt(rim)) if g.obj_id == oid)
+            seen = visible_points(pts, rsc.gt(rim)[r_gi].T_obj2cam, rsc.load_depth_m(rim), rsc.load_mask_visib(rim, r_gi),
+                                  rsc.camera(rim).intrinsics, tol)
+            surface[oid] = (pts, seen, tol)
+        pts, seen, tol = surface[oid]
+        vis = visible_points(pts, inst.T_obj2cam, scene.load_depth_m(im_id), scene.load_mask_visib(im_id, gi),
+                             scene.camera(im_id).intrinsics, tol)
+        n = int(np.count_nonzero(vis))
+        out[(scene.scene_id, im_id, gi)] = float(np.count_nonzero(vis & seen) / n) if n else 0.0
+    return out
