@@ -115,7 +115,7 @@ class _QueryState:
         return P[np.linspace(0, len(P) - 1, min(len(P), 100)).astype(int)]
 
 
-GRID_KDTREE_STEPS = 3
+GRID_P2P_WEIGHT = 1.0
 
 
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
@@ -334,35 +334,29 @@ class GeometricBackend:
 
     @staticmethod
     def _grid_translation_icp(ref: _ReferenceState, q: _QueryState, Rs: np.ndarray, Pr: np.ndarray, Nr: np.ndarray) -> np.ndarray:
-        """(n, 3) translations: centroids aligned, then 3 translation-only ICP steps of the
-        camera-facing points with projective association (a posed point's partner is the query
-        surface point seen at its pixel: O(1) per point instead of a KD-tree query)."""
-        img, K = q.image, q.image.intrinsics
+        """(n, 3) translations for the rotations ``Rs``: centroids aligned, then 3 translation-only
+        point-to-plane ICP steps of the camera-facing points (one 3x3 solve per rotation).
+
+        Point-to-plane matters here: with a partial reference the nearest-neighbour mean shift
+        slides along the surface and stalls a tenth of the object size off (tuning set: median
+        translation error under the true rotation 0.13 d point-to-point, 0.05 d point-to-plane).
+        """
         t = q.cloud.points.mean(axis=0)[None] - Rs @ ref.centroid_obj  # (n, 3)
         RP = np.einsum("nij,mj->nmi", Rs, Pr)
-        facing_dir = np.einsum("nij,mj->nmi", Rs, Nr)
-        max_d2 = (4 * ref.voxel) ** 2
-        for it in range(3):
+        RN = np.einsum("nij,mj->nmi", Rs, Nr)
+        for _ in range(3):
             P = RP + t[:, None]
-            if it < GRID_KDTREE_STEPS:
-                # nearest query point: pulls points that project off the mask back onto the object
-                dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
-                ok = (np.isfinite(dd).reshape(P.shape[:2])) & (np.einsum("nmi,nmi->nm", facing_dir, P) < 0)
-                nn = np.where(np.isfinite(dd), nn, 0).reshape(P.shape[:2])
-                delta = q.cloud.points[nn] - P
-                t = t + (delta * ok[..., None]).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)[:, None]
-                continue
-            z = P[..., 2]
-            zs = np.where(z > 1e-6, z, 1.0)
-            u = np.clip(np.round(K.fx * P[..., 0] / zs + K.cx).astype(np.int64), 0, K.width - 1)
-            v = np.clip(np.round(K.fy * P[..., 1] / zs + K.cy).astype(np.int64), 0, K.height - 1)
-            z_obs = img.depth_m[v, u]
-            target = np.stack([(u - K.cx) * z_obs / K.fx, (v - K.cy) * z_obs / K.fy, z_obs], axis=-1)
-            delta = target - P
-            ok = (img.mask[v, u] & (z_obs > 0) & (z > 1e-6) & (np.einsum("nmi,nmi->nm", facing_dir, P) < 0)
-                  & (np.einsum("nmi,nmi->nm", delta, delta) < max_d2))
-            cnt = ok.sum(axis=1)
-            t = t + (delta * ok[..., None]).sum(axis=1) / np.maximum(cnt, 1)[:, None]
+            dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
+            ok = np.isfinite(dd).reshape(P.shape[:2]) & (np.einsum("nmi,nmi->nm", RN, P) < 0)
+            nn = np.where(np.isfinite(dd), nn, 0).reshape(P.shape[:2])
+            nq = q.cloud.normals[nn] * ok[..., None]  # (n, m, 3), zero where no partner
+            delta = (q.cloud.points[nn] - P) * ok[..., None]
+            r = np.einsum("nmi,nmi->nm", nq, delta)
+            # point-to-plane plus a little point-to-point (keeps flat views well conditioned)
+            cnt = ok.sum(axis=1)[:, None, None]
+            A = np.einsum("nmi,nmj->nij", nq, nq) + (GRID_P2P_WEIGHT * cnt + 1e-9) * np.eye(3)
+            b = np.einsum("nmi,nm->ni", nq, r) + GRID_P2P_WEIGHT * delta.sum(axis=1)
+            t = t + np.linalg.solve(A, b[..., None])[..., 0]
         return t
 
     def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
