@@ -9,7 +9,8 @@ Iteration 1 (global alignment), seeds from
       face down, yaw sampled (:mod:`sinref_app.estimation.support_plane`),
   (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
 each seed is refined by visibility-aware robust ICP and scored render-free against the query's
-depth, mask (silhouette) and colour (:mod:`sinref_app.estimation.scoring`). A second round
+depth, mask (silhouette) and colour, and the query's points against the reference view's free
+space and the annotated box (:mod:`sinref_app.estimation.scoring`). A second round
 refines the best few plus their 180-degree flips about the reference's principal axes and small
 rotations (boxes, cans: geometry cannot tell, appearance and the silhouette can); a final polish
 at a tighter distance picks the pose. Iterations 2..T (refine): point-to-plane soft
@@ -115,7 +116,7 @@ class _QueryState:
         return P[np.linspace(0, len(P) - 1, min(len(P), 100)).astype(int)]
 
 
-GRID_P2P_WEIGHT = 1.0
+GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
 
 
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
@@ -335,11 +336,13 @@ class GeometricBackend:
     @staticmethod
     def _grid_translation_icp(ref: _ReferenceState, q: _QueryState, Rs: np.ndarray, Pr: np.ndarray, Nr: np.ndarray) -> np.ndarray:
         """(n, 3) translations for the rotations ``Rs``: centroids aligned, then 3 translation-only
-        point-to-plane ICP steps of the camera-facing points (one 3x3 solve per rotation).
+        ICP steps of the camera-facing points, point-to-plane plus an equally weighted
+        point-to-point term (one 3x3 solve per rotation).
 
-        Point-to-plane matters here: with a partial reference the nearest-neighbour mean shift
-        slides along the surface and stalls a tenth of the object size off (tuning set: median
-        translation error under the true rotation 0.13 d point-to-point, 0.05 d point-to-plane).
+        The plane term matters: with a partial reference a nearest-neighbour mean shift alone
+        slides along the surface and stalls a tenth of the object size off (tuning set seed 7,
+        under the true rotation: median error 0.13 d mean shift, 0.05 d point-to-plane); the
+        point term keeps flat views (one normal direction) well conditioned.
         """
         t = q.cloud.points.mean(axis=0)[None] - Rs @ ref.centroid_obj  # (n, 3)
         RP = np.einsum("nij,mj->nmi", Rs, Pr)

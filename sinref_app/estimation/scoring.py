@@ -12,11 +12,18 @@ points into the query image (no model, no renderer needed):
 - otherwise neutral: behind the observed surface (self-occlusion or occlusion).
 
 Only reference points whose normals face the query camera count as support.
+
+With a :class:`ReferenceHull` the check also runs the other way: every query point, mapped into the
+object frame by the pose, must lie inside the annotated box and where the *reference* camera did
+not see free space (behind or on its observed surface, inside its silhouette). This half keeps
+working when the query shows sides the reference never saw, where support vanishes.
+
 Colour agreement is measured on supported points in a chromaticity space that is robust to
-lighting changes. The combined score ``support / (support + 3 violations) x (0.3 + 0.7 colour)`` is in
-[0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject bad
-estimates. The fraction of query points a pose explains is deliberately not scored: it rewards poses
-that glue the reference onto whatever surface the query shows.
+lighting changes. The combined score
+``support / (support + 3 violations + 2 hull_violations x n_ref / n_query) x (0.3 + 0.7 colour)``
+is in [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject
+bad estimates. The fraction of query points a pose explains is deliberately not scored: it rewards
+poses that glue the reference onto whatever surface the query shows.
 """
 
 from __future__ import annotations
@@ -46,14 +53,13 @@ class PoseScore:
     n_points: int = 0  # reference points scored
     hull_violations: int = 0  # query points the pose puts where the reference saw no object
     n_query: int = 0  # query points checked against the reference hull (0 = not checked)
-    hidden: int = 0  # camera-facing points inside the mask but behind the observed surface
 
     def as_dict(self) -> dict:
         return {
             "score": self.score, "support": self.support, "violations": self.violations,
             "expected": self.expected, "color": self.color,
             "residual": self.residual, "n_points": self.n_points,
-            "hull_violations": self.hull_violations, "n_query": self.n_query, "hidden": self.hidden,
+            "hull_violations": self.hull_violations, "n_query": self.n_query,
         }
 
 
@@ -117,10 +123,6 @@ def score_pose(
     off_silhouette = front_of_cam & ~in_mask & ~occluded
     violations = int(np.count_nonzero(front | off_silhouette)) + int(np.count_nonzero(~front_of_cam))
     support = int(np.count_nonzero(support_sel))
-    # behind the object's own observed surface although facing the camera: only concave
-    # self-occlusion explains it, so it is weak evidence against the pose (a pose pushed behind
-    # the query surface has few violations but many hidden points)
-    hidden = int(np.count_nonzero(facing & in_mask & has_depth & (z > z_obs + tau)))
     # colour agreement on supported points
     if support > 0:
         c_ref = chromaticity(ref_colors[support_sel])
@@ -134,8 +136,8 @@ def score_pose(
     if hull is not None and query_points_cam is not None and len(query_points_cam):
         hull_v = int(hull_violations_batch(T_obj2cam[None], query_points_cam, hull, tau)[0])
         n_q = len(query_points_cam)
-    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1), hidden) * (COLOR_FLOOR + (1 - COLOR_FLOOR) * color))
-    return PoseScore(score, support, violations, expected, color, residual, len(P), hull_v, n_q, hidden)
+    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * (COLOR_FLOOR + (1 - COLOR_FLOOR) * color))
+    return PoseScore(score, support, violations, expected, color, residual, len(P), hull_v, n_q)
 
 
 # Violations weigh more than a support: a wrong pose that glues the reference's surface onto a
@@ -144,12 +146,12 @@ def score_pose(
 # rendered with other seeds than the benchmark (7 and 8; the bench preset uses 2026).
 VIOLATION_WEIGHT = 3.0
 HULL_VIOLATION_WEIGHT = 2.0
-HIDDEN_WEIGHT = 0.0
 COLOR_FLOOR = 0.3
 
 
-def _combine(support, violations, hull_violations_scaled, hidden=0):
-    bad = VIOLATION_WEIGHT * violations + HULL_VIOLATION_WEIGHT * hull_violations_scaled + HIDDEN_WEIGHT * hidden
+def _combine(support, violations, hull_violations_scaled):
+    """support / (support + weighted violations); hull violations pre-scaled to reference points."""
+    bad = VIOLATION_WEIGHT * violations + HULL_VIOLATION_WEIGHT * hull_violations_scaled
     return support / np.maximum(support + bad, 1)
 
 
@@ -176,13 +178,12 @@ def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_ob
     has_depth = (z_obs > 0) & inside
     occluded = has_depth & (z_obs < z - tau)
     support = (facing & in_mask & has_depth & (np.abs(z - z_obs) < tau)).sum(axis=1)
-    hidden = (facing & in_mask & has_depth & (z > z_obs + tau)).sum(axis=1)
     violations = ((facing & has_depth & (z < z_obs - tau)) | (front_of_cam & ~in_mask & ~occluded)).sum(axis=1)
     violations = violations + (~front_of_cam).sum(axis=1)
     hull_v = np.zeros(len(Ts))
     if hull is not None and query_points_cam is not None and len(query_points_cam):
         hull_v = hull_violations_batch(Ts, query_points_cam, hull, tau) * len(ref_points_obj) / len(query_points_cam)
-    return _combine(support, violations, hull_v, hidden)
+    return _combine(support, violations, hull_v)
 
 
 @dataclass
