@@ -3,14 +3,16 @@
 Iteration 1 (global alignment), seeds from
   (1) colour-augmented FPFH matching + deterministic 3-point RANSAC, with and without the mutual
       filter (two restarts),
-  (2) SIFT matches between the reference and query images lifted to 3-D + 3-point RANSAC,
+  (2) SIFT matches between the reference (plus simulated affine views of it, as ASIFT) and the
+      query image, lifted to 3-D + 3-point RANSAC,
   (3) the reference rotation placed at the query centroid (the "same orientation" prior),
   (4) resting-pose hypotheses: the object on the query's support plane with the reference's
       face down, yaw sampled (:mod:`sinref_app.estimation.support_plane`),
   (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
 each seed is refined by visibility-aware robust ICP and scored render-free against the query's
-depth, mask (silhouette) and colour, and the query's points against the reference view's free
-space and the annotated box (:mod:`sinref_app.estimation.scoring`). A second round
+depth, mask (silhouette) and colour, the query's points against the reference view's free
+space and the annotated box (:mod:`sinref_app.estimation.scoring`), and the SIFT matches the
+pose maps onto each other (the print tells a box from its flip). A second round
 refines the best few plus their 180-degree flips about the reference's principal axes and small
 rotations (boxes, cans: geometry cannot tell, appearance and the silhouette can); a final polish
 at a tighter distance picks the pose. Iterations 2..T (refine): point-to-plane soft
@@ -23,6 +25,7 @@ result is deterministic for a given input (seeded RNG, no multi-threaded RANSAC)
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -31,7 +34,7 @@ import numpy as np
 
 from sinref_app.estimation.features import PreparedCloud, prepare_cloud
 from sinref_app.estimation.interface import PoseEstimate, validate_query
-from sinref_app.estimation.keypoints import Keypoints3D, detect_keypoints_3d, match_keypoints
+from sinref_app.estimation.keypoints import ASIFT_VIEWS, Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
 from sinref_app.estimation.scoring import (
     PoseScore, QueryImage, ReferenceHull, chromaticity, make_query_image, score_pose, score_poses_batch,
@@ -53,6 +56,11 @@ class GeometricConfig:
     color_feature_weight: float = 0.6
     ransac_hypotheses: int = 3000
     use_keypoints: bool = True
+    use_affine_views: bool = True  # ASIFT-style simulated views of the reference for the SIFT matches
+    keypoint_ransac_hypotheses: int = 500
+    keypoint_score_weight: float = 1.0  # weight of the SIFT matches a pose agrees with in its score (0 = off)
+    keypoint_score_full: int = 8  # agreeing SIFT matches at which the score's keypoint term saturates
+    keep_sift_seed: bool = True  # refine the SIFT seed even if the cheap pre-score ranks it out
     use_support_plane: bool = True
     n_yaw: int = 16
     try_flips: bool = True
@@ -66,6 +74,7 @@ class GeometricConfig:
     use_hull: bool = True  # check query points against the reference view's free space and the box
     grid_keep: int = 16
     icp_max_iteration: int = 24
+    icp_tolerance: float = 3e-4  # ICP stops when |dt| (m) + |dR| (Frobenius) falls below this
     erode_px: int = 2
     min_query_points: int = 30
     min_score: float = 0.0
@@ -94,6 +103,7 @@ class _QueryState:
     plane: Plane | None = None
     tree: object = None  # scipy cKDTree over cloud.points
     feature_pairs: tuple[np.ndarray, np.ndarray] | None = None
+    keypoint_pairs: np.ndarray | None = None  # SIFT matches (ref index, query index)
     best: np.ndarray | None = None
     best_score: PoseScore | None = None
     candidates: list = field(default_factory=list)  # (score, name, T_obj2cam, PoseScore), best first
@@ -160,7 +170,8 @@ class GeometricBackend:
         viewpoint = T_cam2obj[:3, 3]  # reference camera centre in the object frame
         cloud = prepare_cloud(reference_obj.points, reference_obj.colors, voxel, viewpoint, self.config.color_feature_weight)
         kps = (
-            detect_keypoints_3d(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, T_cam2obj)
+            detect_keypoints_3d(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, T_cam2obj,
+                                affine_views=ASIFT_VIEWS if self.config.use_affine_views else ())
             if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
         )
         hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, np.asarray(ref.mask) > 0, ref.intrinsics,
@@ -220,10 +231,11 @@ class GeometricBackend:
         return T if T is not None and inl.sum() >= 4 else None
 
     def _ransac_keypoints(self, ref: _ReferenceState, q: _QueryState, rng: np.random.Generator) -> np.ndarray | None:
-        pairs = match_keypoints(ref.keypoints, q.keypoints)
+        pairs = self._keypoint_pairs(ref, q)
         if len(pairs) < 4:
             return None
-        T, inl = ransac_rigid(ref.keypoints.points[pairs[:, 0]], q.keypoints.points[pairs[:, 1]], 1.5 * ref.voxel, rng, 500)
+        T, inl = ransac_rigid(ref.keypoints.points[pairs[:, 0]], q.keypoints.points[pairs[:, 1]], 1.5 * ref.voxel, rng,
+                              self.config.keypoint_ransac_hypotheses)
         return T if T is not None and inl.sum() >= 4 else None
 
     def _icp(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray, iterations: int | None = None, fine: bool = False) -> np.ndarray:
@@ -260,13 +272,40 @@ class GeometricBackend:
             T_new = weighted_procrustes(Pr[idx], foot, w)
             step = np.linalg.norm(T_new[:3, 3] - T[:3, 3]) + np.linalg.norm(T_new[:3, :3] - T[:3, :3])
             T = T_new
-            if step < 1e-5:
+            if step < self.config.icp_tolerance:
                 break
         return T
 
+    def _keypoint_pairs(self, ref: _ReferenceState, q: _QueryState) -> np.ndarray:
+        """Ratio-test SIFT matches (reference, query) index pairs, cached per query."""
+        if q.keypoint_pairs is None:
+            q.keypoint_pairs = match_keypoints(ref.keypoints, q.keypoints, min_separation_m=ref.voxel)
+        return q.keypoint_pairs
+
     def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
-        return score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel,
-                          color_sigma=self.config.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
+        """:func:`score_pose` weighed with the SIFT matches the pose maps onto each other:
+        ``score x (1 + w f) / (1 + w)``, ``f`` = agreeing matches / ``keypoint_score_full``
+        (at most 1), ``w`` = ``keypoint_score_weight``; still in [0, 1].
+
+        Matched texture is the one cue that tells a box's front from its back print and a can's
+        label angle; a pose that lands many independent matches within 2 voxels is rarely wrong.
+        Tuning sets (seeds 7 and 8, 20 queries per object): ADD(-S)-0.1d of the ten YCB objects
+        42.0 -> 48.0 % (seed 7), all 18 objects 52.8 -> 55.8 % (seed 8) with w = 1; w >= 2 starts
+        to trust chance matches on views the reference never saw.
+        """
+        cfg = self.config
+        s = score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel,
+                       color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
+        if cfg.keypoint_score_weight <= 0 or not cfg.use_keypoints:
+            return s
+        pairs = self._keypoint_pairs(ref, q)
+        k = 0
+        if len(pairs):
+            posed = ref.keypoints.points[pairs[:, 0]] @ T[:3, :3].T + T[:3, 3]
+            k = int(np.count_nonzero(np.linalg.norm(posed - q.keypoints.points[pairs[:, 1]], axis=1) < 2 * ref.voxel))
+        w = cfg.keypoint_score_weight
+        bonus = (1.0 + w * min(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w)
+        return dataclasses.replace(s, score=s.score * bonus, keypoint_inliers=k)
 
     def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:
         """Generate seeds, refine and score them in two rounds, return the best pose and its score."""
@@ -298,7 +337,10 @@ class GeometricBackend:
             sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
             pre = score_poses_batch(np.stack([T for _, T in seeds]), ref.cloud.points[sub], ref.cloud.normals[sub],
                                     q.image, tau=3.0 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
-            seeds = [seeds[i] for i in np.argsort(-pre, kind="stable")[: cfg.max_seeds]]
+            keep = set(np.argsort(-pre, kind="stable")[: cfg.max_seeds].tolist())
+            if cfg.keep_sift_seed:  # texture evidence: its pose is checked by the keypoint score, not the cheap one
+                keep |= {i for i, (name, _) in enumerate(seeds) if name == "sift"}
+            seeds = [seeds[i] for i in sorted(keep, key=lambda i: -pre[i])]
         scored = self._refine_and_score(ref, q, seeds, short)
         # round 2: the best few, plus their 180-degree flips and small rotations about their centroid
         top = scored[: cfg.n_refine]

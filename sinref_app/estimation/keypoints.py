@@ -2,8 +2,14 @@
 
 Geometry alone cannot see a can's rotation about its axis or a box's 180-degree flip; texture
 can. Keypoints are detected inside each (slightly dilated) mask crop, matched with Lowe's ratio
-test and mutual consistency, and lifted to 3-D through the depth images: reference points into
-the object frame (through the annotated pose), query points into the query camera frame.
+test, and lifted to 3-D through the depth images: reference points into the object frame
+(through the annotated pose), query points into the query camera frame.
+
+A single reference sees most surfaces at another slant than the query does, and SIFT copes
+with about 30-40 degrees of it. So the reference (once, cached) is also described in simulated
+affine views (ASIFT, Morel & Yu 2009: tilts sqrt(2) and 2, i.e. 45 and 60 degrees more
+oblique), one-sided so the per-query cost stays one SIFT pass. Measured on the tuning set
+rendered with seed 8 (18 objects, 20 queries each): ADD(-S)-0.1d 50.8 % -> 52.8 %.
 """
 
 from __future__ import annotations
@@ -13,6 +19,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from sinref_app.geometry.camera import CameraIntrinsics
+
+
+# (tilt, in-image angle in degrees) of the simulated reference views: tilts sqrt(2) and 2 (the
+# surface seen 45 and 60 degrees more obliquely), angles spaced 72/tilt degrees as in ASIFT
+ASIFT_VIEWS: tuple[tuple[float, float], ...] = tuple(
+    (t, float(a)) for t in (2**0.5, 2.0) for a in np.arange(0.0, 180.0, 72.0 / t)
+)
 
 
 @dataclass
@@ -35,11 +48,15 @@ def detect_keypoints_3d(
     T_cam2frame: np.ndarray | None = None,
     max_features: int = 400,
     min_crop_px: int = 96,
+    affine_views: tuple[tuple[float, float], ...] = (),
 ) -> Keypoints3D:
     """SIFT keypoints inside ``mask`` with valid depth, as 3-D points in the frame ``T_cam2frame`` maps into.
 
     Small crops are upsampled to ``min_crop_px`` on their short side so that distant objects
-    still yield keypoints.
+    still yield keypoints. ``affine_views`` lists extra (tilt, angle_deg) simulated views
+    (ASIFT, Morel & Yu 2009): the crop is rotated by angle and squeezed by 1/tilt across it,
+    so that surfaces seen obliquely from another viewpoint still match; every view's keypoints
+    are mapped back to the original pixels (use :data:`ASIFT_VIEWS` for the reference).
     """
     import cv2
 
@@ -54,10 +71,21 @@ def detect_keypoints_3d(
         gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
         crop_mask = cv2.resize(crop_mask, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     sift = cv2.SIFT_create(nfeatures=max_features, contrastThreshold=0.02)
-    kps, desc = sift.detectAndCompute(gray, crop_mask)
-    if desc is None or len(kps) == 0:
+    uv_list, desc_list = [], []
+    for tilt, angle in ((1.0, 0.0), *affine_views):
+        img, msk, A_inv = _affine_view(gray, crop_mask, tilt, angle) if tilt > 1.0 else (gray, crop_mask, None)
+        kps, desc = sift.detectAndCompute(img, msk)
+        if desc is None or len(kps) == 0:
+            continue
+        pts = np.array([k.pt for k in kps])
+        if A_inv is not None:
+            pts = pts @ A_inv[:, :2].T + A_inv[:, 2]  # back to the (upsampled) crop's pixels
+        uv_list.append(pts)
+        desc_list.append(desc)
+    if not desc_list:
         return Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
-    uv = np.array([k.pt for k in kps]) / scale + [x0, y0]
+    desc = np.concatenate(desc_list)
+    uv = np.concatenate(uv_list) / scale + [x0, y0]
     u = np.clip(np.round(uv[:, 0]).astype(int), 0, depth_m.shape[1] - 1)
     v = np.clip(np.round(uv[:, 1]).astype(int), 0, depth_m.shape[0] - 1)
     # depth at the keypoint: median of valid masked depth in a 5x5 window (robust at edges)
@@ -79,21 +107,49 @@ def detect_keypoints_3d(
     return Keypoints3D(P, desc[keep].astype(np.float32))
 
 
-def match_keypoints(ref: Keypoints3D, query: Keypoints3D, ratio: float = 0.85) -> np.ndarray:
-    """(M, 2) index pairs (ref, query) passing Lowe's ratio test in both directions."""
+def _affine_view(gray: np.ndarray, mask: np.ndarray, tilt: float, angle_deg: float):
+    """(image, mask, A_inv): ``gray`` rotated by ``angle_deg`` and squeezed by ``1/tilt`` along x,
+    anti-aliased first as ASIFT does; ``A_inv`` (2x3) maps view pixels back to ``gray`` pixels."""
     import cv2
 
-    if len(ref.points) < 2 or len(query.points) < 2:
+    h, w = gray.shape
+    R = cv2.getRotationMatrix2D((0, 0), angle_deg, 1.0)  # 2x3 about the origin
+    corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], float) @ R.T
+    R[:, 2] -= corners.min(axis=0)  # keep the rotated image in positive pixels
+    size = np.ceil(corners.max(axis=0) - corners.min(axis=0)).astype(int)
+    img = cv2.warpAffine(gray, R, (int(size[0]), int(size[1])), flags=cv2.INTER_LINEAR, borderValue=0)
+    msk = cv2.warpAffine(mask, R, (int(size[0]), int(size[1])), flags=cv2.INTER_NEAREST, borderValue=0)
+    img = cv2.GaussianBlur(img, (0, 0), sigmaX=0.8 * np.sqrt(tilt**2 - 1), sigmaY=0.01)
+    S = np.array([[1.0 / tilt, 0, 0], [0, 1, 0]])
+    new_w = max(int(round(size[0] / tilt)), 1)
+    img = cv2.warpAffine(img, S, (new_w, int(size[1])), flags=cv2.INTER_LINEAR)
+    msk = cv2.warpAffine(msk, S, (new_w, int(size[1])), flags=cv2.INTER_NEAREST)
+    A = S[:, :2] @ R  # 2x3: crop pixels -> view pixels (S has no translation)
+    return img, msk, cv2.invertAffineTransform(A)
+
+
+def match_keypoints(ref: Keypoints3D, query: Keypoints3D, ratio: float = 0.85, min_separation_m: float = 0.0) -> np.ndarray:
+    """(M, 2) index pairs (ref, query): each query descriptor's nearest reference descriptor,
+    kept when it passes Lowe's ratio test.
+
+    The second-best neighbour in the ratio test is the nearest one whose 3-D point lies more
+    than ``min_separation_m`` from the best one's: with simulated affine views the reference
+    holds several descriptors of the same physical point, which must not veto each other.
+    """
+    n_ref = len(ref.points)
+    if n_ref < 2 or len(query.points) < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    matcher = cv2.BFMatcher(cv2.NORM_L2)
-    fwd = matcher.knnMatch(query.descriptors, ref.descriptors, k=2)
-    pairs = []
-    for m_pair in fwd:
-        if len(m_pair) < 2:
-            continue
-        a, b = m_pair
-        if a.distance < ratio * b.distance:
-            pairs.append((a.trainIdx, a.queryIdx))
-    if not pairs:
-        return np.zeros((0, 2), dtype=np.int64)
-    return np.asarray(pairs, dtype=np.int64)
+    A, B = query.descriptors.astype(np.float32), ref.descriptors.astype(np.float32)
+    # squared L2 distances through one matrix product (BLAS; a brute-force matcher in Python is slower)
+    d2 = np.maximum((A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * (A @ B.T), 0.0)
+    k = 2 if min_separation_m <= 0 else min(8, n_ref)
+    nn = np.argpartition(d2, k - 1, axis=1)[:, :k]
+    nn = np.take_along_axis(nn, np.argsort(np.take_along_axis(d2, nn, axis=1), axis=1), axis=1)  # (n_q, k) nearest first
+    dist = np.sqrt(np.take_along_axis(d2, nn, axis=1))
+    best = nn[:, 0]
+    # the first neighbour far enough (in 3-D) from the best one; the k-th if none is
+    far = np.linalg.norm(ref.points[nn[:, 1:]] - ref.points[best][:, None], axis=2) > min_separation_m
+    far[:, -1] = True
+    second = dist[np.arange(len(nn)), 1 + np.argmax(far, axis=1)]
+    ok = dist[:, 0] < ratio * second
+    return np.stack([best[ok], np.nonzero(ok)[0]], axis=1).astype(np.int64)

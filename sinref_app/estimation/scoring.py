@@ -53,6 +53,7 @@ class PoseScore:
     n_points: int = 0  # reference points scored
     hull_violations: int = 0  # query points the pose puts where the reference saw no object
     n_query: int = 0  # query points checked against the reference hull (0 = not checked)
+    keypoint_inliers: int = 0  # appearance matches (reference, query) the pose maps onto each other
 
     def as_dict(self) -> dict:
         return {
@@ -60,6 +61,7 @@ class PoseScore:
             "expected": self.expected, "color": self.color,
             "residual": self.residual, "n_points": self.n_points,
             "hull_violations": self.hull_violations, "n_query": self.n_query,
+            "keypoint_inliers": self.keypoint_inliers,
         }
 
 
