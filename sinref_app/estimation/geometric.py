@@ -282,6 +282,17 @@ class GeometricBackend:
             q.keypoint_pairs = match_keypoints(ref.keypoints, q.keypoints, min_separation_m=ref.voxel)
         return q.keypoint_pairs
 
+    def _keypoint_factor(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((n,) score factors ``(1 + w f) / (1 + w)``, (n,) agreeing match counts) for (n, 4, 4) poses."""
+        cfg = self.config
+        pairs = self._keypoint_pairs(ref, q) if cfg.use_keypoints else np.zeros((0, 2), np.int64)
+        k = np.zeros(len(Ts), np.int64)
+        if len(pairs):
+            posed = np.einsum("nij,mj->nmi", Ts[:, :3, :3], ref.keypoints.points[pairs[:, 0]]) + Ts[:, None, :3, 3]
+            k = np.count_nonzero(np.linalg.norm(posed - q.keypoints.points[pairs[:, 1]][None], axis=2) < 2 * ref.voxel, axis=1)
+        w = cfg.keypoint_score_weight
+        return (1.0 + w * np.minimum(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w), k
+
     def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
         """:func:`score_pose` weighed with the SIFT matches the pose maps onto each other:
         ``score x (1 + w f) / (1 + w)``, ``f`` = agreeing matches / ``keypoint_score_full``
@@ -298,14 +309,8 @@ class GeometricBackend:
                        color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
         if cfg.keypoint_score_weight <= 0 or not cfg.use_keypoints:
             return s
-        pairs = self._keypoint_pairs(ref, q)
-        k = 0
-        if len(pairs):
-            posed = ref.keypoints.points[pairs[:, 0]] @ T[:3, :3].T + T[:3, 3]
-            k = int(np.count_nonzero(np.linalg.norm(posed - q.keypoints.points[pairs[:, 1]], axis=1) < 2 * ref.voxel))
-        w = cfg.keypoint_score_weight
-        bonus = (1.0 + w * min(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w)
-        return dataclasses.replace(s, score=s.score * bonus, keypoint_inliers=k)
+        factor, k = self._keypoint_factor(ref, q, T[None])
+        return dataclasses.replace(s, score=s.score * float(factor[0]), keypoint_inliers=int(k[0]))
 
     def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:
         """Generate seeds, refine and score them in two rounds, return the best pose and its score."""
