@@ -103,7 +103,7 @@ class _QueryState:
     plane: Plane | None = None
     tree: object = None  # scipy cKDTree over cloud.points
     feature_pairs: tuple[np.ndarray, np.ndarray] | None = None
-    keypoint_pairs: np.ndarray | None = None  # SIFT matches (ref index, query index)
+    keypoint_matches: tuple[np.ndarray, np.ndarray] | None = None  # matched SIFT points (ref obj frame, query cam frame)
     best: np.ndarray | None = None
     best_score: PoseScore | None = None
     candidates: list = field(default_factory=list)  # (score, name, T_obj2cam, PoseScore), best first
@@ -231,11 +231,10 @@ class GeometricBackend:
         return T if T is not None and inl.sum() >= 4 else None
 
     def _ransac_keypoints(self, ref: _ReferenceState, q: _QueryState, rng: np.random.Generator) -> np.ndarray | None:
-        pairs = self._keypoint_pairs(ref, q)
-        if len(pairs) < 4:
+        P_ref, P_q = self._keypoint_matches(ref, q)
+        if len(P_ref) < 4:
             return None
-        T, inl = ransac_rigid(ref.keypoints.points[pairs[:, 0]], q.keypoints.points[pairs[:, 1]], 1.5 * ref.voxel, rng,
-                              self.config.keypoint_ransac_hypotheses)
+        T, inl = ransac_rigid(P_ref, P_q, 1.5 * ref.voxel, rng, self.config.keypoint_ransac_hypotheses)
         return T if T is not None and inl.sum() >= 4 else None
 
     def _icp(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray, iterations: int | None = None, fine: bool = False) -> np.ndarray:
@@ -276,20 +275,22 @@ class GeometricBackend:
                 break
         return T
 
-    def _keypoint_pairs(self, ref: _ReferenceState, q: _QueryState) -> np.ndarray:
-        """Ratio-test SIFT matches (reference, query) index pairs, cached per query."""
-        if q.keypoint_pairs is None:
-            q.keypoint_pairs = match_keypoints(ref.keypoints, q.keypoints, min_separation_m=ref.voxel)
-        return q.keypoint_pairs
+    def _keypoint_matches(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, np.ndarray]:
+        """Ratio-test SIFT matches as two (M, 3) point arrays: reference (object frame, metres) and
+        query (camera frame, metres); matched once per query, used by the RANSAC seed and every score."""
+        if q.keypoint_matches is None:
+            pairs = match_keypoints(ref.keypoints, q.keypoints, min_separation_m=ref.voxel)
+            q.keypoint_matches = (ref.keypoints.points[pairs[:, 0]], q.keypoints.points[pairs[:, 1]])
+        return q.keypoint_matches
 
     def _keypoint_factor(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((n,) score factors ``(1 + w f) / (1 + w)``, (n,) agreeing match counts) for (n, 4, 4) poses."""
         cfg = self.config
-        pairs = self._keypoint_pairs(ref, q) if cfg.use_keypoints else np.zeros((0, 2), np.int64)
+        P_ref, P_q = self._keypoint_matches(ref, q)
         k = np.zeros(len(Ts), np.int64)
-        if len(pairs):
-            posed = np.einsum("nij,mj->nmi", Ts[:, :3, :3], ref.keypoints.points[pairs[:, 0]]) + Ts[:, None, :3, 3]
-            k = np.count_nonzero(np.linalg.norm(posed - q.keypoints.points[pairs[:, 1]][None], axis=2) < 2 * ref.voxel, axis=1)
+        if len(P_ref):
+            posed = np.einsum("nij,mj->nmi", Ts[:, :3, :3], P_ref) + Ts[:, None, :3, 3]
+            k = np.count_nonzero(np.linalg.norm(posed - P_q[None], axis=2) < 2 * ref.voxel, axis=1)
         w = cfg.keypoint_score_weight
         return (1.0 + w * np.minimum(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w), k
 
@@ -482,6 +483,14 @@ class GeometricEstimator:
             self._cache.popitem(last=False)
         return backend, view
 
+    def query_view(self, rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> CloudView:
+        """The query as the loop sees it: the eroded mask's points (camera frame, metres, NaN depth
+        read as missing) with their colours, plus the images the scorer checks against."""
+        depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float64))
+        # min_points=0: a non-empty mask without enough depth is "no estimate", not bad input
+        cloud = masked_point_cloud(depth, mask, intrinsics, rgb, min_points=0, erode_px=self.config.erode_px)
+        return CloudView(cloud.points, cloud.colors, cloud.pixels, rgb, np.asarray(mask) > 0, intrinsics, depth)
+
     def estimate(
         self,
         reference: ReferenceRecord,
@@ -492,13 +501,11 @@ class GeometricEstimator:
     ) -> PoseEstimate:
         t_start = time.perf_counter()
         validate_query(query_rgb, query_depth_m, intrinsics, query_mask)
-        depth = np.nan_to_num(np.asarray(query_depth_m, dtype=np.float64))
-        # min_points=0: a non-empty mask without enough depth is "no estimate", not bad input
-        cloud = masked_point_cloud(depth, query_mask, intrinsics, query_rgb, min_points=0, erode_px=self.config.erode_px)
-        if len(cloud) < self.config.min_query_points:
-            return PoseEstimate.none(f"query mask has only {len(cloud)} points with valid depth (need {self.config.min_query_points})")
+        query_view = self.query_view(query_rgb, query_depth_m, intrinsics, query_mask)
+        if len(query_view.points) < self.config.min_query_points:
+            return PoseEstimate.none(f"query mask has only {len(query_view.points)} points with valid depth "
+                                     f"(need {self.config.min_query_points})")
         backend, ref_view = self._backend(reference)
-        query_view = CloudView(cloud.points, cloud.colors, cloud.pixels, query_rgb, np.asarray(query_mask) > 0, intrinsics, depth)
         result = run_sinref_loop(backend, ref_view, query_view, self.config.iterations)
         q_state: _QueryState | None = result.query_state
         timings = {f"{k}_s": v for k, v in result.timings.items()}

@@ -139,7 +139,7 @@ def match_keypoints(ref: Keypoints3D, query: Keypoints3D, ratio: float = 0.85, m
     n_ref = len(ref.points)
     if n_ref < 2 or len(query.points) < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    A, B = query.descriptors.astype(np.float32), ref.descriptors.astype(np.float32)
+    A, B = np.asarray(query.descriptors, np.float32), np.asarray(ref.descriptors, np.float32)
     # squared L2 distances through one matrix product (BLAS; a brute-force matcher in Python is slower)
     d2 = np.maximum((A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * (A @ B.T), 0.0)
     k = 2 if min_separation_m <= 0 else min(8, n_ref)

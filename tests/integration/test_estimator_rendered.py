@@ -83,16 +83,14 @@ def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     import json
 
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
-    from sinref_app.estimation.loop import CloudView
     from sinref_app.estimation.predict import build_references
-    from sinref_app.geometry.camera import masked_point_cloud
     from sinref_app.geometry.transforms import make_T, rotvec_to_R
 
     ds, refs = rendered_set
     names = json.loads((ds.root / "objects.json").read_text())
     oid = next(int(k) for k, v in names.items() if "cracker" in v["name"])
     reference = build_references(ds, {oid: refs[oid]}, "test")[oid]
-    est = GeometricEstimator(GeometricConfig(keypoint_score_weight=1.0))
+    est = GeometricEstimator(GeometricConfig())  # default: SIFT matches weigh in the score
     backend, ref_view = est._backend(reference)
     ref_state = backend.prepare_reference(ref_view)
     assert len(ref_state.keypoints.points) > 400  # the simulated views add keypoints to the plain 400
@@ -104,11 +102,11 @@ def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
         for im_id, gi, gt in scene.instances():
             if gt.obj_id != oid or (scene_id, im_id) == tuple(refs[oid]):
                 continue
-            K, depth, rgb, mask = scene.camera(im_id).intrinsics, scene.load_depth_m(im_id), scene.load_rgb(im_id), scene.load_mask_visib(im_id, gi)
-            cloud = masked_point_cloud(depth, mask, K, rgb, min_points=0, erode_px=2)
-            if len(cloud) < 100:
+            view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
+                                  scene.load_mask_visib(im_id, gi))
+            if len(view.points) < 100:
                 continue
-            q = backend.prepare_query(CloudView(cloud.points, cloud.colors, cloud.pixels, rgb, mask > 0, K, depth))
+            q = backend.prepare_query(view)
             at_truth.append(backend._score(ref_state, q, gt.T_obj2cam).keypoint_inliers)
             at_flip.append(backend._score(ref_state, q, gt.T_obj2cam @ make_T(R, c - R @ c)).keypoint_inliers)
     assert at_truth, "no cracker-box query in the rendered set"
