@@ -106,12 +106,12 @@ class _QueryState:
     keypoint_matches: tuple[np.ndarray, np.ndarray] | None = None  # matched SIFT points (ref obj frame, query cam frame)
     best: np.ndarray | None = None
     best_score: PoseScore | None = None
-    candidates: list = field(default_factory=list)  # (score, name, T_obj2cam, PoseScore), best first
+    candidates: list = field(default_factory=list)  # (rank, name, T_obj2cam, PoseScore), best first
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def hypotheses(self) -> list[tuple[str, float]]:
-        """(seed name, score) of the refined candidates, best first (diagnostics)."""
+        """(seed name, rank) of the refined candidates, best first (diagnostics)."""
         return [(name, sc) for sc, name, _, _ in self.candidates]
 
     @property
@@ -411,7 +411,7 @@ class GeometricBackend:
         return t
 
     def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
-        """ICP each seed, drop duplicates, score; best first."""
+        """ICP each seed, drop duplicates, score; best ``PoseScore.rank`` first."""
         out: list[tuple[float, str, np.ndarray, PoseScore]] = []
         for name, T0 in seeds:
             T = self._icp(ref, q, T0, iterations, fine)
@@ -419,7 +419,7 @@ class GeometricBackend:
                    for _, _, T_old, _ in out):
                 continue
             s = self._score(ref, q, T)
-            out.append((s.score, name, T, s))
+            out.append((s.rank, name, T, s))
         out.sort(key=lambda x: -x[0])
         return out
 

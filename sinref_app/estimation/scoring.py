@@ -20,9 +20,9 @@ working when the query shows sides the reference never saw, where support vanish
 
 Colour agreement is measured on supported points in a chromaticity space that is robust to
 lighting changes. The combined score
-``support / (support + 3 violations + 2 hull_violations x n_ref / n_query) x (0.3 + 0.7 colour)``
-is in [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject
-bad estimates. The fraction of query points a pose explains is deliberately not scored: it rewards
+``support / (support + 3 violations + 2 hull_violations x n_ref / n_query) x (0.3 + 0.7 colour)
+x (1 - 0.6 min(residual, 1))`` (supported points close to the measured surface) is in [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject
+bad estimates. Candidates are ranked by ``score x`` :func:`view_prior`. The fraction of query points a pose explains is deliberately not scored: it rewards
 poses that glue the reference onto whatever surface the query shows.
 """
 
@@ -54,6 +54,13 @@ class PoseScore:
     hull_violations: int = 0  # query points the pose puts where the reference saw no object
     n_query: int = 0  # query points checked against the reference hull (0 = not checked)
     keypoint_inliers: int = 0  # appearance matches (reference, query) the pose maps onto each other
+    view_prior: float = 1.0  # (0, 1]: viewpoint prior the candidates are ranked with, see :func:`view_prior`
+
+    @property
+    def rank(self) -> float:
+        """What candidate poses are ranked by: ``score x view_prior`` (the score alone says how well
+        the pose fits; the prior says how plausible its view of the reference is)."""
+        return self.score * self.view_prior
 
     def as_dict(self) -> dict:
         return {
@@ -61,7 +68,7 @@ class PoseScore:
             "expected": self.expected, "color": self.color,
             "residual": self.residual, "n_points": self.n_points,
             "hull_violations": self.hull_violations, "n_query": self.n_query,
-            "keypoint_inliers": self.keypoint_inliers,
+            "keypoint_inliers": self.keypoint_inliers, "view_prior": self.view_prior,
         }
 
 
@@ -138,8 +145,10 @@ def score_pose(
     if hull is not None and query_points_cam is not None and len(query_points_cam):
         hull_v = int(hull_violations_batch(T_obj2cam[None], query_points_cam, hull, tau)[0])
         n_q = len(query_points_cam)
-    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * (COLOR_FLOOR + (1 - COLOR_FLOOR) * color))
-    return PoseScore(score, support, violations, expected, color, residual, len(P), hull_v, n_q)
+    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * (COLOR_FLOOR + (1 - COLOR_FLOOR) * color)
+                  * (1.0 - RESIDUAL_WEIGHT * min(residual, 1.0)))
+    return PoseScore(score, support, violations, expected, color, residual, len(P), hull_v, n_q,
+                     view_prior=view_prior(expected, len(P)))
 
 
 # Violations weigh more than a support: a wrong pose that glues the reference's surface onto a
@@ -149,6 +158,28 @@ def score_pose(
 VIOLATION_WEIGHT = 3.0
 HULL_VIOLATION_WEIGHT = 2.0
 COLOR_FLOOR = 0.3
+
+
+# The fit term: a right pose lands its supported points close to the measured surface, a
+# slightly wrong one that still "supports" sits at the edge of the tolerance. Score factor
+# ``1 - 0.6 min(residual, 1)``.
+RESIDUAL_WEIGHT = 0.6
+FACING_WEIGHT = 0.6
+
+
+def view_prior(expected: int, n_points: int) -> float:
+    """``1 - 0.6 expected / n_points`` in (0, 1]: the share of the reference a pose turns towards
+    the query camera, as a prior for ranking candidates (not part of the fit score).
+
+    A wrong pose that glues the reference's surface onto whatever the query shows turns the whole
+    reference view towards the camera; a query taken from another viewpoint than the reference
+    usually faces only part of it. Re-ranking the final candidates of the tuning sets (seeds 7
+    and 8, 360 queries each) with this prior and the residual term: ADD(-S)-0.1d 52.8 -> 55.0 %
+    and 56.0 -> 58.2 % (both weights flat between 0.4 and 0.7, falling off beyond 0.8); in the
+    full pipeline 53.3 -> 56.4 % and 55.7 -> 57.5 %. Where the query repeats the reference's
+    view, every candidate that fits pays the same prior, so it does not decide there.
+    """
+    return 1.0 - FACING_WEIGHT * expected / max(n_points, 1)
 
 
 def _combine(support, violations, hull_violations_scaled):

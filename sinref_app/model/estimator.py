@@ -274,7 +274,7 @@ class HybridEstimator:
         T, s, which = est.T_obj2cam, s_learned, "learned"
         if result.T_obj2cam is not None:
             s_ref = geo._score(ref_state, q_state, result.T_obj2cam)
-            if s_ref.score >= s_learned.score:
+            if s_ref.rank >= s_learned.rank:
                 T, s, which = result.T_obj2cam, s_ref, "refined"
         timings = dict(est.timings)
         timings["refine_s"] = time.perf_counter() - t0 - est.timings.get("total_s", 0.0)

@@ -1,8 +1,11 @@
 """Render-free pose scoring and the rotation grid used for exhaustive seeds."""
 
 import numpy as np
+import pytest
 
-from sinref_app.estimation.scoring import ReferenceHull, hull_violations_batch, make_query_image, score_pose, score_poses_batch
+from sinref_app.estimation.scoring import (
+    ReferenceHull, hull_violations_batch, make_query_image, score_pose, score_poses_batch, view_prior,
+)
 from sinref_app.geometry import CameraIntrinsics, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 
@@ -100,3 +103,21 @@ def test_rotation_grid_is_deterministic_and_covers_so3():
     # every random rotation has a grid rotation within 25 degrees
     worst = max(min(rotation_error_deg(R, G) for G in A[::1]) for R in (random_rotation(rng) for _ in range(30)))
     assert worst < 25.0
+
+
+def test_view_prior_ranks_poses_that_turn_the_whole_reference_to_the_camera_lower():
+    P, N, T_gt, q = _box_scene()
+    # a single reference sees part of the object: the faces turned to the camera, and one more
+    cam_obj = -T_gt[:3, :3].T @ T_gt[:3, 3]
+    part = (np.einsum("ij,ij->i", N, P - cam_obj) < 0) | (N[:, 0] > 0.5)
+    P, N = P[part], N[part]
+    cols = np.full((len(P), 3), 128 / 255)
+    s = score_pose(T_gt, P, N, cols, q, 0.005)
+    assert s.view_prior == pytest.approx(view_prior(s.expected, len(P)))
+    assert s.rank == pytest.approx(s.score * s.view_prior) and s.rank <= s.score
+    # turned away from the camera: fewer reference points face it, a higher prior
+    away = T_gt @ make_T(rotvec_to_R([np.pi, 0, 0]), [0, 0, 0])
+    s_away = score_pose(away, P, N, cols, q, 0.005)
+    assert s_away.expected < s.expected and s_away.view_prior > s.view_prior
+    assert view_prior(0, 100) == 1.0 and view_prior(100, 100) == pytest.approx(0.4)
+    assert "view_prior" in s.as_dict()
