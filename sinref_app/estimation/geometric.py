@@ -9,8 +9,8 @@ Iteration 1 (global alignment), seeds from
   (4) resting-pose hypotheses: the object on the query's support plane with the reference's
       face down, yaw sampled (:mod:`sinref_app.estimation.support_plane`),
   (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
-each seed is refined by visibility-aware robust ICP and scored render-free against the query's
-depth, mask (silhouette) and colour, the query's points against the reference view's free
+each seed is refined by visibility-aware robust point-to-plane ICP (agreeing SIFT matches as
+anchors) and scored render-free against the query's depth, mask (silhouette) and colour, the query's points against the reference view's free
 space and the annotated box (:mod:`sinref_app.estimation.scoring`), and the SIFT matches the
 pose maps onto each other (the print tells a box from its flip). A second round
 refines the best few plus their 180-degree flips about the reference's principal axes and small
@@ -73,7 +73,10 @@ class GeometricConfig:
     n_grid: int = 600
     use_hull: bool = True  # check query points against the reference view's free space and the box
     grid_keep: int = 16
-    icp_max_iteration: int = 24
+    icp_max_iteration: int = 15  # the plane solver converges in a few; 24 gains 0.2 points at +20 % time
+    icp_solver: str = "plane"  # "plane": Gauss-Newton point-to-plane; "foot": Procrustes onto tangent-plane feet
+    icp_point_weight: float = 0.1  # point-to-point share of the plane solver (conditions flat views)
+    icp_keypoint_weight: float = 5.0  # weight of each agreeing SIFT match in the plane solver (0 = off)
     icp_tolerance: float = 3e-4  # ICP stops when |dt| (m) + |dR| (Frobenius) falls below this
     erode_px: int = 2
     min_query_points: int = 30
@@ -243,13 +246,23 @@ class GeometricBackend:
         Only reference points whose normals face the query camera under the current pose take
         part: the reference's far side has no counterpart in the query, and letting it pull
         makes ICP drift away from a correct pose when the two views overlap little.
+
+        Each step is a Gauss-Newton point-to-plane solve (:func:`point_to_plane_step`) with the
+        SIFT matches that the current pose agrees with as point-to-point anchors: the plane term
+        lets the surfaces slide into place in a few iterations (the foot-point Procrustes it
+        replaced needed dozens: from the grid rotation nearest the truth, 8 iterations reached
+        0.1 d in 10 of 64 hard tuning queries, 48 iterations in 21), and the anchors hold what
+        sliding leaves free (a can's turn). Tuning sets (seeds 7 and 8): 56.4 -> 59.2 % and
+        57.5 -> 59.4 % ADD(-S)-0.1d; ``icp_solver="foot"`` keeps the old step.
         """
-        from sinref_app.geometry.registration import weighted_procrustes
+        from sinref_app.geometry.registration import point_to_plane_step, weighted_procrustes
 
         tree = q.tree
         Pq, Nq = q.cloud.points, q.cloud.normals
         Pr, Nr = ref.cloud.points, ref.cloud.normals
         n_it = self.config.icp_max_iteration if iterations is None else iterations
+        kp_ref, kp_q = (self._keypoint_matches(ref, q) if self.config.use_keypoints and self.config.icp_keypoint_weight > 0
+                        else (np.zeros((0, 3)), np.zeros((0, 3))))
         for it in range(n_it):
             # coarse-to-fine correspondence distance: 3 voxels, then 1.5 (then 1 for the final polish)
             dist = (3.0 if it < n_it // 2 else (1.0 if fine and it >= 3 * n_it // 4 else 1.5)) * ref.voxel
@@ -264,11 +277,20 @@ class GeometricBackend:
             if np.count_nonzero(ok) < 6:
                 break
             idx, nn, dd = idx[ok], nn[ok], dd[ok]
-            # target: foot of the posed reference point on the query tangent plane
-            diff = P[idx] - Pq[nn]
-            foot = P[idx] - np.einsum("ij,ij->i", diff, Nq[nn])[:, None] * Nq[nn]
             w = (1.0 - (dd / dist) ** 2) ** 2
-            T_new = weighted_procrustes(Pr[idx], foot, w)
+            if self.config.icp_solver == "plane":
+                anchors = None
+                if len(kp_ref):  # texture matches the current pose agrees with hold it where geometry slides
+                    posed = kp_ref @ R.T + t
+                    da = np.linalg.norm(posed - kp_q, axis=1)
+                    sel = da < dist
+                    if np.any(sel):
+                        anchors = (posed[sel], kp_q[sel], self.config.icp_keypoint_weight * (1.0 - (da[sel] / dist) ** 2) ** 2)
+                T_new = point_to_plane_step(P[idx], Pq[nn], Nq[nn], w, self.config.icp_point_weight, anchors) @ T
+            else:  # "foot": Procrustes onto the feet of the posed points on the query tangent planes
+                diff = P[idx] - Pq[nn]
+                foot = P[idx] - np.einsum("ij,ij->i", diff, Nq[nn])[:, None] * Nq[nn]
+                T_new = weighted_procrustes(Pr[idx], foot, w)
             step = np.linalg.norm(T_new[:3, 3] - T[:3, 3]) + np.linalg.norm(T_new[:3, :3] - T[:3, :3])
             T = T_new
             if step < self.config.icp_tolerance:

@@ -40,6 +40,63 @@ def weighted_procrustes(src: ArrayLike, dst: ArrayLike, weights: ArrayLike | Non
     return make_T(R, cy - R @ cx)
 
 
+def point_to_plane_step(src: ArrayLike, dst: ArrayLike, dst_normals: ArrayLike, weights: ArrayLike,
+                        point_weight: float = 0.1, anchors: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+                        ) -> NDArray[np.float64]:
+    """One Gauss-Newton step of robust point-to-plane ICP: the small rigid ``T`` (4x4, applied on
+    the left of the current pose) that best moves (N, 3) ``src`` onto the tangent planes of their
+    partners ``dst`` with unit normals ``dst_normals``.
+
+    Minimises ``sum w ((R src + t - dst) . n)^2 + point_weight sum w |R src + t - dst|^2`` with R
+    linearised about the identity (the rotation vector is then applied exactly). Unlike matching
+    foot points with Procrustes, the plane term lets surfaces slide along each other, so ICP
+    converges in a few iterations instead of dozens; the small point term keeps flat views (one
+    normal direction, sliding unconstrained) well conditioned. ``anchors`` = (src (M, 3), dst
+    (M, 3), weights (M,)) adds point-to-point pairs, e.g. texture matches that fix what geometry
+    leaves free (a can's turn about its axis). Units: those of the points.
+    """
+    from sinref_app.geometry.transforms import rotvec_to_R
+
+    X = np.asarray(src, dtype=np.float64).reshape(-1, 3)
+    Y = np.asarray(dst, dtype=np.float64).reshape(-1, 3)
+    N = np.asarray(dst_normals, dtype=np.float64).reshape(-1, 3)
+    w = np.asarray(weights, dtype=np.float64).ravel()
+    if not (X.shape == Y.shape == N.shape) or w.shape != (len(X),):
+        raise ValueError("src, dst, dst_normals and weights must describe the same N correspondences")
+    if len(X) < 6 or w.sum() <= 0:
+        raise ValueError(f"need at least 6 weighted correspondences, got {len(X)}")
+    c = (w @ X) / w.sum()  # linearise about the weighted centroid: better conditioned
+    Xc, Yc = X - c, Y - c
+    J = np.concatenate([np.cross(Xc, N), N], axis=1)  # (N, 6): d(residual)/d(omega, t)
+    r = np.einsum("ij,ij->i", Xc - Yc, N)
+    A = (J * w[:, None]).T @ J
+    b = -(J * w[:, None]).T @ r
+    if point_weight > 0:
+        _add_point_terms(A, b, Xc, Yc, point_weight * w)
+    if anchors is not None and len(anchors[0]):
+        Xa = np.asarray(anchors[0], dtype=np.float64).reshape(-1, 3) - c
+        Ya = np.asarray(anchors[1], dtype=np.float64).reshape(-1, 3) - c
+        _add_point_terms(A, b, Xa, Ya, np.asarray(anchors[2], dtype=np.float64).ravel())
+    x = np.linalg.solve(A + 1e-12 * np.trace(A) * np.eye(6), b)
+    R = rotvec_to_R(x[:3])
+    # the step rotates about c: p -> R (p - c) + c + t
+    return make_T(R, c + x[3:] - R @ c)
+
+
+def _add_point_terms(A: np.ndarray, b: np.ndarray, X: np.ndarray, Y: np.ndarray, w: np.ndarray) -> None:
+    """Add ``sum w |X + omega x X + t - Y|^2`` (Jacobian ``[-[X]x, I]``) to the 6x6 normal equations."""
+    Sx = w @ X
+    Sxx = (X * w[:, None]).T @ X
+    A[:3, :3] += np.trace(Sxx) * np.eye(3) - Sxx  # sum w [X]x^T [X]x
+    A_rt = np.array([[0, -Sx[2], Sx[1]], [Sx[2], 0, -Sx[0]], [-Sx[1], Sx[0], 0]])  # sum w (-[X]x)^T = [sum w X]x
+    A[:3, 3:] += A_rt
+    A[3:, :3] += A_rt.T
+    A[3:, 3:] += w.sum() * np.eye(3)
+    d = X - Y
+    b[:3] -= np.cross(X, d).T @ w
+    b[3:] -= w @ d
+
+
 def batched_kabsch(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """(B, 4, 4) rigid transforms mapping (B, k, 3) ``X`` onto ``Y`` (unweighted, det +1)."""
     cx = X.mean(axis=1, keepdims=True)

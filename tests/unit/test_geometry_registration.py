@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from sinref_app.estimation.loop import focalise
-from sinref_app.geometry import apply_T, make_T, random_rotation, rotation_error_deg
-from sinref_app.geometry.registration import weighted_procrustes
+from sinref_app.geometry import apply_T, make_T, random_rotation, rotation_error_deg, rotvec_to_R
+from sinref_app.geometry.registration import point_to_plane_step, weighted_procrustes
 
 
 def test_weighted_procrustes_recovers_transform_and_ignores_zero_weight_outliers():
@@ -62,3 +62,62 @@ def test_ransac_rigid_finds_the_motion_among_outliers_and_is_deterministic():
     Y = np.stack([apply_T(T, x) for x in X])
     np.testing.assert_allclose(batched_kabsch(X, Y), np.stack([T] * 5), atol=1e-9)
     assert ransac_rigid(src[:2], dst[:2], 0.005, np.random.default_rng(0))[0] is None
+
+
+def _sphere_patch(rng, n=400):
+    P = rng.normal(size=(n, 3))
+    P /= np.linalg.norm(P, axis=1, keepdims=True)
+    return 0.05 * P, P.copy()  # 5 cm sphere: points (m) and outward normals
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_point_to_plane_step_converges_in_a_few_iterations(seed):
+    rng = np.random.default_rng(seed)
+    Q, N = _sphere_patch(rng)
+    Q = Q + [0.0, 0.0, 0.6]  # in front of a camera
+    T_true = make_T(rotvec_to_R(rng.normal(size=3) * 0.06), rng.normal(size=3) * 0.006)  # ~6 deg, ~1 cm
+    src = apply_T(np.linalg.inv(T_true), Q)  # T_true maps src onto Q
+    T = np.eye(4)
+    for _ in range(3):
+        T = point_to_plane_step(apply_T(T, src), Q, N, np.ones(len(Q))) @ T
+    assert np.abs(apply_T(T, src) - Q).max() < 1e-5  # Gauss-Newton: quadratic convergence
+    # at the solution the step is the identity
+    assert np.allclose(point_to_plane_step(Q, Q, N, np.ones(len(Q))), np.eye(4), atol=1e-9)
+
+
+def test_point_to_plane_step_is_conditioned_on_a_flat_view_and_rejects_bad_input():
+    rng = np.random.default_rng(3)
+    Q = np.c_[rng.uniform(-0.05, 0.05, (300, 2)), np.full(300, 0.5)]  # a plane: sliding is free
+    N = np.tile([0.0, 0.0, -1.0], (300, 1))
+    src = Q + [0.004, -0.003, 0.01]
+    T = point_to_plane_step(src, Q, N, np.ones(300), point_weight=0.1)
+    assert np.isfinite(T).all()
+    moved = apply_T(T, src)
+    assert np.abs(moved[:, 2] - 0.5).max() < 1e-6  # the plane term is solved exactly
+    assert np.abs(moved[:, :2] - Q[:, :2]).max() < 0.005  # and the point term damps the sliding
+    with pytest.raises(ValueError):
+        point_to_plane_step(src[:3], Q[:3], N[:3], np.ones(3))
+    with pytest.raises(ValueError):
+        point_to_plane_step(src, Q, N, np.ones(5))
+
+
+def test_point_to_plane_step_anchors_fix_the_turn_geometry_leaves_free():
+    """A cylinder turned about its axis fits its own surface: only the anchor pairs (texture
+    matches) say by how much it turned."""
+    from sinref_app.geometry import rotvec_to_R
+
+    rng = np.random.default_rng(4)
+    phi, z = rng.uniform(0, 2 * np.pi, 600), rng.uniform(-0.05, 0.05, 600)
+    Q = np.c_[0.04 * np.cos(phi), 0.04 * np.sin(phi), z] + [0.1, 0.0, 0.6]
+    N = np.c_[np.cos(phi), np.sin(phi), np.zeros(600)]
+    axis_point = np.array([0.1, 0.0, 0.6])
+    R = rotvec_to_R([0.0, 0.0, 0.15])  # 8.6 degrees about the cylinder's axis
+    T_true = make_T(R, axis_point - R @ axis_point)
+    src = apply_T(np.linalg.inv(T_true), Q)
+    anchors_src, anchors_dst = src[:8], Q[:8]
+    T = np.eye(4)
+    for _ in range(4):
+        moved = apply_T(T, src)
+        T = point_to_plane_step(moved, Q, N, np.ones(600), point_weight=0.0,
+                                anchors=(apply_T(T, anchors_src), anchors_dst, np.full(8, 50.0))) @ T
+    assert rotation_error_deg(T[:3, :3], R) < 0.05 and np.abs(apply_T(T, src) - Q).max() < 1e-4
