@@ -10,8 +10,8 @@ Iteration 1 (global alignment), seeds from
       face down, yaw sampled (:mod:`sinref_app.estimation.support_plane`),
   (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
 each seed is refined by visibility-aware robust point-to-plane ICP (agreeing SIFT matches as
-anchors) and scored render-free against the query's depth, mask (silhouette) and colour, the query's points against the reference view's free
-space and the annotated box (:mod:`sinref_app.estimation.scoring`), and the SIFT matches the
+anchors) and scored render-free against the query's depth, mask (silhouette) and colour, the
+query's points against the reference view's free space and the annotated box (:mod:`sinref_app.estimation.scoring`), and the SIFT matches the
 pose maps onto each other (the print tells a box from its flip). A second round
 refines the best few plus their 180-degree flips about the reference's principal axes and small
 rotations (boxes, cans: geometry cannot tell, appearance and the silhouette can); a final polish
@@ -82,6 +82,10 @@ class GeometricConfig:
     min_query_points: int = 30
     min_score: float = 0.0
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.icp_solver not in ("plane", "foot"):
+            raise ValueError(f"icp_solver must be 'plane' or 'foot', got {self.icp_solver!r}")
 
 
 @dataclass
@@ -252,8 +256,12 @@ class GeometricBackend:
         lets the surfaces slide into place in a few iterations (the foot-point Procrustes it
         replaced needed dozens: from the grid rotation nearest the truth, 8 iterations reached
         0.1 d in 10 of 64 hard tuning queries, 48 iterations in 21), and the anchors hold what
-        sliding leaves free (a can's turn). Tuning sets (seeds 7 and 8): 56.4 -> 59.2 % and
-        57.5 -> 59.4 % ADD(-S)-0.1d; ``icp_solver="foot"`` keeps the old step.
+        sliding leaves free (a can's turn). Tuning sets (seeds 7 and 8): 56.4 -> 58.9 % and
+        57.5 -> 59.2 % ADD(-S)-0.1d at 15 iterations (59.2 / 59.4 % at 24, 20 % slower);
+        ``icp_solver="foot"`` keeps the old step. The price: from a seed already near the truth
+        the plane step occasionally slides off where the view constrains little (rendered set,
+        10 degrees off: 3 of 17 end beyond 0.1 d, none with the foot step); a 5-degree trust
+        region halves that but did not move the tuning-set recall (+0.25 points), so it is not used.
         """
         from sinref_app.geometry.registration import point_to_plane_step, weighted_procrustes
 

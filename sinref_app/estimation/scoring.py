@@ -21,9 +21,11 @@ working when the query shows sides the reference never saw, where support vanish
 Colour agreement is measured on supported points in a chromaticity space that is robust to
 lighting changes. The combined score
 ``support / (support + 3 violations + 2 hull_violations x n_ref / n_query) x (0.3 + 0.7 colour)
-x (1 - 0.6 min(residual, 1))`` (supported points close to the measured surface) is in [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject
-bad estimates. Candidates are ranked by ``score x`` :func:`view_prior`. The fraction of query points a pose explains is deliberately not scored: it rewards
-poses that glue the reference onto whatever surface the query shows.
+x (1 - 0.6 min(residual, 1))`` (the last factor: supported points close to the measured surface)
+is in [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject
+bad estimates. Candidates are ranked by ``score x`` :func:`view_prior`. The fraction of query
+points a pose explains is deliberately not scored: it rewards poses that glue the reference onto
+whatever surface the query shows.
 """
 
 from __future__ import annotations
@@ -176,8 +178,9 @@ def view_prior(expected: int, n_points: int) -> float:
     usually faces only part of it. Re-ranking the final candidates of the tuning sets (seeds 7
     and 8, 360 queries each) with this prior and the residual term: ADD(-S)-0.1d 52.8 -> 55.0 %
     and 56.0 -> 58.2 % (both weights flat between 0.4 and 0.7, falling off beyond 0.8); in the
-    full pipeline 53.3 -> 56.4 % and 55.7 -> 57.5 %. Where the query repeats the reference's
-    view, every candidate that fits pays the same prior, so it does not decide there.
+    full pipeline 53.3 -> 56.4 % and 55.7 -> 57.5 %. A query from (nearly) the reference's own
+    viewpoint makes the right pose pay the most (x 0.4); there its fit score is far above the
+    alternatives', and the recall where the views overlap rose with the prior, not fell.
     """
     return 1.0 - FACING_WEIGHT * expected / max(n_points, 1)
 

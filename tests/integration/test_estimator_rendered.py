@@ -112,3 +112,47 @@ def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     assert at_truth, "no cracker-box query in the rendered set"
     assert max(at_truth) >= 4, at_truth
     assert sum(at_truth) > 2 * sum(at_flip), (at_truth, at_flip)
+
+
+def test_point_to_plane_icp_converges_from_further_than_the_foot_point_step(rendered_set):
+    """From the truth turned 10 degrees and shifted ~1 cm, 8 Gauss-Newton point-to-plane steps
+    end nearer the truth than 8 Procrustes steps onto tangent-plane feet (the old solver). (A
+    few slide off where the view constrains little; see ``GeometricBackend._icp``.)"""
+    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.predict import build_references
+    from sinref_app.geometry.transforms import make_T, rotvec_to_R
+
+    ds, refs = rendered_set
+    references = build_references(ds, refs, "test")
+    errors = {"plane": [], "foot": []}
+    for solver in errors:
+        est = GeometricEstimator(GeometricConfig(icp_solver=solver))
+        rng = np.random.default_rng(5)
+        for scene_id in ds.scene_ids():
+            scene = ds.scene(scene_id)
+            for im_id, gi, gt in scene.instances():
+                if gt.obj_id not in references or (scene_id, im_id) == tuple(refs[gt.obj_id]):
+                    continue
+                view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
+                                      scene.load_mask_visib(im_id, gi))
+                if len(view.points) < 100:
+                    continue
+                backend, ref_view = est._backend(references[gt.obj_id])
+                ref_state = backend.prepare_reference(ref_view)
+                q = backend.prepare_query(view)
+                axis = rng.normal(size=3)
+                R = rotvec_to_R(axis / np.linalg.norm(axis) * np.radians(10.0))
+                c = ref_state.centroid_obj
+                T0 = gt.T_obj2cam @ make_T(R, c - R @ c)
+                T0[:3, 3] += rng.normal(size=3) * 0.006
+                T = backend._icp(ref_state, q, T0, 8)
+                V = ds.load_model(gt.obj_id).vertices[::50]
+                info = ds.models_info[gt.obj_id]
+                errors[solver].append(add_or_adds(T, gt.T_obj2cam, V, info.is_symmetric) / info.diameter)
+    assert len(errors["plane"]) >= 10
+    assert np.median(errors["plane"]) < np.median(errors["foot"]), {k: np.round(np.median(v), 3) for k, v in errors.items()}
+    # most end at the truth (within 1 % of the object size); the old step is still on its way there
+    precise = {k: int(np.sum(np.array(v) < 0.01)) for k, v in errors.items()}
+    assert precise["plane"] >= len(errors["plane"]) // 2 and precise["plane"] > 2 * precise["foot"], precise
+    with pytest.raises(ValueError, match="icp_solver"):
+        GeometricConfig(icp_solver="gradient")
