@@ -11,8 +11,9 @@ Iteration 1 (global alignment), seeds from
   (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
 each seed is refined by visibility-aware robust point-to-plane ICP (agreeing SIFT matches as
 anchors) and scored render-free against the query's depth, mask (silhouette) and colour, the
-query's points against the reference view's free space and the annotated box (:mod:`sinref_app.estimation.scoring`), and the SIFT matches the
-pose maps onto each other (the print tells a box from its flip). A second round
+query's points against the reference view's free space and the annotated box
+(:mod:`sinref_app.estimation.scoring`), and the SIFT matches the pose maps onto each other (the
+print tells a box from its flip). A second round
 refines the best few plus their 180-degree flips about the reference's principal axes and small
 rotations (boxes, cans: geometry cannot tell, appearance and the silhouette can); a final polish
 at a tighter distance picks the pose. Iterations 2..T (refine): point-to-plane soft
@@ -41,7 +42,7 @@ from sinref_app.estimation.scoring import (
 )
 from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
-from sinref_app.geometry.registration import ransac_rigid
+from sinref_app.geometry.registration import point_to_plane_step, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.io.reference import ReferenceRecord
@@ -263,13 +264,12 @@ class GeometricBackend:
         10 degrees off: 3 of 17 end beyond 0.1 d, none with the foot step); a 5-degree trust
         region halves that but did not move the tuning-set recall (+0.25 points), so it is not used.
         """
-        from sinref_app.geometry.registration import point_to_plane_step, weighted_procrustes
-
         tree = q.tree
         Pq, Nq = q.cloud.points, q.cloud.normals
         Pr, Nr = ref.cloud.points, ref.cloud.normals
         n_it = self.config.icp_max_iteration if iterations is None else iterations
-        kp_ref, kp_q = (self._keypoint_matches(ref, q) if self.config.use_keypoints and self.config.icp_keypoint_weight > 0
+        plane = self.config.icp_solver == "plane"
+        kp_ref, kp_q = (self._keypoint_matches(ref, q) if plane and self.config.use_keypoints and self.config.icp_keypoint_weight > 0
                         else (np.zeros((0, 3)), np.zeros((0, 3))))
         for it in range(n_it):
             # coarse-to-fine correspondence distance: 3 voxels, then 1.5 (then 1 for the final polish)
@@ -285,15 +285,15 @@ class GeometricBackend:
             if np.count_nonzero(ok) < 6:
                 break
             idx, nn, dd = idx[ok], nn[ok], dd[ok]
-            w = (1.0 - (dd / dist) ** 2) ** 2
-            if self.config.icp_solver == "plane":
+            w = tukey_weights(dd, dist)
+            if plane:
                 anchors = None
                 if len(kp_ref):  # texture matches the current pose agrees with hold it where geometry slides
                     posed = kp_ref @ R.T + t
                     da = np.linalg.norm(posed - kp_q, axis=1)
                     sel = da < dist
                     if np.any(sel):
-                        anchors = (posed[sel], kp_q[sel], self.config.icp_keypoint_weight * (1.0 - (da[sel] / dist) ** 2) ** 2)
+                        anchors = (posed[sel], kp_q[sel], self.config.icp_keypoint_weight * tukey_weights(da[sel], dist))
                 T_new = point_to_plane_step(P[idx], Pq[nn], Nq[nn], w, self.config.icp_point_weight, anchors) @ T
             else:  # "foot": Procrustes onto the feet of the posed points on the query tangent planes
                 diff = P[idx] - Pq[nn]
@@ -458,8 +458,6 @@ class GeometricBackend:
         """Iteration 0: global alignment. Later: visibility-aware point-to-plane soft correspondences."""
         from scipy.spatial import cKDTree
 
-        from sinref_app.geometry.registration import weighted_procrustes
-
         if iteration == 0:
             q.best, q.best_score = self.global_alignment(ref, q)
             T = q.best
@@ -481,7 +479,7 @@ class GeometricBackend:
         n = ref.cloud.normals[nn]
         # foot point of the focalised query point on the reference tangent plane (point-to-plane)
         foot = query_focal - np.einsum("ij,ij->i", query_focal - r, n)[:, None] * n
-        w = np.clip(1.0 - (dd / dist) ** 2, 0.0, None) ** 2  # Tukey biweight
+        w = tukey_weights(dd, dist)
         c_q = chromaticity(q.cloud.colors)
         c_r = chromaticity(ref.cloud.colors[nn])
         w *= 0.25 + 0.75 * np.exp(-np.sum((c_q[:, :2] - c_r[:, :2]) ** 2, axis=1) / (2 * 0.06**2))

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sinref_app.geometry.transforms import make_T
+from sinref_app.geometry.transforms import make_T, rotvec_to_R, skew
 
 
 def weighted_procrustes(src: ArrayLike, dst: ArrayLike, weights: ArrayLike | None = None, eps: float = 1e-12) -> NDArray[np.float64]:
@@ -55,8 +55,6 @@ def point_to_plane_step(src: ArrayLike, dst: ArrayLike, dst_normals: ArrayLike, 
     (M, 3), weights (M,)) adds point-to-point pairs, e.g. texture matches that fix what geometry
     leaves free (a can's turn about its axis). Units: those of the points.
     """
-    from sinref_app.geometry.transforms import rotvec_to_R
-
     X = np.asarray(src, dtype=np.float64).reshape(-1, 3)
     Y = np.asarray(dst, dtype=np.float64).reshape(-1, 3)
     N = np.asarray(dst_normals, dtype=np.float64).reshape(-1, 3)
@@ -88,13 +86,19 @@ def _add_point_terms(A: np.ndarray, b: np.ndarray, X: np.ndarray, Y: np.ndarray,
     Sx = w @ X
     Sxx = (X * w[:, None]).T @ X
     A[:3, :3] += np.trace(Sxx) * np.eye(3) - Sxx  # sum w [X]x^T [X]x
-    A_rt = np.array([[0, -Sx[2], Sx[1]], [Sx[2], 0, -Sx[0]], [-Sx[1], Sx[0], 0]])  # sum w (-[X]x)^T = [sum w X]x
+    A_rt = skew(Sx)  # sum w (-[X]x)^T = [sum w X]x
     A[:3, 3:] += A_rt
     A[3:, :3] += A_rt.T
     A[3:, 3:] += w.sum() * np.eye(3)
     d = X - Y
     b[:3] -= np.cross(X, d).T @ w
     b[3:] -= w @ d
+
+
+def tukey_weights(distances: ArrayLike, scale: float) -> NDArray[np.float64]:
+    """Tukey biweight ``(1 - (d / scale)^2)^2`` of residual distances, 0 beyond ``scale``."""
+    d = np.asarray(distances, dtype=np.float64)
+    return np.clip(1.0 - (d / scale) ** 2, 0.0, None) ** 2
 
 
 def batched_kabsch(X: np.ndarray, Y: np.ndarray) -> np.ndarray:

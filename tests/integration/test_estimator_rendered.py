@@ -118,37 +118,41 @@ def test_point_to_plane_icp_converges_from_further_than_the_foot_point_step(rend
     """From the truth turned 10 degrees and shifted ~1 cm, 8 Gauss-Newton point-to-plane steps
     end nearer the truth than 8 Procrustes steps onto tangent-plane feet (the old solver). (A
     few slide off where the view constrains little; see ``GeometricBackend._icp``.)"""
-    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.geometric import GeometricBackend, GeometricConfig, GeometricEstimator
     from sinref_app.estimation.predict import build_references
     from sinref_app.geometry.transforms import make_T, rotvec_to_R
 
     ds, refs = rendered_set
     references = build_references(ds, refs, "test")
+    est = GeometricEstimator(GeometricConfig())  # the plane solver (default)
+    foot_config = GeometricConfig(icp_solver="foot")
+    rng = np.random.default_rng(5)
     errors = {"plane": [], "foot": []}
-    for solver in errors:
-        est = GeometricEstimator(GeometricConfig(icp_solver=solver))
-        rng = np.random.default_rng(5)
-        for scene_id in ds.scene_ids():
-            scene = ds.scene(scene_id)
-            for im_id, gi, gt in scene.instances():
-                if gt.obj_id not in references or (scene_id, im_id) == tuple(refs[gt.obj_id]):
-                    continue
-                view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
-                                      scene.load_mask_visib(im_id, gi))
-                if len(view.points) < 100:
-                    continue
-                backend, ref_view = est._backend(references[gt.obj_id])
-                ref_state = backend.prepare_reference(ref_view)
-                q = backend.prepare_query(view)
-                axis = rng.normal(size=3)
-                R = rotvec_to_R(axis / np.linalg.norm(axis) * np.radians(10.0))
-                c = ref_state.centroid_obj
-                T0 = gt.T_obj2cam @ make_T(R, c - R @ c)
-                T0[:3, 3] += rng.normal(size=3) * 0.006
-                T = backend._icp(ref_state, q, T0, 8)
-                V = ds.load_model(gt.obj_id).vertices[::50]
-                info = ds.models_info[gt.obj_id]
-                errors[solver].append(add_or_adds(T, gt.T_obj2cam, V, info.is_symmetric) / info.diameter)
+    models = {}
+    for scene_id in ds.scene_ids():
+        scene = ds.scene(scene_id)
+        for im_id, gi, gt in scene.instances():
+            oid = gt.obj_id
+            if oid not in references or (scene_id, im_id) == tuple(refs[oid]):
+                continue
+            view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
+                                  scene.load_mask_visib(im_id, gi))
+            if len(view.points) < 100:
+                continue
+            backend, ref_view = est._backend(references[oid])
+            ref_state = backend.prepare_reference(ref_view)
+            q = backend.prepare_query(view)  # the solver does not change the prepared clouds: one for both
+            axis = rng.normal(size=3)
+            R = rotvec_to_R(axis / np.linalg.norm(axis) * np.radians(10.0))
+            c = ref_state.centroid_obj
+            T0 = gt.T_obj2cam @ make_T(R, c - R @ c)
+            T0[:3, 3] += rng.normal(size=3) * 0.006
+            if oid not in models:
+                models[oid] = ds.load_model(oid).vertices[::50]
+            info = ds.models_info[oid]
+            for solver, solver_backend in (("plane", backend), ("foot", GeometricBackend(foot_config, references[oid]))):
+                T = solver_backend._icp(ref_state, q, T0, 8)
+                errors[solver].append(add_or_adds(T, gt.T_obj2cam, models[oid], info.is_symmetric) / info.diameter)
     assert len(errors["plane"]) >= 10
     assert np.median(errors["plane"]) < np.median(errors["foot"]), {k: np.round(np.median(v), 3) for k, v in errors.items()}
     # most end at the truth (within 1 % of the object size); the old step is still on its way there

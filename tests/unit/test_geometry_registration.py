@@ -3,7 +3,7 @@ import pytest
 
 from sinref_app.estimation.loop import focalise
 from sinref_app.geometry import apply_T, make_T, random_rotation, rotation_error_deg, rotvec_to_R
-from sinref_app.geometry.registration import point_to_plane_step, weighted_procrustes
+from sinref_app.geometry.registration import point_to_plane_step, tukey_weights, weighted_procrustes
 
 
 def test_weighted_procrustes_recovers_transform_and_ignores_zero_weight_outliers():
@@ -121,3 +121,8 @@ def test_point_to_plane_step_anchors_fix_the_turn_geometry_leaves_free():
         T = point_to_plane_step(moved, Q, N, np.ones(600), point_weight=0.0,
                                 anchors=(apply_T(T, anchors_src), anchors_dst, np.full(8, 50.0))) @ T
     assert rotation_error_deg(T[:3, :3], R) < 0.05 and np.abs(apply_T(T, src) - Q).max() < 1e-4
+
+
+def test_tukey_weights_fall_from_one_to_zero_at_the_scale():
+    w = tukey_weights([0.0, 0.5, 1.0, 2.0], 1.0)
+    np.testing.assert_allclose(w, [1.0, 0.5625, 0.0, 0.0])
