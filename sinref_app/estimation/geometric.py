@@ -40,7 +40,7 @@ from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_lo
 from sinref_app.estimation.scoring import (
     PoseScore, QueryImage, ReferenceHull, chromaticity, make_query_image, score_pose, score_poses_batch,
 )
-from sinref_app.estimation.support_plane import Plane, fit_support_plane, resting_pose_hypotheses
+from sinref_app.estimation.support_plane import Plane, box_resting_hypotheses, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
 from sinref_app.geometry.registration import point_to_plane_step, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
@@ -64,6 +64,9 @@ class GeometricConfig:
     keep_sift_seed: bool = True  # refine the SIFT seed even if the cheap pre-score ranks it out
     use_support_plane: bool = True
     n_yaw: int = 16
+    box_rest_yaw: int = 24  # yaw samples of each box face resting on the query plane (0 = off)
+    box_rest_keep: int = 8  # box-face resting hypotheses kept (best by the cheap score)
+    box_rest_support_prior: float = 0.3  # support pseudo-count (share of reference points) of that cheap score
     try_flips: bool = True
     n_flip_seeds: int = 2
     n_refine: int = 5
@@ -99,6 +102,8 @@ class _ReferenceState:
     centroid_obj: np.ndarray
     flips: list[np.ndarray]  # 4x4 T_obj2obj 180-degree flips about principal axes through the centroid
     hull: ReferenceHull | None = None  # where the reference view and the box allow the object to be
+    box_center: np.ndarray = field(default_factory=lambda: np.zeros(3))  # annotated box, object frame, metres
+    box_half: np.ndarray = field(default_factory=lambda: np.zeros(3))
     up_obj: np.ndarray | None = None  # reference support-plane normal in the object frame
     origin_height: float = 0.0  # object origin above the reference support plane, metres
 
@@ -186,7 +191,7 @@ class GeometricBackend:
                              np.asarray(ref.box_center_m, float), np.asarray(ref.box_size_m, float) / 2)
         state = _ReferenceState(
             cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), _principal_flips(cloud.points),
-            hull if self.config.use_hull else None,
+            hull if self.config.use_hull else None, hull.box_center, hull.box_half,
         )
         if self.config.use_support_plane:
             plane = fit_support_plane(ref.depth_m, ref.mask, ref.intrinsics, d)
@@ -207,10 +212,10 @@ class GeometricBackend:
             detect_keypoints_3d(query_cam.rgb, query_cam.depth_m, query_cam.mask, query_cam.intrinsics)
             if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
         )
-        image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics)
         plane = None
-        if self.config.use_support_plane and ref_state.up_obj is not None:
+        if self.config.use_support_plane:
             plane = fit_support_plane(query_cam.depth_m, query_cam.mask, query_cam.intrinsics, ref_state.d)
+        image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics)
         from scipy.spatial import cKDTree
 
         return _QueryState(cloud, kps, image, plane, cKDTree(cloud.points))
@@ -364,6 +369,8 @@ class GeometricBackend:
         if q.plane is not None and ref.up_obj is not None:
             for k, T in enumerate(resting_pose_hypotheses(ref.up_obj, ref.origin_height, ref.centroid_obj, q.plane, c_q, cfg.n_yaw)):
                 seeds.append((f"rest{k * 360 // cfg.n_yaw}", T))
+        if q.plane is not None and cfg.box_rest_yaw > 0 and cfg.box_rest_keep > 0:
+            seeds += self._box_rest_seeds(ref, q)
         if cfg.n_grid > 0:
             seeds += self._grid_seeds(ref, q)
         t2 = time.perf_counter()
@@ -411,6 +418,48 @@ class GeometricBackend:
         scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
         return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
+    def _box_rest_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:
+        """The annotated box resting on the query plane on each face (yaw sampled), the best few by
+        the cheap score with a support prior, each polished on the plane (:meth:`_slide_on_plane`):
+        seeds for objects turned onto a side the reference never saw, where ICP has nothing to pull."""
+        cfg = self.config
+        Ts = np.stack(box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw))
+        sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
+        Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
+
+        def score(T):
+            return score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points,
+                                     support_prior=cfg.box_rest_support_prior)
+
+        best = np.argsort(-score(Ts), kind="stable")[: cfg.box_rest_keep]
+        Ts = self._slide_on_plane(ref, q, Ts[best], score)
+        return [(f"box{int(i)}", T) for i, T in zip(best, Ts)]
+
+    def _slide_on_plane(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray, score, rounds: int = 4) -> np.ndarray:
+        """Local search of (n, 4, 4) resting poses over the three in-plane degrees of freedom (yaw
+        about the plane normal through the box centre, shifts along the plane) by ``score``;
+        steps start at half the yaw sampling and 0.05 d and halve each round."""
+        n = q.plane.normal
+        e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        yaw, shift = np.pi / max(self.config.box_rest_yaw, 1), 0.05 * ref.d
+        Ts = Ts.copy()
+        for _ in range(rounds):
+            # a star, not the full 3x3x3 cube: a third of the poses to score, the same optimum on the tuning sets
+            moves = [(0.0, 0.0, 0.0), (-yaw, 0.0, 0.0), (yaw, 0.0, 0.0), (0.0, -shift, 0.0), (0.0, shift, 0.0),
+                     (0.0, 0.0, -shift), (0.0, 0.0, shift)]
+            Rm = np.stack([rotvec_to_R(n * dy) for dy, _, _ in moves])  # (k, 3, 3)
+            dt = np.array([a * e1 + b * e2 for _, a, b in moves])  # (k, 3)
+            c = Ts[:, :3, :3] @ ref.box_center + Ts[:, :3, 3]  # (n, 3) box centres, camera frame
+            cand = np.tile(np.eye(4), (len(Ts), len(moves), 1, 1))
+            cand[:, :, :3, :3] = np.einsum("kij,njl->nkil", Rm, Ts[:, :3, :3])
+            cand[:, :, :3, 3] = (np.einsum("kij,nj->nki", Rm, Ts[:, :3, 3] - c) + c[:, None] + dt[None])
+            s = score(cand.reshape(-1, 4, 4)).reshape(len(Ts), len(moves))
+            Ts = cand[np.arange(len(Ts)), np.argmax(s, axis=1)]
+            yaw, shift = yaw / 2, shift / 2
+        return Ts
+
     @staticmethod
     def _grid_translation_icp(ref: _ReferenceState, q: _QueryState, Rs: np.ndarray, Pr: np.ndarray, Nr: np.ndarray) -> np.ndarray:
         """(n, 3) translations for the rotations ``Rs``: centroids aligned, then 3 translation-only
@@ -441,15 +490,22 @@ class GeometricBackend:
         return t
 
     def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
-        """ICP each seed, drop duplicates, score; best ``PoseScore.rank`` first."""
+        """ICP each seed, drop duplicates, score; best ``PoseScore.rank`` first. Box resting seeds
+        (``box*``) are scored both as they are and after ICP (``box*-icp``)."""
         out: list[tuple[float, str, np.ndarray, PoseScore]] = []
         for name, T0 in seeds:
-            T = self._icp(ref, q, T0, iterations, fine)
-            if any(rotation_error_deg(T[:3, :3], T_old[:3, :3]) < 3 and np.linalg.norm(T[:3, 3] - T_old[:3, 3]) < 0.5 * ref.voxel
-                   for _, _, T_old, _ in out):
-                continue
-            s = self._score(ref, q, T)
-            out.append((s.rank, name, T, s))
+            poses = [(name, self._icp(ref, q, T0, iterations, fine))]
+            if name.startswith("box") and "+" not in name and not name.endswith("-icp"):
+                # a box resting pose stays a candidate as it is: where the views barely overlap ICP has
+                # little to pull on and drags it off (tuning sets, low-overlap queries with a box seed
+                # within 0.1 d: 37 -> 26 and 34 -> 29 after a short ICP)
+                poses = [(name, T0), (f"{name}-icp", poses[0][1])]
+            for pose_name, T in poses:
+                if any(rotation_error_deg(T[:3, :3], T_old[:3, :3]) < 3 and np.linalg.norm(T[:3, 3] - T_old[:3, 3]) < 0.5 * ref.voxel
+                       for _, _, T_old, _ in out):
+                    continue
+                s = self._score(ref, q, T)
+                out.append((s.rank, pose_name, T, s))
         out.sort(key=lambda x: -x[0])
         return out
 

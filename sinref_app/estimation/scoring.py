@@ -185,18 +185,24 @@ def view_prior(expected: int, n_points: int) -> float:
     return 1.0 - FACING_WEIGHT * expected / max(n_points, 1)
 
 
-def _combine(support, violations, hull_violations_scaled):
-    """support / (support + weighted violations); hull violations pre-scaled to reference points."""
+def _combine(support, violations, hull_violations_scaled, prior=0.0):
+    """(support + prior) / (support + prior + weighted violations); hull violations pre-scaled to
+    reference points; ``prior``: pseudo-count of support (0 = none)."""
     bad = VIOLATION_WEIGHT * violations + HULL_VIOLATION_WEIGHT * hull_violations_scaled
-    return support / np.maximum(support + bad, 1)
+    return (support + prior) / np.maximum(support + prior + bad, 1)
 
 
 
 def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_obj: np.ndarray, query: QueryImage, tau: float,
-                      hull: "ReferenceHull | None" = None, query_points_cam: np.ndarray | None = None) -> np.ndarray:
+                      hull: "ReferenceHull | None" = None, query_points_cam: np.ndarray | None = None,
+                      support_prior: float = 0.0) -> np.ndarray:
     """Geometric part of :func:`score_pose` (no colour) for (n, 4, 4) poses at once.
 
     Used to rank many coarse hypotheses cheaply before the expensive refinement.
+    ``support_prior``: a pseudo-count of support, as a fraction of the reference points. With
+    it, a pose the data cannot contradict (few violations) outranks one that merely glues a few
+    points on; that is the only evidence left when the query shows sides the reference never saw
+    (support near zero for every pose, the plain ratio then ranks by noise).
     """
     R = Ts[:, :3, :3]
     P = np.einsum("nij,mj->nmi", R, ref_points_obj) + Ts[:, None, :3, 3]  # (n, M, 3)
@@ -219,7 +225,7 @@ def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_ob
     hull_v = np.zeros(len(Ts))
     if hull is not None and query_points_cam is not None and len(query_points_cam):
         hull_v = hull_violations_batch(Ts, query_points_cam, hull, tau) * len(ref_points_obj) / len(query_points_cam)
-    return _combine(support, violations, hull_v)
+    return _combine(support, violations, hull_v, support_prior * len(ref_points_obj))
 
 
 @dataclass

@@ -117,3 +117,49 @@ def resting_pose_hypotheses(
         t = t + (origin_height - query_plane.height(t)) * n_q  # origin at its reference height
         out.append(make_T(R, t))
     return out
+
+
+def box_resting_hypotheses(
+    box_center: np.ndarray,
+    box_half: np.ndarray,
+    query_plane: Plane,
+    query_points: np.ndarray,
+    n_yaw: int = 24,
+    edge_percentile: float = 3.0,
+) -> list[np.ndarray]:
+    """``T_obj2cam`` hypotheses that rest the annotated box on the query plane on each of its six
+    faces, yaw sampled, placed so that the box fits the query points.
+
+    ``box_center`` / ``box_half``: the annotated box in the object frame (metres); ``query_points``
+    (N, 3): the object's points in the query camera frame (metres). The reference's own resting
+    face (:func:`resting_pose_hypotheses`) misses an object turned onto its side or upside down,
+    the views where the query shows what the reference never saw; a box that lies on the table has
+    one face down, its height above the plane follows from the box, and its position on the plane
+    from the query points: along each in-plane box axis the face turned towards the camera is the
+    visible one, so the box's near face is put at the points' near edge (a robust percentile).
+    """
+    n = query_plane.normal
+    c = np.asarray(box_center, dtype=np.float64)
+    h = np.asarray(box_half, dtype=np.float64)
+    Q = np.asarray(query_points, dtype=np.float64)
+    yaws = [rotvec_to_R(n * (2 * np.pi * k / n_yaw)) for k in range(n_yaw)]
+    Rs, heights, others = [], [], []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            down = np.zeros(3)
+            down[axis] = sign  # object-frame direction that points into the table
+            R_align = rotation_between(-down, n)
+            Rs += [Y @ R_align for Y in yaws]
+            heights += [sign * c[axis] + h[axis]] * n_yaw  # the lowest box face on the plane
+            others += [[j for j in range(3) if j != axis]] * n_yaw
+    Rs, others = np.stack(Rs), np.array(others)  # (m, 3, 3), (m, 2)
+    B = np.take_along_axis(Rs, others[:, None, :], axis=2)  # (m, 3, 2) in-plane box axes, camera frame
+    S = np.einsum("pi,mij->mjp", Q, B)  # (m, 2, N) point coordinates along them
+    lo, med, hi = np.percentile(S, [edge_percentile, 50.0, 100.0 - edge_percentile], axis=2)
+    c_o, h_o = c[others], h[others]  # (m, 2)
+    # camera (coordinate 0) on the + side of the points: the +b face is the visible one
+    along = np.where(med < 0, hi - c_o - h_o, lo - c_o + h_o)
+    t = (np.array(heights) + query_plane.offset)[:, None] * n + np.einsum("mij,mj->mi", B, along)
+    out = np.tile(np.eye(4), (len(Rs), 1, 1))
+    out[:, :3, :3], out[:, :3, 3] = Rs, t
+    return list(out)
