@@ -7,8 +7,9 @@ points into the query image (no model, no renderer needed):
   depth within ``tau`` — the query sees that surface where the pose puts it;
 - **violation**: a visible (camera-facing) point lies clearly *in front of* the measured surface
   (free space: the camera would have seen it), or ANY point, visible or not, lands outside the
-  object's mask on a pixel where nothing occludes it (the silhouette constraint, which holds
-  however little the two views overlap);
+  object's mask (grown by a small margin) on a pixel where nothing occludes it (the silhouette
+  constraint, which holds however little the two views overlap); a point projecting outside the
+  image is unknown, not a violation (objects cut by the image border);
 - otherwise neutral: behind the observed surface (self-occlusion or occlusion).
 
 Only reference points whose normals face the query camera count as support.
@@ -76,16 +77,39 @@ class PoseScore:
 
 @dataclass
 class QueryImage:
-    """Query data the scorer needs: metric depth (H, W), bool mask, RGB in [0, 1], intrinsics."""
+    """Query data the scorer needs: metric depth (H, W), bool mask, RGB in [0, 1], intrinsics.
+
+    ``silhouette``: the mask grown by a small margin (:data:`SILHOUETTE_MARGIN`), what the
+    silhouette check tests against, so that a pose a few pixels off (within the 0.1 d a grasp
+    tolerates) is not charged for every edge point it moves past the mask (None = the mask).
+    """
 
     depth_m: np.ndarray
     mask: np.ndarray
     rgb01: np.ndarray
     intrinsics: CameraIntrinsics
+    silhouette: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.silhouette is None:
+            self.silhouette = self.mask
+
+
+# Silhouette margin, as a fraction of the mask's larger side in pixels (at least 1 px). Tuning sets
+# (seeds 7 and 8): 0 -> 0.02: 60.6 -> 61.7 % and 65.6 -> 66.1 % ADD(-S)-0.1d; 0.04: 61.4 / 65.3 %.
+SILHOUETTE_MARGIN = 0.02
 
 
 def make_query_image(depth_m: np.ndarray, mask: np.ndarray, rgb: np.ndarray, intrinsics: CameraIntrinsics) -> QueryImage:
-    return QueryImage(depth_m, np.asarray(mask) > 0, np.asarray(rgb, dtype=np.float64) / 255.0, intrinsics)
+    m = np.asarray(mask) > 0
+    sil = m
+    if SILHOUETTE_MARGIN > 0 and m.any():
+        import cv2
+
+        ys, xs = np.nonzero(m)
+        px = max(1, int(round(SILHOUETTE_MARGIN * max(np.ptp(xs) + 1, np.ptp(ys) + 1))))
+        sil = cv2.dilate(m.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))) > 0
+    return QueryImage(depth_m, m, np.asarray(rgb, dtype=np.float64) / 255.0, intrinsics, sil)
 
 
 def score_pose(
@@ -131,7 +155,8 @@ def score_pose(
     front = facing & has_depth & (z < z_obs - tau)
     # silhouette: EVERY object point, visible or not, projects inside the object's mask unless
     # something occludes it; this holds however little the two views overlap
-    off_silhouette = front_of_cam & ~in_mask & ~occluded
+    # (a point projecting outside the image is unknown, not a violation: objects cut by the border)
+    off_silhouette = inside & ~query.silhouette[vc, uc] & ~occluded
     violations = int(np.count_nonzero(front | off_silhouette)) + int(np.count_nonzero(~front_of_cam))
     support = int(np.count_nonzero(support_sel))
     # colour agreement on supported points
@@ -220,7 +245,7 @@ def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_ob
     has_depth = (z_obs > 0) & inside
     occluded = has_depth & (z_obs < z - tau)
     support = (facing & in_mask & has_depth & (np.abs(z - z_obs) < tau)).sum(axis=1)
-    violations = ((facing & has_depth & (z < z_obs - tau)) | (front_of_cam & ~in_mask & ~occluded)).sum(axis=1)
+    violations = ((facing & has_depth & (z < z_obs - tau)) | (inside & ~query.silhouette[vc, uc] & ~occluded)).sum(axis=1)
     violations = violations + (~front_of_cam).sum(axis=1)
     hull_v = np.zeros(len(Ts))
     if hull is not None and query_points_cam is not None and len(query_points_cam):

@@ -121,3 +121,20 @@ def test_view_prior_ranks_poses_that_turn_the_whole_reference_to_the_camera_lowe
     assert s_away.expected < s.expected and s_away.view_prior > s.view_prior
     assert view_prior(0, 100) == 1.0 and view_prior(100, 100) == pytest.approx(0.4)
     assert "view_prior" in s.as_dict()
+
+
+def test_points_beyond_the_image_border_are_unknown_not_violations():
+    P, N, T_gt, q = _box_scene()
+    cols = np.full((len(P), 3), 128 / 255)
+    tau = 0.005
+    full = score_pose(T_gt, P, N, cols, q, tau)
+    # the same view with the right third of the image cut off (the object crosses the border)
+    w = 2 * K.width // 3
+    Kc = CameraIntrinsics(K.fx, K.fy, K.cx, K.cy, w, K.height)
+    qc = make_query_image(q.depth_m[:, :w], q.mask[:, :w], (q.rgb01[:, :w] * 255).astype(np.uint8), Kc)
+    assert q.mask[:, w:].any() and qc.mask.any()
+    cut = score_pose(T_gt, P, N, cols, qc, tau)
+    assert cut.violations <= full.violations + 0.01 * len(P)
+    assert cut.score > 0.8
+    batch = score_poses_batch(T_gt[None], P, N, qc, tau)
+    assert batch[0] > 0.8
