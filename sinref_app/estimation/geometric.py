@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,8 +38,9 @@ from sinref_app.estimation.features import PreparedCloud, prepare_cloud
 from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.estimation.keypoints import ASIFT_VIEWS, Keypoints3D, detect_keypoints_3d, match_keypoints
 from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
+from sinref_app.estimation import scoring
 from sinref_app.estimation.scoring import (
-    PoseScore, QueryImage, ReferenceHull, chromaticity, make_query_image, score_pose, score_poses_batch,
+    PoseScore, QueryImage, ReferenceHull, chromaticity, grow_mask, make_query_image, score_pose, score_poses_batch,
 )
 from sinref_app.estimation.support_plane import Plane, box_resting_hypotheses, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
@@ -86,6 +88,7 @@ class GeometricConfig:
     min_query_points: int = 30
     min_score: float = 0.0
     seed: int = 0
+    threads: int = 2  # worker threads of the rotation-grid search (1 = in the calling thread)
 
     def __post_init__(self) -> None:
         if self.icp_solver not in ("plane", "foot"):
@@ -139,7 +142,15 @@ class _QueryState:
         return P[np.linspace(0, len(P) - 1, min(len(P), 100)).astype(int)]
 
 
-GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
+GRID_P2P_WEIGHT = 1.0
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _thread_pool(n: int) -> ThreadPoolExecutor:
+    """A process-wide pool of ``n`` worker threads (created once, reused by every estimator)."""
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="sinref-grid")
+    return _POOLS[n]  # point-to-point weight of the grid's translation steps (plane term = 1)
 
 
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
@@ -187,7 +198,7 @@ class GeometricBackend:
                                 affine_views=ASIFT_VIEWS if self.config.use_affine_views else ())
             if self.config.use_keypoints else Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
         )
-        hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, np.asarray(ref.mask) > 0, ref.intrinsics,
+        hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, grow_mask(ref.mask, scoring.HULL_SILHOUETTE_MARGIN), ref.intrinsics,
                              np.asarray(ref.box_center_m, float), np.asarray(ref.box_size_m, float) / 2)
         state = _ReferenceState(
             cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), _principal_flips(cloud.points),
@@ -412,10 +423,20 @@ class GeometricBackend:
         Rs = self._grid
         sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
-        Ts = np.tile(np.eye(4), (len(Rs), 1, 1))
-        Ts[:, :3, :3] = Rs
-        Ts[:, :3, 3] = self._grid_translation_icp(ref, q, Rs, Pr[::2], Nr[::2])  # half the points: coarse placement
-        scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
+
+        def place_and_score(R_chunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            T = np.tile(np.eye(4), (len(R_chunk), 1, 1))
+            T[:, :3, :3] = R_chunk
+            T[:, :3, 3] = self._grid_translation_icp(ref, q, R_chunk, Pr[::2], Nr[::2])  # half the points: coarse placement
+            return T, score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
+
+        # numpy and the k-d tree release the GIL: on 2 cores two threads halve the grid's time
+        # (tuning set: 135 -> 78 ms per query); chunks are joined in order, so the result is the same
+        parts = _thread_pool(cfg.threads).map(place_and_score, np.array_split(Rs, cfg.threads)) if cfg.threads > 1 \
+            else [place_and_score(Rs)]
+        parts = list(parts)
+        Ts = np.concatenate([T for T, _ in parts])
+        scores = np.concatenate([sc for _, sc in parts])
         return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
     def _box_rest_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:

@@ -98,18 +98,24 @@ class QueryImage:
 # Silhouette margin, as a fraction of the mask's larger side in pixels (at least 1 px). Tuning sets
 # (seeds 7 and 8): 0 -> 0.02: 60.6 -> 61.7 % and 65.6 -> 66.1 % ADD(-S)-0.1d; 0.04: 61.4 / 65.3 %.
 SILHOUETTE_MARGIN = 0.02
+HULL_SILHOUETTE_MARGIN = 0.02  # the same for the reference mask the hull check uses (61.7 / 66.1 -> 61.7 / 66.7 %)
+
+
+def grow_mask(mask: np.ndarray, margin: float) -> np.ndarray:
+    """``mask`` (bool) dilated by ``margin`` x its larger side in pixels (at least 1 px; 0 = as is)."""
+    m = np.asarray(mask) > 0
+    if margin <= 0 or not m.any():
+        return m
+    import cv2
+
+    ys, xs = np.nonzero(m)
+    px = max(1, int(round(margin * max(np.ptp(xs) + 1, np.ptp(ys) + 1))))
+    return cv2.dilate(m.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))) > 0
 
 
 def make_query_image(depth_m: np.ndarray, mask: np.ndarray, rgb: np.ndarray, intrinsics: CameraIntrinsics) -> QueryImage:
     m = np.asarray(mask) > 0
-    sil = m
-    if SILHOUETTE_MARGIN > 0 and m.any():
-        import cv2
-
-        ys, xs = np.nonzero(m)
-        px = max(1, int(round(SILHOUETTE_MARGIN * max(np.ptp(xs) + 1, np.ptp(ys) + 1))))
-        sil = cv2.dilate(m.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))) > 0
-    return QueryImage(depth_m, m, np.asarray(rgb, dtype=np.float64) / 255.0, intrinsics, sil)
+    return QueryImage(depth_m, m, np.asarray(rgb, dtype=np.float64) / 255.0, intrinsics, grow_mask(m, SILHOUETTE_MARGIN))
 
 
 def score_pose(
