@@ -29,7 +29,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -88,7 +87,6 @@ class GeometricConfig:
     min_query_points: int = 30
     min_score: float = 0.0
     seed: int = 0
-    threads: int = 2  # worker threads of the rotation-grid search (1 = in the calling thread)
 
     def __post_init__(self) -> None:
         if self.icp_solver not in ("plane", "foot"):
@@ -143,14 +141,6 @@ class _QueryState:
 
 
 GRID_P2P_WEIGHT = 1.0
-_POOLS: dict[int, ThreadPoolExecutor] = {}
-
-
-def _thread_pool(n: int) -> ThreadPoolExecutor:
-    """A process-wide pool of ``n`` worker threads (created once, reused by every estimator)."""
-    if n not in _POOLS:
-        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="sinref-grid")
-    return _POOLS[n]  # point-to-point weight of the grid's translation steps (plane term = 1)
 
 
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
@@ -423,20 +413,10 @@ class GeometricBackend:
         Rs = self._grid
         sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
-
-        def place_and_score(R_chunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            T = np.tile(np.eye(4), (len(R_chunk), 1, 1))
-            T[:, :3, :3] = R_chunk
-            T[:, :3, 3] = self._grid_translation_icp(ref, q, R_chunk, Pr[::2], Nr[::2])  # half the points: coarse placement
-            return T, score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
-
-        # numpy and the k-d tree release the GIL: on 2 cores two threads halve the grid's time
-        # (tuning set: 135 -> 78 ms per query); chunks are joined in order, so the result is the same
-        parts = _thread_pool(cfg.threads).map(place_and_score, np.array_split(Rs, cfg.threads)) if cfg.threads > 1 \
-            else [place_and_score(Rs)]
-        parts = list(parts)
-        Ts = np.concatenate([T for T, _ in parts])
-        scores = np.concatenate([sc for _, sc in parts])
+        Ts = np.tile(np.eye(4), (len(Rs), 1, 1))
+        Ts[:, :3, :3] = Rs
+        Ts[:, :3, 3] = self._grid_translation_icp(ref, q, Rs, Pr[::2], Nr[::2])  # half the points: coarse placement
+        scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
         return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
     def _box_rest_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:
@@ -447,7 +427,6 @@ class GeometricBackend:
         Ts = np.stack(box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw))
         sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
-
         def score(T):
             return score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points,
                                      support_prior=cfg.box_rest_support_prior)

@@ -65,7 +65,7 @@ def point_to_plane_step(src: ArrayLike, dst: ArrayLike, dst_normals: ArrayLike, 
         raise ValueError(f"need at least 6 weighted correspondences, got {len(X)}")
     c = (w @ X) / w.sum()  # linearise about the weighted centroid: better conditioned
     Xc, Yc = X - c, Y - c
-    J = np.concatenate([np.cross(Xc, N), N], axis=1)  # (N, 6): d(residual)/d(omega, t)
+    J = np.concatenate([_cross_rows(Xc, N), N], axis=1)  # (N, 6): d(residual)/d(omega, t)
     r = np.einsum("ij,ij->i", Xc - Yc, N)
     A = (J * w[:, None]).T @ J
     b = -(J * w[:, None]).T @ r
@@ -91,8 +91,16 @@ def _add_point_terms(A: np.ndarray, b: np.ndarray, X: np.ndarray, Y: np.ndarray,
     A[3:, :3] += A_rt.T
     A[3:, 3:] += w.sum() * np.eye(3)
     d = X - Y
-    b[:3] -= np.cross(X, d).T @ w
+    b[:3] -= _cross_rows(X, d).T @ w
     b[3:] -= w @ d
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of two (N, 3) arrays: ``np.cross`` without its axis shuffling, which
+    dominates for the few hundred points of an ICP step (called ~50 000 times per benchmark pass)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                     a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
 
 
 def tukey_weights(distances: ArrayLike, scale: float) -> NDArray[np.float64]:
