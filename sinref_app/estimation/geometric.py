@@ -9,6 +9,10 @@ Iteration 1 (global alignment), seeds from
   (4) resting-pose hypotheses: the object on the query's support plane with the reference's
       face down, yaw sampled (:mod:`sinref_app.estimation.support_plane`),
   (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
+  (6) box resting poses: the annotated box on each of its faces on the query plane, yaw sampled,
+      the best few by a score that rewards poses the data cannot contradict, slid on the plane
+      (the object turned onto a side or upside down, where the query shows what the reference
+      never saw); they stay candidates unrefined too, since ICP drags them where nothing overlaps;
 each seed is refined by visibility-aware robust point-to-plane ICP (agreeing SIFT matches as
 anchors) and scored render-free against the query's depth, mask (silhouette) and colour, the
 query's points against the reference view's free space and the annotated box
@@ -140,7 +144,7 @@ class _QueryState:
         return P[np.linspace(0, len(P) - 1, min(len(P), 100)).astype(int)]
 
 
-GRID_P2P_WEIGHT = 1.0
+GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
 
 
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
@@ -427,6 +431,7 @@ class GeometricBackend:
         Ts = np.stack(box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw))
         sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
+
         def score(T):
             return score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points,
                                      support_prior=cfg.box_rest_support_prior)
@@ -446,7 +451,7 @@ class GeometricBackend:
         yaw, shift = np.pi / max(self.config.box_rest_yaw, 1), 0.05 * ref.d
         Ts = Ts.copy()
         for _ in range(rounds):
-            # a star, not the full 3x3x3 cube: a third of the poses to score, the same optimum on the tuning sets
+            # a star (7 moves) rather than the 3x3x3 cube (27): a quarter of the poses to score per round
             moves = [(0.0, 0.0, 0.0), (-yaw, 0.0, 0.0), (yaw, 0.0, 0.0), (0.0, -shift, 0.0), (0.0, shift, 0.0),
                      (0.0, 0.0, -shift), (0.0, 0.0, shift)]
             Rm = np.stack([rotvec_to_R(n * dy) for dy, _, _ in moves])  # (k, 3, 3)

@@ -6,6 +6,9 @@ views; only the rotation about the plane normal (yaw) and the position on the pl
 hypotheses matter most when the query sees the object from a side the reference never saw, where
 feature matching has nothing to match. Non-planar placements (tilted, stacked) simply produce
 poor-scoring plane hypotheses and the others win.
+
+An object turned onto another face than the reference's (on its side, upside down) is covered by
+:func:`box_resting_hypotheses`: the annotated box resting on each of its six faces.
 """
 
 from __future__ import annotations
