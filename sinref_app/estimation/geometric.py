@@ -78,7 +78,7 @@ class GeometricConfig:
     perturb_deg: float = 20.0
     ransac_restarts: int = 2
     score_color_sigma: float = 0.06  # chromaticity difference scale of the colour agreement
-    max_seeds: int = 24  # refine only the best seeds by the cheap score (0 = all)
+    max_seeds: int = 20  # refine only the best seeds by the cheap score (0 = all; 24: same recall, slower)
     n_grid: int = 600
     use_hull: bool = True  # check query points against the reference view's free space and the box
     grid_keep: int = 16

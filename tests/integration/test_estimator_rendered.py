@@ -160,3 +160,62 @@ def test_point_to_plane_icp_converges_from_further_than_the_foot_point_step(rend
     assert precise["plane"] >= len(errors["plane"]) // 2 and precise["plane"] > 2 * precise["foot"], precise
     with pytest.raises(ValueError, match="icp_solver"):
         GeometricConfig(icp_solver="gradient")
+
+
+def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(rendered_set):
+    """On rendered views (noisy depth, the table plane fitted from the image) the annotated box's
+    resting poses contain the truth of the printed box standing on the table (within half a yaw
+    step, and the placement from the points' near edges within 0.15 d); the few the estimator keeps
+    usually hold it (the score cannot always tell a box from its flip without texture: that is
+    the SIFT seed's job); and the estimator keeps such poses as candidates without ICP (``box*``)
+    next to their refined versions (``box*-icp``)."""
+    import json
+
+    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.loop import run_sinref_loop
+    from sinref_app.estimation.predict import build_references
+    from sinref_app.estimation.support_plane import box_resting_hypotheses
+    from sinref_app.geometry.transforms import rotation_error_deg
+
+    ds, refs = rendered_set
+    names = json.loads((ds.root / "objects.json").read_text())
+    oid = next(int(k) for k, v in names.items() if "cracker" in v["name"])
+    reference = build_references(ds, {oid: refs[oid]}, "test")[oid]
+    config = GeometricConfig()
+    est = GeometricEstimator(config)
+    backend, ref_view = est._backend(reference)
+    ref_state = backend.prepare_reference(ref_view)
+    d = reference.diameter_m
+    half_step = 180.0 / config.box_rest_yaw
+
+    def nearest(Ts, T_gt):
+        T = min(Ts, key=lambda T: np.linalg.norm(T[:3, 3] - T_gt[:3, 3]) / d + rotation_error_deg(T[:3, :3], T_gt[:3, :3]) / 90)
+        return rotation_error_deg(T[:3, :3], T_gt[:3, :3]), np.linalg.norm(T[:3, 3] - T_gt[:3, 3]) / d
+
+    tried, in_all, in_kept, kept_raw = 0, 0, 0, 0
+    for scene_id in ds.scene_ids():
+        scene = ds.scene(scene_id)
+        for im_id, gi, gt in scene.instances():
+            if gt.obj_id != oid or (scene_id, im_id) == tuple(refs[oid]):
+                continue
+            view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
+                                  scene.load_mask_visib(im_id, gi))
+            if len(view.points) < 100:
+                continue
+            q = backend.prepare_query(view)
+            assert q.plane is not None  # the object stands on the rendered table
+            tried += 1
+            Ts = box_resting_hypotheses(ref_state.box_center, ref_state.box_half, q.plane, q.cloud.points, config.box_rest_yaw)
+            assert len(Ts) == 6 * config.box_rest_yaw
+            rot, shift = nearest(Ts, gt.T_obj2cam)
+            in_all += rot <= half_step + 3 and shift < 0.15
+            kept = [T for _, T in backend._box_rest_seeds(ref_state, q)]  # support-prior score, slid on the plane
+            assert len(kept) == config.box_rest_keep
+            rot, shift = nearest(kept, gt.T_obj2cam)
+            in_kept += rot <= half_step + 3 and shift < 0.1
+            names_kept = [name for name, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
+            kept_raw += any(n.startswith("box") and not n.endswith("-icp") for n in names_kept)
+    assert tried >= 3
+    assert in_all == tried, (in_all, tried)
+    assert in_kept >= tried / 2, (in_kept, tried)
+    assert kept_raw >= 1, "no unrefined box resting pose among the candidates"
