@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,10 +92,13 @@ class GeometricConfig:
     min_query_points: int = 30
     min_score: float = 0.0
     seed: int = 0
+    threads: int = 2  # worker threads of the rotation-grid search (1 = in the calling thread)
 
     def __post_init__(self) -> None:
         if self.icp_solver not in ("plane", "foot"):
             raise ValueError(f"icp_solver must be 'plane' or 'foot', got {self.icp_solver!r}")
+        if self.threads < 1:
+            raise ValueError(f"threads must be at least 1, got {self.threads}")
 
 
 @dataclass
@@ -145,6 +149,14 @@ class _QueryState:
 
 
 GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _thread_pool(n: int) -> ThreadPoolExecutor:
+    """A process-wide pool of ``n`` worker threads (created once, shared by every estimator)."""
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="sinref-grid")
+    return _POOLS[n]
 
 
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
@@ -417,10 +429,22 @@ class GeometricBackend:
         Rs = self._grid
         sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
-        Ts = np.tile(np.eye(4), (len(Rs), 1, 1))
-        Ts[:, :3, :3] = Rs
-        Ts[:, :3, 3] = self._grid_translation_icp(ref, q, Rs, Pr[::2], Nr[::2])  # half the points: coarse placement
-        scores = score_poses_batch(Ts, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
+
+        def place_and_score(R_chunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            T = np.tile(np.eye(4), (len(R_chunk), 1, 1))
+            T[:, :3, :3] = R_chunk
+            T[:, :3, 3] = self._grid_translation_icp(ref, q, R_chunk, Pr[::2], Nr[::2])  # half the points: coarse placement
+            return T, score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
+
+        # numpy and the k-d tree release the GIL: two threads on 2 cores take the grid from 94 to
+        # 58-63 ms per query (interleaved timing, tuning set); chunks are joined in order, so the
+        # seeds are the same as in one thread
+        if cfg.threads > 1:
+            parts = list(_thread_pool(cfg.threads).map(place_and_score, np.array_split(Rs, cfg.threads)))
+        else:
+            parts = [place_and_score(Rs)]
+        Ts = np.concatenate([T for T, _ in parts])
+        scores = np.concatenate([sc for _, sc in parts])
         return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
     def _box_rest_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:

@@ -219,3 +219,22 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     assert in_all == tried, (in_all, tried)
     assert in_kept >= tried / 2, (in_kept, tried)
     assert kept_raw >= 1, "no unrefined box resting pose among the candidates"
+
+
+def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):
+    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.predict import build_references
+
+    ds, refs = rendered_set
+    references = build_references(ds, refs, "test")
+    one, two = GeometricEstimator(GeometricConfig(threads=1)), GeometricEstimator(GeometricConfig(threads=2))
+    scene = ds.scene(ds.scene_ids()[-1])
+    im_id, gi, gt = next((i, g, t) for i, g, t in scene.instances() if t.obj_id in references)
+    args = (references[gt.obj_id], scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
+            scene.load_mask_visib(im_id, gi))
+    a, b = one.estimate(*args), two.estimate(*args)
+    assert a.T_obj2cam is not None
+    np.testing.assert_array_equal(a.T_obj2cam, b.T_obj2cam)
+    assert a.score == b.score
+    with pytest.raises(ValueError, match="threads"):
+        GeometricConfig(threads=0)
