@@ -116,6 +116,12 @@ class _ReferenceState:
     up_obj: np.ndarray | None = None  # reference support-plane normal in the object frame
     origin_height: float = 0.0  # object origin above the reference support plane, metres
 
+    @property
+    def sub_index(self) -> np.ndarray:
+        """Indices of at most 100 evenly picked reference points for the batched coarse scores."""
+        n = len(self.cloud.points)
+        return np.linspace(0, n - 1, min(n, 100)).astype(int)
+
 
 @dataclass
 class _QueryState:
@@ -394,7 +400,7 @@ class GeometricBackend:
         short = max(4, cfg.icp_max_iteration // 3)
         if cfg.max_seeds and len(seeds) > cfg.max_seeds:
             # rank the unrefined seeds with the cheap vectorised score and refine only the best
-            sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
+            sub = ref.sub_index
             pre = score_poses_batch(np.stack([T for _, T in seeds]), ref.cloud.points[sub], ref.cloud.normals[sub],
                                     q.image, tau=3.0 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
             keep = set(np.argsort(-pre, kind="stable")[: cfg.max_seeds].tolist())
@@ -427,7 +433,7 @@ class GeometricBackend:
         if self._grid is None:
             self._grid = super_fibonacci_rotations(cfg.n_grid)
         Rs = self._grid
-        sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
+        sub = ref.sub_index
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
 
         def place_and_score(R_chunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -453,7 +459,7 @@ class GeometricBackend:
         seeds for objects turned onto a side the reference never saw, where ICP has nothing to pull."""
         cfg = self.config
         Ts = np.stack(box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw))
-        sub = np.linspace(0, len(ref.cloud.points) - 1, min(len(ref.cloud.points), 100)).astype(int)
+        sub = ref.sub_index
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
 
         def score(T):

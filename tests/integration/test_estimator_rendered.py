@@ -28,6 +28,30 @@ def rendered_set(tmp_path_factory):
     return ds, load_refs(ds)
 
 
+def _cracker_reference(ds, refs):
+    """(obj_id, reference record) of the printed cracker box in the rendered set."""
+    import json
+
+    from sinref_app.estimation.predict import build_references
+
+    names = json.loads((ds.root / "objects.json").read_text())
+    oid = next(int(k) for k, v in names.items() if "cracker" in v["name"])
+    return oid, build_references(ds, {oid: refs[oid]}, "test")[oid]
+
+
+def _query_views(ds, refs, est, oid, min_points=100):
+    """(GT instance, query view) for every frame showing ``oid`` except its reference frame,
+    skipping views with fewer than ``min_points`` points."""
+    for scene_id in ds.scene_ids():
+        scene = ds.scene(scene_id)
+        for im_id, gi, gt in scene.instances():
+            if gt.obj_id != oid or (scene_id, im_id) == tuple(refs[oid]):
+                continue
+            view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
+                                  scene.load_mask_visib(im_id, gi))
+            if len(view.points) >= min_points:
+                yield gt, view
+
 def test_geometric_beats_the_centroid_baseline(rendered_set):
     ds, refs = rendered_set
     assert len(refs) == 3
@@ -80,16 +104,11 @@ def test_reference_overlap_is_one_for_the_reference_view_and_splits_the_recall(r
 def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     """The cracker box's print: at the true pose many SIFT matches land on each other, at the
     pose turned 180 degrees about a box axis (same box, other print or upside down) few do."""
-    import json
-
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
-    from sinref_app.estimation.predict import build_references
     from sinref_app.geometry.transforms import make_T, rotvec_to_R
 
     ds, refs = rendered_set
-    names = json.loads((ds.root / "objects.json").read_text())
-    oid = next(int(k) for k, v in names.items() if "cracker" in v["name"])
-    reference = build_references(ds, {oid: refs[oid]}, "test")[oid]
+    oid, reference = _cracker_reference(ds, refs)
     est = GeometricEstimator(GeometricConfig())  # default: SIFT matches weigh in the score
     backend, ref_view = est._backend(reference)
     ref_state = backend.prepare_reference(ref_view)
@@ -97,18 +116,10 @@ def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     at_truth, at_flip = [], []
     c = np.asarray(reference.box_center_m, float)
     R = rotvec_to_R(np.array([0.0, 0.0, np.pi]))
-    for scene_id in ds.scene_ids():
-        scene = ds.scene(scene_id)
-        for im_id, gi, gt in scene.instances():
-            if gt.obj_id != oid or (scene_id, im_id) == tuple(refs[oid]):
-                continue
-            view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
-                                  scene.load_mask_visib(im_id, gi))
-            if len(view.points) < 100:
-                continue
-            q = backend.prepare_query(view)
-            at_truth.append(backend._score(ref_state, q, gt.T_obj2cam).keypoint_inliers)
-            at_flip.append(backend._score(ref_state, q, gt.T_obj2cam @ make_T(R, c - R @ c)).keypoint_inliers)
+    for gt, view in _query_views(ds, refs, est, oid):
+        q = backend.prepare_query(view)
+        at_truth.append(backend._score(ref_state, q, gt.T_obj2cam).keypoint_inliers)
+        at_flip.append(backend._score(ref_state, q, gt.T_obj2cam @ make_T(R, c - R @ c)).keypoint_inliers)
     assert at_truth, "no cracker-box query in the rendered set"
     assert max(at_truth) >= 4, at_truth
     assert sum(at_truth) > 2 * sum(at_flip), (at_truth, at_flip)
@@ -169,18 +180,13 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     usually hold it (the score cannot always tell a box from its flip without texture: that is
     the SIFT seed's job); and the estimator keeps such poses as candidates without ICP (``box*``)
     next to their refined versions (``box*-icp``)."""
-    import json
-
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
     from sinref_app.estimation.loop import run_sinref_loop
-    from sinref_app.estimation.predict import build_references
     from sinref_app.estimation.support_plane import box_resting_hypotheses
     from sinref_app.geometry.transforms import rotation_error_deg
 
     ds, refs = rendered_set
-    names = json.loads((ds.root / "objects.json").read_text())
-    oid = next(int(k) for k, v in names.items() if "cracker" in v["name"])
-    reference = build_references(ds, {oid: refs[oid]}, "test")[oid]
+    oid, reference = _cracker_reference(ds, refs)
     config = GeometricConfig()
     est = GeometricEstimator(config)
     backend, ref_view = est._backend(reference)
@@ -193,28 +199,20 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
         return rotation_error_deg(T[:3, :3], T_gt[:3, :3]), np.linalg.norm(T[:3, 3] - T_gt[:3, 3]) / d
 
     tried, in_all, in_kept, kept_raw = 0, 0, 0, 0
-    for scene_id in ds.scene_ids():
-        scene = ds.scene(scene_id)
-        for im_id, gi, gt in scene.instances():
-            if gt.obj_id != oid or (scene_id, im_id) == tuple(refs[oid]):
-                continue
-            view = est.query_view(scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
-                                  scene.load_mask_visib(im_id, gi))
-            if len(view.points) < 100:
-                continue
-            q = backend.prepare_query(view)
-            assert q.plane is not None  # the object stands on the rendered table
-            tried += 1
-            Ts = box_resting_hypotheses(ref_state.box_center, ref_state.box_half, q.plane, q.cloud.points, config.box_rest_yaw)
-            assert len(Ts) == 6 * config.box_rest_yaw
-            rot, shift = nearest(Ts, gt.T_obj2cam)
-            in_all += rot <= half_step + 3 and shift < 0.15
-            kept = [T for _, T in backend._box_rest_seeds(ref_state, q)]  # support-prior score, slid on the plane
-            assert len(kept) == config.box_rest_keep
-            rot, shift = nearest(kept, gt.T_obj2cam)
-            in_kept += rot <= half_step + 3 and shift < 0.1
-            names_kept = [name for name, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
-            kept_raw += any(n.startswith("box") and not n.endswith("-icp") for n in names_kept)
+    for gt, view in _query_views(ds, refs, est, oid):
+        q = backend.prepare_query(view)
+        assert q.plane is not None  # the object stands on the rendered table
+        tried += 1
+        Ts = box_resting_hypotheses(ref_state.box_center, ref_state.box_half, q.plane, q.cloud.points, config.box_rest_yaw)
+        assert len(Ts) == 6 * config.box_rest_yaw
+        rot, shift = nearest(Ts, gt.T_obj2cam)
+        in_all += rot <= half_step + 3 and shift < 0.15
+        kept = [T for _, T in backend._box_rest_seeds(ref_state, q)]  # support-prior score, slid on the plane
+        assert len(kept) == config.box_rest_keep
+        rot, shift = nearest(kept, gt.T_obj2cam)
+        in_kept += rot <= half_step + 3 and shift < 0.1
+        names_kept = [name for name, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
+        kept_raw += any(n.startswith("box") and not n.endswith("-icp") for n in names_kept)
     assert tried >= 3
     assert in_all == tried, (in_all, tried)
     assert in_kept >= tried / 2, (in_kept, tried)
