@@ -48,7 +48,7 @@ from sinref_app.estimation.scoring import (
 )
 from sinref_app.estimation.support_plane import Plane, box_resting_hypotheses, fit_support_plane, resting_pose_hypotheses
 from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
-from sinref_app.geometry.registration import point_to_plane_step, ransac_rigid, tukey_weights, weighted_procrustes
+from sinref_app.geometry.registration import point_to_plane_steps, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
 from sinref_app.io.reference import ReferenceRecord
@@ -291,47 +291,68 @@ class GeometricBackend:
         the plane step occasionally slides off where the view constrains little (rendered set,
         10 degrees off: 3 of 17 end beyond 0.1 d, none with the foot step); a 5-degree trust
         region halves that but did not move the tuning-set recall (+0.25 points), so it is not used.
+        One seed here; the estimator refines all seeds of a round at once (:meth:`_icp_batch`).
         """
+        return self._icp_batch(ref, q, T[None], iterations, fine)[0]
+
+    def _icp_batch(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray, iterations: int | None = None,
+                   fine: bool = False) -> np.ndarray:
+        """:meth:`_icp` of (n, 4, 4) seeds side by side: each iteration poses all running seeds,
+        queries the KD-tree once and solves all their steps in one vectorised call
+        (:func:`point_to_plane_steps`); a seed stops on its own (converged or too few partners)
+        where it would alone. Same poses as one seed at a time up to rounding (tested); 20 seeds
+        x 5 iterations take 20 ms instead of about 35 ms one by one (interpreter overhead), the
+        estimator's median time per query on a tuning set 0.274 -> 0.260 s, same recall."""
+        cfg = self.config
+        Ts = np.array(Ts, dtype=np.float64).reshape(-1, 4, 4)
         tree = q.tree
         Pq, Nq = q.cloud.points, q.cloud.normals
         Pr, Nr = ref.cloud.points, ref.cloud.normals
-        n_it = self.config.icp_max_iteration if iterations is None else iterations
-        plane = self.config.icp_solver == "plane"
-        kp_ref, kp_q = (self._keypoint_matches(ref, q) if plane and self.config.use_keypoints and self.config.icp_keypoint_weight > 0
+        n_it = cfg.icp_max_iteration if iterations is None else iterations
+        plane = cfg.icp_solver == "plane"
+        kp_ref, kp_q = (self._keypoint_matches(ref, q) if plane and cfg.use_keypoints and cfg.icp_keypoint_weight > 0
                         else (np.zeros((0, 3)), np.zeros((0, 3))))
+        running = np.arange(len(Ts))
         for it in range(n_it):
+            if not len(running):
+                break
             # coarse-to-fine correspondence distance: 3 voxels, then 1.5 (then 1 for the final polish)
             dist = (3.0 if it < n_it // 2 else (1.0 if fine and it >= 3 * n_it // 4 else 1.5)) * ref.voxel
-            R, t = T[:3, :3], T[:3, 3]
-            P = Pr @ R.T + t
-            facing = np.einsum("ij,ij->i", Nr @ R.T, P) < 0.2 * np.linalg.norm(P, axis=1)
-            if np.count_nonzero(facing) < 6:
-                break
-            idx = np.nonzero(facing)[0]
-            dd, nn = tree.query(P[idx], k=1, distance_upper_bound=dist)
+            R, t = Ts[running, :3, :3], Ts[running, :3, 3]
+            P = np.einsum("bij,nj->bni", R, Pr) + t[:, None]  # (b, N, 3) posed reference, camera frame
+            facing = np.einsum("bni,bni->bn", np.einsum("bij,nj->bni", R, Nr), P) < 0.2 * np.linalg.norm(P, axis=2)
+            grp, idx = np.nonzero(facing)
+            dd, nn = tree.query(P[grp, idx], k=1, distance_upper_bound=dist)
             ok = np.isfinite(dd)
-            if np.count_nonzero(ok) < 6:
+            alive = np.bincount(grp[ok], minlength=len(running)) >= 6  # too few partners: that seed stops as it is
+            ok &= alive[grp]
+            if not np.any(alive):
                 break
-            idx, nn, dd = idx[ok], nn[ok], dd[ok]
+            # renumber the surviving seeds 0..m-1 for the grouped solve
+            new_id = np.cumsum(alive) - 1
+            grp, idx, nn, dd = new_id[grp[ok]], idx[ok], nn[ok], dd[ok]
+            running = running[alive]
+            R, t, P = R[alive], t[alive], P[alive]
             w = tukey_weights(dd, dist)
             if plane:
                 anchors = None
                 if len(kp_ref):  # texture matches the current pose agrees with hold it where geometry slides
-                    posed = kp_ref @ R.T + t
-                    da = np.linalg.norm(posed - kp_q, axis=1)
-                    sel = da < dist
-                    if np.any(sel):
-                        anchors = (posed[sel], kp_q[sel], self.config.icp_keypoint_weight * tukey_weights(da[sel], dist))
-                T_new = point_to_plane_step(P[idx], Pq[nn], Nq[nn], w, self.config.icp_point_weight, anchors) @ T
+                    posed = np.einsum("bij,kj->bki", R, kp_ref) + t[:, None]
+                    da = np.linalg.norm(posed - kp_q[None], axis=2)
+                    ga, ka = np.nonzero(da < dist)
+                    if len(ga):
+                        anchors = (ga, posed[ga, ka], kp_q[ka], cfg.icp_keypoint_weight * tukey_weights(da[ga, ka], dist))
+                steps = point_to_plane_steps(grp, len(running), P[grp, idx], Pq[nn], Nq[nn], w, cfg.icp_point_weight, anchors)
+                T_new = steps @ Ts[running]
             else:  # "foot": Procrustes onto the feet of the posed points on the query tangent planes
-                diff = P[idx] - Pq[nn]
-                foot = P[idx] - np.einsum("ij,ij->i", diff, Nq[nn])[:, None] * Nq[nn]
-                T_new = weighted_procrustes(Pr[idx], foot, w)
-            step = np.linalg.norm(T_new[:3, 3] - T[:3, 3]) + np.linalg.norm(T_new[:3, :3] - T[:3, :3])
-            T = T_new
-            if step < self.config.icp_tolerance:
-                break
-        return T
+                diff = P[grp, idx] - Pq[nn]
+                foot = P[grp, idx] - np.einsum("ij,ij->i", diff, Nq[nn])[:, None] * Nq[nn]
+                T_new = np.stack([weighted_procrustes(Pr[idx[grp == k]], foot[grp == k], w[grp == k]) for k in range(len(running))])
+            step = (np.linalg.norm(T_new[:, :3, 3] - Ts[running, :3, 3], axis=1)
+                    + np.linalg.norm(T_new[:, :3, :3] - Ts[running, :3, :3], axis=(1, 2)))
+            Ts[running] = T_new
+            running = running[step >= cfg.icp_tolerance]
+        return Ts
 
     def _keypoint_matches(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, np.ndarray]:
         """Ratio-test SIFT matches as two (M, 3) point arrays: reference (object frame, metres) and
@@ -528,8 +549,9 @@ class GeometricBackend:
         """ICP each seed, drop duplicates, score; best ``PoseScore.rank`` first. Box resting seeds
         (``box*``) are scored both as they are and after ICP (``box*-icp``)."""
         out: list[tuple[float, str, np.ndarray, PoseScore]] = []
-        for name, T0 in seeds:
-            poses = [(name, self._icp(ref, q, T0, iterations, fine))]
+        refined = self._icp_batch(ref, q, np.stack([T for _, T in seeds]), iterations, fine) if seeds else []
+        for (name, T0), T_icp in zip(seeds, refined):
+            poses = [(name, T_icp)]
             if name.startswith("box") and "+" not in name and not name.endswith("-icp"):
                 # a box resting pose stays a candidate as it is: where the views barely overlap ICP has
                 # little to pull on and drags it off (tuning sets, low-overlap queries with a box seed

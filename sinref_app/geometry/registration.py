@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sinref_app.geometry.transforms import make_T, rotvec_to_R, skew
+from sinref_app.geometry.transforms import make_T, rotvecs_to_R, skews
 
 
 def weighted_procrustes(src: ArrayLike, dst: ArrayLike, weights: ArrayLike | None = None, eps: float = 1e-12) -> NDArray[np.float64]:
@@ -56,43 +56,109 @@ def point_to_plane_step(src: ArrayLike, dst: ArrayLike, dst_normals: ArrayLike, 
     leaves free (a can's turn about its axis). Units: those of the points.
     """
     X = np.asarray(src, dtype=np.float64).reshape(-1, 3)
+    w = np.asarray(weights, dtype=np.float64).ravel()
+    anchor_groups = None
+    if anchors is not None:
+        Xa = np.asarray(anchors[0], dtype=np.float64).reshape(-1, 3)
+        anchor_groups = (np.zeros(len(Xa), np.int64), Xa, anchors[1], anchors[2])
+    if w.shape != (len(X),):
+        raise ValueError("src, dst, dst_normals and weights must describe the same N correspondences")
+    return point_to_plane_steps(np.zeros(len(X), np.int64), 1, X, dst, dst_normals, w, point_weight, anchor_groups)[0]
+
+
+def point_to_plane_steps(groups: ArrayLike, n_groups: int, src: ArrayLike, dst: ArrayLike, dst_normals: ArrayLike,
+                         weights: ArrayLike, point_weight: float = 0.1,
+                         anchors: tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike] | None = None,
+                         ) -> NDArray[np.float64]:
+    """:func:`point_to_plane_step` for ``n_groups`` independent problems at once: row ``i`` of the
+    (N, 3) arrays belongs to problem ``groups[i]`` (ints in [0, n_groups)); returns the
+    (n_groups, 4, 4) steps. ``anchors`` = (groups (M,), src (M, 3), dst (M, 3), weights (M,)).
+
+    One vectorised solve instead of a Python loop over ICP runs: the seeds of one query are
+    refined side by side, which removes the per-step interpreter overhead that dominated the
+    estimator's time. Raises ``ValueError`` unless every problem has at least 6 correspondences
+    with positive total weight.
+    """
+    g = np.asarray(groups, dtype=np.int64).ravel()
+    X = np.asarray(src, dtype=np.float64).reshape(-1, 3)
     Y = np.asarray(dst, dtype=np.float64).reshape(-1, 3)
     N = np.asarray(dst_normals, dtype=np.float64).reshape(-1, 3)
     w = np.asarray(weights, dtype=np.float64).ravel()
-    if not (X.shape == Y.shape == N.shape) or w.shape != (len(X),):
+    if not (X.shape == Y.shape == N.shape) or w.shape != (len(X),) or g.shape != (len(X),):
         raise ValueError("src, dst, dst_normals and weights must describe the same N correspondences")
-    if len(X) < 6 or w.sum() <= 0:
-        raise ValueError(f"need at least 6 weighted correspondences, got {len(X)}")
-    c = (w @ X) / w.sum()  # linearise about the weighted centroid: better conditioned
-    Xc, Yc = X - c, Y - c
+    if len(g) and (g.min() < 0 or g.max() >= n_groups):
+        raise ValueError(f"group indices must lie in [0, {n_groups})")
+    counts = np.bincount(g, minlength=n_groups)
+    wsum = np.bincount(g, weights=w, minlength=n_groups)
+    if np.any(counts < 6) or np.any(wsum <= 0):
+        raise ValueError(f"need at least 6 weighted correspondences per problem, got {counts.min() if n_groups else 0}")
+    c = np.stack([np.bincount(g, weights=w * X[:, k], minlength=n_groups) for k in range(3)], axis=1) / wsum[:, None]
+    Xc, Yc = X - c[g], Y - c[g]  # linearise about the weighted centroid: better conditioned
     J = np.concatenate([_cross_rows(Xc, N), N], axis=1)  # (N, 6): d(residual)/d(omega, t)
     r = np.einsum("ij,ij->i", Xc - Yc, N)
-    A = (J * w[:, None]).T @ J
-    b = -(J * w[:, None]).T @ r
+    G = _grouped_gram(g, n_groups, _gram_columns(Xc, Yc, J, r), w)
+    A = G[:, :6, :6].copy()  # sum w J J^T
+    b = -G[:, :6, 6]  # -sum w J r
     if point_weight > 0:
-        _add_point_terms(A, b, Xc, Yc, point_weight * w)
+        _add_point_terms(A, b, G, point_weight)
     if anchors is not None and len(anchors[0]):
-        Xa = np.asarray(anchors[0], dtype=np.float64).reshape(-1, 3) - c
-        Ya = np.asarray(anchors[1], dtype=np.float64).reshape(-1, 3) - c
-        _add_point_terms(A, b, Xa, Ya, np.asarray(anchors[2], dtype=np.float64).ravel())
-    x = np.linalg.solve(A + 1e-12 * np.trace(A) * np.eye(6), b)
-    R = rotvec_to_R(x[:3])
+        ga = np.asarray(anchors[0], dtype=np.int64).ravel()
+        Xa = np.asarray(anchors[1], dtype=np.float64).reshape(-1, 3) - c[ga]
+        Ya = np.asarray(anchors[2], dtype=np.float64).reshape(-1, 3) - c[ga]
+        Ga = _grouped_gram(ga, n_groups, _gram_columns(Xa, Ya), np.asarray(anchors[3], dtype=np.float64).ravel())
+        _add_point_terms(A, b, Ga, 1.0)
+    trace = np.trace(A, axis1=1, axis2=2)
+    x = np.linalg.solve(A + 1e-12 * trace[:, None, None] * np.eye(6), b[..., None])[..., 0]
+    R = rotvecs_to_R(x[:, :3])
     # the step rotates about c: p -> R (p - c) + c + t
-    return make_T(R, c + x[3:] - R @ c)
+    T = np.tile(np.eye(4), (n_groups, 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = c + x[:, 3:] - np.einsum("gij,gj->gi", R, c)
+    return T
 
 
-def _add_point_terms(A: np.ndarray, b: np.ndarray, X: np.ndarray, Y: np.ndarray, w: np.ndarray) -> None:
-    """Add ``sum w |X + omega x X + t - Y|^2`` (Jacobian ``[-[X]x, I]``) to the 6x6 normal equations."""
-    Sx = w @ X
-    Sxx = (X * w[:, None]).T @ X
-    A[:3, :3] += np.trace(Sxx) * np.eye(3) - Sxx  # sum w [X]x^T [X]x
-    A_rt = skew(Sx)  # sum w (-[X]x)^T = [sum w X]x
-    A[:3, 3:] += A_rt
-    A[3:, :3] += A_rt.T
-    A[3:, 3:] += w.sum() * np.eye(3)
+# Columns of the per-correspondence rows whose weighted Gram matrix holds every sum the normal
+# equations need: J (0:6), r (6), X (7:10), d = X - Y (10:13), X x d (13:16), 1 (16).
+_J, _R, _X, _D, _XD, _ONE = slice(0, 6), 6, slice(7, 10), slice(10, 13), slice(13, 16), 16
+
+
+def _gram_columns(X: np.ndarray, Y: np.ndarray, J: np.ndarray | None = None, r: np.ndarray | None = None) -> np.ndarray:
+    """(N, 17) rows [J, r, X, X - Y, X x (X - Y), 1] (J and r zero for point-only terms)."""
+    F = np.zeros((len(X), 17))
+    if J is not None:
+        F[:, _J], F[:, _R] = J, r
     d = X - Y
-    b[:3] -= _cross_rows(X, d).T @ w
-    b[3:] -= w @ d
+    F[:, _X], F[:, _D], F[:, _XD], F[:, _ONE] = X, d, _cross_rows(X, d), 1.0
+    return F
+
+
+def _grouped_gram(groups: np.ndarray, n_groups: int, F: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(G, k, k) ``sum_{i in group} w_i F_i F_i^T`` of (N, k) rows, as one batched matmul of the
+    rows padded per group (no (N, k, k) intermediate, no Python loop over groups)."""
+    order = np.argsort(groups, kind="stable")
+    gs = groups[order]
+    counts = np.bincount(gs, minlength=n_groups)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pos = np.arange(len(gs)) - starts[gs]
+    padded = np.zeros((n_groups, max(int(counts.max(initial=0)), 1), F.shape[1]))
+    padded[gs, pos] = F[order]
+    weighted = np.zeros(padded.shape[:2])
+    weighted[gs, pos] = w[order]
+    return np.matmul(np.transpose(padded * weighted[..., None], (0, 2, 1)), padded)
+
+
+def _add_point_terms(A: np.ndarray, b: np.ndarray, G: np.ndarray, scale: float) -> None:
+    """Add ``scale sum w |X + omega x X + t - Y|^2`` (Jacobian ``[-[X]x, I]``) to the (G, 6, 6)
+    normal equations, reading the sums from the grouped Gram matrices of :func:`_gram_columns` rows."""
+    Sxx = G[:, _X, _X]
+    Sx = G[:, _X, _ONE]
+    A[:, :3, :3] += scale * (np.trace(Sxx, axis1=1, axis2=2)[:, None, None] * np.eye(3) - Sxx)  # sum w [X]x^T [X]x
+    A_rt = scale * skews(Sx)  # sum w (-[X]x)^T = [sum w X]x
+    A[:, :3, 3:] += A_rt
+    A[:, 3:, :3] += np.transpose(A_rt, (0, 2, 1))
+    A[:, 3:, 3:] += scale * G[:, _ONE, _ONE][:, None, None] * np.eye(3)
+    b[:, :3] -= scale * G[:, _XD, _ONE]
+    b[:, 3:] -= scale * G[:, _D, _ONE]
 
 
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -123,6 +123,29 @@ def rotvec_to_R(rotvec: ArrayLike) -> FloatArray:
     return np.eye(3) + np.sin(theta) * K + (1 - np.cos(theta)) * (K @ K)
 
 
+def skews(v: ArrayLike) -> FloatArray:
+    """(n, 3, 3) cross-product matrices of (n, 3) vectors (the batched :func:`skew`)."""
+    v = np.asarray(v, dtype=np.float64).reshape(-1, 3)
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
+
+
+def rotvecs_to_R(rotvecs: ArrayLike) -> FloatArray:
+    """(n, 3, 3) rotation matrices of (n, 3) axis-angle vectors (the batched :func:`rotvec_to_R`)."""
+    v = np.asarray(rotvecs, dtype=np.float64).reshape(-1, 3)
+    theta = np.linalg.norm(v, axis=1)
+    small = theta < 1e-12
+    K = skews(v / np.where(small, 1.0, theta)[:, None])
+    s = np.where(small, 1.0, np.sin(theta))[:, None, None]
+    c = np.where(small, 0.0, 1 - np.cos(theta))[:, None, None]
+    R = np.eye(3) + s * K + c * (K @ K)
+    # below 1e-12 rad the first-order form, as rotvec_to_R
+    R[small] = np.eye(3) + skews(v[small])
+    return R
+
+
 def R_to_rotvec(R: ArrayLike) -> FloatArray:
     """Axis-angle vector (radians) of a rotation matrix; stable near 0 and pi."""
     from scipy.spatial.transform import Rotation

@@ -236,3 +236,32 @@ def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):
     assert a.score == b.score
     with pytest.raises(ValueError, match="threads"):
         GeometricConfig(threads=0)
+
+
+def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
+    """The seeds of a query are refined side by side; each must end where ICP of that seed alone
+    ends (seeds stop at different iterations, some converge, some run out of partners)."""
+    from sinref_app.estimation.geometric import GeometricEstimator
+    from sinref_app.geometry.transforms import make_T, rotvec_to_R, rotation_error_deg
+
+    ds, refs = rendered_set
+    oid, reference = _cracker_reference(ds, refs)
+    est = GeometricEstimator()
+    backend, ref_view = est._backend(reference)
+    ref = backend.prepare_reference(ref_view)
+    gt, view = next(_query_views(ds, refs, est, oid))
+    q = backend.prepare_query(view)
+    rng = np.random.default_rng(0)
+    T_true = gt.T_obj2cam
+    # near the truth (converge early), far off (run long), and one pushed behind the camera (no partners)
+    seeds = [T_true @ make_T(rotvec_to_R(rng.normal(size=3) * s), rng.normal(size=3) * 0.2 * s * ref.d)
+             for s in (0.05, 0.1, 0.3, 0.6, 1.0, 1.5)]
+    seeds.append(make_T(np.eye(3), [0.0, 0.0, -1.0]))
+    together = backend._icp_batch(ref, q, np.stack(seeds), 15)
+    for T0, T_batch in zip(seeds, together):
+        T_alone = backend._icp(ref, q, T0, 15)
+        assert rotation_error_deg(T_alone[:3, :3], T_batch[:3, :3]) < 1e-4
+        np.testing.assert_allclose(T_alone[:3, 3], T_batch[:3, 3], atol=1e-9)
+    np.testing.assert_array_equal(together[-1], seeds[-1])  # nothing to pull on: left as it was
+    # the near seed converges onto the truth
+    assert rotation_error_deg(together[0][:3, :3], T_true[:3, :3]) < 3

@@ -123,6 +123,56 @@ def test_point_to_plane_step_anchors_fix_the_turn_geometry_leaves_free():
     assert rotation_error_deg(T[:3, :3], R) < 0.05 and np.abs(apply_T(T, src) - Q).max() < 1e-4
 
 
+def _dense_step(X, Y, N, w, point_weight, anchors):
+    """The Gauss-Newton step written out as one stacked least-squares problem (the definition)."""
+    from sinref_app.geometry import rotvec_to_R
+    from sinref_app.geometry.transforms import skew
+
+    c = (w @ X) / w.sum()
+    rows, res = [], []
+    for x, y, n, wi in zip(X - c, Y - c, N, w):  # plane rows: n . (x + omega x x + t - y)
+        rows.append(np.sqrt(wi) * np.r_[np.cross(x, n), n])
+        res.append(np.sqrt(wi) * n @ (x - y))
+    point_rows = [(x, y, point_weight * wi) for x, y, wi in zip(X - c, Y - c, w)]
+    point_rows += [(x - c, y - c, wi) for x, y, wi in zip(*anchors)]
+    for x, y, wi in point_rows:  # point rows: x + omega x x + t - y
+        rows.extend(np.sqrt(wi) * np.c_[-skew(x), np.eye(3)])
+        res.extend(np.sqrt(wi) * (x - y))
+    sol = np.linalg.lstsq(np.array(rows), -np.array(res), rcond=None)[0]
+    R = rotvec_to_R(sol[:3])
+    return make_T(R, c + sol[3:] - R @ c)
+
+
+def test_grouped_point_to_plane_steps_solve_each_problem_as_written_out():
+    """Several ICP problems solved in one call (rows of the groups interleaved, anchors on some)
+    give each problem's own least-squares step."""
+    from sinref_app.geometry.registration import point_to_plane_steps
+
+    rng = np.random.default_rng(5)
+    n_groups, n = 4, 240
+    g = rng.permutation(np.repeat(np.arange(n_groups), n // n_groups))  # interleaved on purpose
+    X = rng.normal(size=(n, 3)) * 0.05 + [0.0, 0.0, 0.6]
+    N = rng.normal(size=(n, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    Y = X + rng.normal(size=(n, 3)) * 0.004
+    w = rng.uniform(0.1, 1.0, n)
+    ga = np.array([1, 1, 3, 3, 3])  # groups 0 and 2 have no anchors
+    Xa, Ya = rng.normal(size=(5, 3)) * 0.05, rng.normal(size=(5, 3)) * 0.05
+    wa = rng.uniform(1.0, 5.0, 5)
+    T = point_to_plane_steps(g, n_groups, X, Y, N, w, 0.1, (ga, Xa, Ya, wa))
+    assert T.shape == (n_groups, 4, 4)
+    for k in range(n_groups):
+        sel, sel_a = g == k, ga == k
+        expected = _dense_step(X[sel], Y[sel], N[sel], w[sel], 0.1, (Xa[sel_a], Ya[sel_a], wa[sel_a]))
+        np.testing.assert_allclose(T[k], expected, atol=1e-9)
+        single = point_to_plane_step(X[sel], Y[sel], N[sel], w[sel], 0.1, (Xa[sel_a], Ya[sel_a], wa[sel_a]))
+        np.testing.assert_allclose(single, expected, atol=1e-9)
+    with pytest.raises(ValueError, match="at least 6"):  # a group with too few rows
+        point_to_plane_steps(np.r_[g[:-3], [4, 4, 4]], 5, X, Y, N, w)
+    with pytest.raises(ValueError, match=r"\[0, 4\)"):
+        point_to_plane_steps(np.r_[g[:-1], [7]], 4, X, Y, N, w)
+
+
 def test_tukey_weights_fall_from_one_to_zero_at_the_scale():
     w = tukey_weights([0.0, 0.5, 1.0, 2.0], 1.0)
     np.testing.assert_allclose(w, [1.0, 0.5625, 0.0, 0.0])
