@@ -24,7 +24,8 @@ lighting changes. The combined score
 ``support / (support + 3 violations + 2 hull_violations x n_ref / n_query) x (0.3 + 0.7 colour)
 x (1 - 0.6 min(residual, 1))`` (the last factor: supported points close to the measured surface)
 is in [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject
-bad estimates. Candidates are ranked by ``score x`` :func:`view_prior`. The fraction of query
+bad estimates. Candidates are ranked by ``score x`` :func:`view_prior` (lifted by agreeing texture
+matches, :attr:`PoseScore.rank`). The fraction of query
 points a pose explains is deliberately not scored: it rewards poses that glue the reference onto
 whatever surface the query shows.
 """
@@ -61,9 +62,11 @@ class PoseScore:
 
     @property
     def rank(self) -> float:
-        """What candidate poses are ranked by: ``score x view_prior`` (the score alone says how well
-        the pose fits; the prior says how plausible its view of the reference is)."""
-        return self.score * self.view_prior
+        """What candidate poses are ranked by: ``score x`` the view prior (the score alone says how
+        well the pose fits; the prior says how plausible its view of the reference is), relaxed
+        towards 1 by the texture matches the pose agrees with (see :data:`PRIOR_RELAX_KEYPOINTS`)."""
+        relax = min(self.keypoint_inliers / PRIOR_RELAX_KEYPOINTS, 1.0) if PRIOR_RELAX_KEYPOINTS > 0 else 0.0
+        return self.score * (self.view_prior + (1.0 - self.view_prior) * relax)
 
     def as_dict(self) -> dict:
         return {
@@ -73,6 +76,17 @@ class PoseScore:
             "hull_violations": self.hull_violations, "n_query": self.n_query,
             "keypoint_inliers": self.keypoint_inliers, "view_prior": self.view_prior,
         }
+
+
+# The view prior assumes the query sees the reference from another side; texture matches the
+# pose maps onto each other say it sees the same side, so with PRIOR_RELAX_KEYPOINTS agreeing
+# matches the prior is lifted entirely (linearly below; 0 = never). Tuning-set failures where the
+# views overlap had the right pose with 20-66 agreeing matches and 0.9 of the reference in view
+# losing to a box resting pose with none. Tuning sets (seeds 7 / 8, full pipeline): 61.9 -> 64.4 %
+# and 66.7 -> 66.4 % ADD(-S)-0.1d; where the views overlap 75.8 -> 80.9 and 85.3 -> 86.1, where
+# they do not 35.5 -> 33.1 and 23.9 -> 21.1 (chance matches lift the prior of a few wrong poses).
+# 8 instead of 12: 63.3 % on seed 7.
+PRIOR_RELAX_KEYPOINTS = 12
 
 
 @dataclass

@@ -138,3 +138,24 @@ def test_points_beyond_the_image_border_are_unknown_not_violations():
     assert cut.score > 0.8
     batch = score_poses_batch(T_gt[None], P, N, qc, tau)
     assert batch[0] > 0.8
+
+
+def test_agreeing_texture_matches_lift_the_view_prior():
+    """A pose that maps many texture matches onto each other sees the reference's own side: the
+    view prior no longer holds it back; without matches the rank is score x prior."""
+    import dataclasses
+
+    from sinref_app.estimation import scoring
+    from sinref_app.estimation.scoring import PoseScore
+
+    s = PoseScore(score=0.8, support=300, violations=0, expected=400, color=0.7, n_points=400, view_prior=0.4)
+    assert s.rank == pytest.approx(0.8 * 0.4)
+    half = dataclasses.replace(s, keypoint_inliers=scoring.PRIOR_RELAX_KEYPOINTS // 2)
+    full = dataclasses.replace(s, keypoint_inliers=3 * scoring.PRIOR_RELAX_KEYPOINTS)
+    assert s.rank < half.rank < full.rank == pytest.approx(0.8)
+    assert half.rank == pytest.approx(0.8 * (0.4 + 0.6 * (scoring.PRIOR_RELAX_KEYPOINTS // 2) / scoring.PRIOR_RELAX_KEYPOINTS))
+    # the right pose of the tuning-set failure (many matches, whole reference in view) now beats a
+    # resting pose that agrees with none of them but turns most of the reference away
+    right = dataclasses.replace(s, score=0.68, keypoint_inliers=37)
+    resting = PoseScore(score=0.45, support=80, violations=0, expected=105, color=0.95, n_points=443, view_prior=0.86)
+    assert right.rank > resting.rank
