@@ -155,6 +155,11 @@ class _QueryState:
 
 
 GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
+GRID_ICP_STEPS = 3  # translation-only ICP steps that place each grid rotation (2: same tuning-set recall, kept 3)
+# every how many of the (at most 100) scored reference points take part in them: the k-d tree
+# lookups of 600 rotations dominated the grid; 4 instead of 2 (25 points) gives the same tuning-set
+# recall (64.4 / 66.4 -> 64.2 / 66.7 %) at a median 0.270 / 0.282 -> 0.252 / 0.239 s per query
+GRID_ICP_STRIDE = 4
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 
 
@@ -460,7 +465,7 @@ class GeometricBackend:
         def place_and_score(R_chunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             T = np.tile(np.eye(4), (len(R_chunk), 1, 1))
             T[:, :3, :3] = R_chunk
-            T[:, :3, 3] = self._grid_translation_icp(ref, q, R_chunk, Pr[::2], Nr[::2])  # half the points: coarse placement
+            T[:, :3, 3] = self._grid_translation_icp(ref, q, R_chunk, Pr[::GRID_ICP_STRIDE], Nr[::GRID_ICP_STRIDE])  # coarse placement
             return T, score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
 
         # numpy and the k-d tree release the GIL: two threads on 2 cores take the grid from 94 to
@@ -530,7 +535,7 @@ class GeometricBackend:
         t = q.cloud.points.mean(axis=0)[None] - Rs @ ref.centroid_obj  # (n, 3)
         RP = np.einsum("nij,mj->nmi", Rs, Pr)
         RN = np.einsum("nij,mj->nmi", Rs, Nr)
-        for _ in range(3):
+        for _ in range(GRID_ICP_STEPS):
             P = RP + t[:, None]
             dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
             ok = np.isfinite(dd).reshape(P.shape[:2]) & (np.einsum("nmi,nmi->nm", RN, P) < 0)
