@@ -41,13 +41,13 @@ import numpy as np
 from sinref_app.estimation.features import PreparedCloud, prepare_cloud
 from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.estimation.keypoints import ASIFT_VIEWS, Keypoints3D, detect_keypoints_3d, match_keypoints
-from sinref_app.estimation.loop import CloudView, Correspondences, run_sinref_loop
+from sinref_app.estimation.loop import CloudView, Correspondences, masked_query_view, run_sinref_loop
 from sinref_app.estimation import scoring
 from sinref_app.estimation.scoring import (
     PoseScore, QueryImage, ReferenceHull, chromaticity, grow_mask, make_query_image, score_pose, score_poses_batch,
 )
 from sinref_app.estimation.support_plane import Plane, box_resting_hypotheses, fit_support_plane, resting_pose_hypotheses
-from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
+from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.registration import point_to_plane_steps, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
@@ -632,10 +632,7 @@ class GeometricEstimator:
     def query_view(self, rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> CloudView:
         """The query as the loop sees it: the eroded mask's points (camera frame, metres, NaN depth
         read as missing) with their colours, plus the images the scorer checks against."""
-        depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float64))
-        # min_points=0: a non-empty mask without enough depth is "no estimate", not bad input
-        cloud = masked_point_cloud(depth, mask, intrinsics, rgb, min_points=0, erode_px=self.config.erode_px)
-        return CloudView(cloud.points, cloud.colors, cloud.pixels, rgb, np.asarray(mask) > 0, intrinsics, depth)
+        return masked_query_view(rgb, depth_m, intrinsics, mask, self.config.erode_px)
 
     def estimate(
         self,

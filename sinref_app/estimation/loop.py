@@ -21,7 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sinref_app.geometry.camera import CameraIntrinsics
+from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
 from sinref_app.geometry.registration import weighted_procrustes
 from sinref_app.geometry.transforms import make_T
 
@@ -86,6 +86,17 @@ class LoopResult:
     reason: str = ""
     timings: dict[str, float] = field(default_factory=dict)
     query_state: Any = None
+
+
+def masked_query_view(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray,
+                      erode_px: int) -> CloudView:
+    """The query as every backend's loop sees it: the points of ``mask`` eroded by ``erode_px``
+    (camera frame, metres; NaN depth read as missing) with their colours, plus the images the
+    scorers check against. A mask without enough valid depth gives few or no points, which the
+    estimators report as "no estimate" (not as bad input)."""
+    depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float64))
+    cloud = masked_point_cloud(depth, mask, intrinsics, rgb, min_points=0, erode_px=erode_px)
+    return CloudView(cloud.points, cloud.colors, cloud.pixels, rgb, np.asarray(mask) > 0, intrinsics, depth)
 
 
 def focalise(points_cam: np.ndarray, T_obj2cam: np.ndarray) -> np.ndarray:

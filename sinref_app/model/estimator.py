@@ -35,8 +35,8 @@ import torch
 from sinref_app.errors import EstimationError, ModelError
 from sinref_app.assets import asset_path
 from sinref_app.estimation.interface import PoseEstimate, validate_query
-from sinref_app.estimation.loop import CloudView, Correspondences, focalise, run_sinref_loop
-from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
+from sinref_app.estimation.loop import CloudView, Correspondences, focalise, masked_query_view, run_sinref_loop
+from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.pointcloud import farthest_point_sample_indices
 from sinref_app.io.reference import ReferenceRecord
 from sinref_app.model.checkpoint import load_checkpoint
@@ -197,11 +197,9 @@ class SinRefEstimator:
         """(PoseEstimate, query CloudView) — the view is reused by the hybrid."""
         t0 = time.perf_counter()
         validate_query(query_rgb, query_depth_m, intrinsics, query_mask)
-        depth = np.nan_to_num(np.asarray(query_depth_m, dtype=np.float64))
-        cloud = masked_point_cloud(depth, query_mask, intrinsics, query_rgb, min_points=1, erode_px=self.erode_px)
-        if len(cloud) < self.min_query_points:
-            return PoseEstimate.none(f"query mask has only {len(cloud)} points with valid depth (need {self.min_query_points})"), None
-        qview = CloudView(cloud.points, cloud.colors, cloud.pixels, query_rgb, np.asarray(query_mask) > 0, intrinsics, depth)
+        qview = masked_query_view(query_rgb, query_depth_m, intrinsics, query_mask, self.erode_px)
+        if len(qview.points) < self.min_query_points:
+            return PoseEstimate.none(f"query mask has only {len(qview.points)} points with valid depth (need {self.min_query_points})"), None
         old_threads = torch.get_num_threads()
         if self.threads:
             torch.set_num_threads(self.threads)

@@ -84,6 +84,14 @@ def test_bad_inputs_are_typed_errors(frame, sinref, tmp_path):
     sc, rgb, depth, K, _ = frame
     with pytest.raises(InvalidMaskError):
         sinref.estimate(_reference(frame, 3), rgb, depth, K, np.zeros(depth.shape, bool))
+    # a mask whose pixels have no depth (all zero there): "no estimate", as the geometric estimator says
+    mask = sc.load_mask_visib(3, 3)
+    holes = np.where(mask, 0.0, depth)
+    for name in ("sinref", "geometric"):
+        from sinref_app.estimation.registry import make_estimator as make_any
+
+        est = (sinref if name == "sinref" else make_any(name)).estimate(_reference(frame, 3), rgb, holes, K, mask)
+        assert not est.ok and est.T_obj2cam is None and "valid depth" in est.reason, (name, est.reason)
     with pytest.raises(ModelError, match="checkpoint folder not found"):
         make_estimator("sinref", str(tmp_path / "missing"))
     with pytest.raises(EstimationError, match="unknown learned estimator 'nope'"):
