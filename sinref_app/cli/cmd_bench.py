@@ -90,11 +90,11 @@ def run_pose(args: argparse.Namespace) -> int:
         print(format_table(report, f"\n== {name} =="))
     print("\n== summary (mean over objects; time = median per pose) ==")
     low_hdr, high_hdr = f"ov<{LOW_OVERLAP:g}", f"ov>={LOW_OVERLAP:g}"
-    print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'time_s':>7} {'targets':>7}"
+    print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'AR_VSD%':>7} {'time_s':>7} {'targets':>7}"
           f" {low_hdr:>8} {high_hdr:>8}")
     for name, rep in reports.items():
         m, b = rep["mean"], rep["by_overlap"]
-        print(f"{name:>12} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} "
+        print(f"{name:>12} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} {m['ar_vsd']:>7.1f} "
               f"{m['median_time_s']:>7.3f} {m['targets']:>7} {b['low']['add_s_01d']:>8.1f} {b['high']['add_s_01d']:>8.1f}")
     some = next(iter(reports.values()))["by_overlap"]
     print(f"(ov = reference overlap, the share of the query's visible surface the reference also saw; ADD(-S)-0.1d recall"

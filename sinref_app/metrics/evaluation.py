@@ -7,7 +7,9 @@ each GT instance takes the estimate with the lowest error (our predictions are p
 
 Reported per object and as the mean over objects: ADD(-S)-0.1d recall (ADD-S for objects
 marked symmetric in models_info), AUC of ADD(-S) on [0, 10 cm] (YCB-V style), BOP average
-recalls AR_MSSD and AR_MSPD, median rotation (deg) / translation (mm) errors and time.
+recalls AR_MSSD and AR_MSPD, AR_VSD (the model rendered under both poses against the test depth,
+:mod:`sinref_app.metrics.vsd`; models with faces only), median rotation (deg) / translation (mm)
+errors and time.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from sinref_app.metrics.pose_errors import (
     mssd,
     recall_at,
 )
+from sinref_app.metrics.vsd import VSD_TAUS, ModelRenderer, ar_vsd, depth_to_distance, vsd_errors
 
 N_MODEL_POINTS = 1000  # FPS subsample of model vertices used for the errors
 CURVE_THRESHOLDS = tuple(float(x) for x in np.linspace(0.0, 0.3, 61))  # fractions of the diameter
@@ -42,6 +45,7 @@ class ObjectScores:
     add_errors: list[float] = field(default_factory=list)
     mssd_errors: list[float] = field(default_factory=list)  # fraction of diameter
     mspd_errors: list[float] = field(default_factory=list)  # px at 640 width
+    vsd_errors: list[np.ndarray] = field(default_factory=list)  # (len(VSD_TAUS),) per target; empty = not computed
     rot_errors: list[float] = field(default_factory=list)
     trans_errors_mm: list[float] = field(default_factory=list)
     times: list[float] = field(default_factory=list)
@@ -60,6 +64,7 @@ class ObjectScores:
             "auc_add_s": auc(e),
             "ar_mssd": recall_at(self.mssd_errors, MSSD_THRESHOLDS) * 100,
             "ar_mspd": recall_at(self.mspd_errors, MSPD_THRESHOLDS_PX) * 100,
+            "ar_vsd": ar_vsd(self.vsd_errors) * 100 if self.vsd_errors else float("nan"),
             "median_rot_deg": float(np.median(np.asarray(self.rot_errors)[fin])) if fin.any() else float("nan"),
             "median_trans_mm": float(np.median(np.asarray(self.trans_errors_mm)[fin])) if fin.any() else float("nan"),
             "median_time_s": float(np.median(self.times)) if self.times else float("nan"),
@@ -113,6 +118,7 @@ def evaluate_results(
     min_visib: float = 0.1,
     target_keys: set[tuple[int, int, int]] | None = None,
     overlaps: dict[tuple[int, int, int], float] | None = None,
+    vsd: bool = True,
 ) -> dict:
     """Per-object and mean scores (see module docstring).
 
@@ -121,6 +127,7 @@ def evaluate_results(
     ``overlaps``: {(scene_id, im_id, gt_index): reference overlap} from
     :func:`sinref_app.metrics.overlap.reference_overlaps`; adds ``by_overlap``, the ADD(-S)-0.1d
     recall pooled over targets below and above :data:`sinref_app.metrics.overlap.LOW_OVERLAP`.
+    ``vsd``: also compute AR_VSD (renders the model twice per target, ~10-20 ms each).
     """
     refs = load_refs(dataset) if refs is None else refs
     by_key: dict[tuple[int, int, int], list[PoseResult]] = defaultdict(list)
@@ -130,6 +137,7 @@ def evaluate_results(
         obj_ids = {r.obj_id for r in results} or set(refs)
     scores: dict[int, ObjectScores] = {}
     model_pts: dict[int, np.ndarray] = {}
+    renderers: dict[int, ModelRenderer | None] = {}
     passed: dict[tuple[int, int, int], bool] = {}  # target -> ADD(-S) < 0.1 d
     for scene, im_id, gi, inst in iter_targets(dataset, split, obj_ids, refs, min_visib):
         if target_keys is not None and (scene.scene_id, im_id, gi) not in target_keys:
@@ -139,6 +147,8 @@ def evaluate_results(
         if oid not in model_pts:
             V = dataset.load_model(oid).vertices
             model_pts[oid] = V[farthest_point_sample_indices(V, N_MODEL_POINTS)]
+            faces = dataset.load_model(oid).faces if vsd else None
+            renderers[oid] = ModelRenderer(V, faces) if faces is not None and len(faces) else None
             scores[oid] = ObjectScores(oid, diameter=info.diameter, symmetric=info.is_symmetric)
         s = scores[oid]
         s.n_targets += 1
@@ -148,6 +158,8 @@ def evaluate_results(
         if not cands:
             for lst in (s.add_errors, s.mssd_errors, s.mspd_errors, s.rot_errors, s.trans_errors_mm):
                 lst.append(float("inf"))
+            if renderers[oid] is not None:
+                s.vsd_errors.append(np.ones(len(VSD_TAUS)))  # no estimate: fails every threshold
             continue
         pts = model_pts[oid]
         cam = scene.camera(im_id)
@@ -159,11 +171,16 @@ def evaluate_results(
         s.mspd_errors.append(mspd(best.T_obj2cam, inst.T_obj2cam, pts, cam.intrinsics.K, syms) * 640.0 / cam.intrinsics.width)
         s.rot_errors.append(rotation_error_deg(best.T_obj2cam[:3, :3], inst.T_obj2cam[:3, :3]))
         s.trans_errors_mm.append(float(np.linalg.norm(best.T_obj2cam[:3, 3] - inst.T_obj2cam[:3, 3]) * 1000))
+        if renderers[oid] is not None:
+            K = cam.intrinsics
+            dist_test = depth_to_distance(scene.load_depth_m(im_id), K)
+            s.vsd_errors.append(vsd_errors(dist_test, renderers[oid].render_distance(best.T_obj2cam, K),
+                                           renderers[oid].render_distance(inst.T_obj2cam, K), info.diameter))
         if best.time_s >= 0:
             s.times.append(best.time_s)
     per_obj = [scores[k].summary() for k in sorted(scores)]
-    keys = ("add_s_01d", "auc_add_s", "ar_mssd", "ar_mspd", "median_rot_deg", "median_trans_mm", "median_time_s")
-    mean = {k: float(np.nanmean([o[k] for o in per_obj])) if per_obj else float("nan") for k in keys}
+    keys = ("add_s_01d", "auc_add_s", "ar_mssd", "ar_mspd", "ar_vsd", "median_rot_deg", "median_trans_mm", "median_time_s")
+    mean = {k: _mean_of_finite([o[k] for o in per_obj]) for k in keys}
     all_times = [t for s in scores.values() for t in s.times]
     mean["median_time_s"] = float(np.median(all_times)) if all_times else float("nan")
     mean["targets"] = int(sum(o["targets"] for o in per_obj))
@@ -172,6 +189,12 @@ def evaluate_results(
     if overlaps is not None:
         report["by_overlap"] = recall_by_overlap(passed, overlaps)
     return report
+
+
+def _mean_of_finite(values: list[float]) -> float:
+    """Mean of the finite values (nan if there are none, e.g. AR_VSD without meshes)."""
+    v = np.asarray(values, dtype=float)
+    return float(np.mean(v[np.isfinite(v)])) if np.isfinite(v).any() else float("nan")
 
 
 def recall_by_overlap(passed: dict[tuple[int, int, int], bool], overlaps: dict[tuple[int, int, int], float]) -> dict:
@@ -190,7 +213,7 @@ def format_table(report: dict, title: str = "") -> str:
     cols = [  # (header, key, width, decimals or None for integers / flags)
         ("obj", "obj_id", 5, None), ("n", "targets", 4, None), ("est", "estimated", 4, None), ("sym", "symmetric", 3, None),
         ("ADD(-S)-0.1d%", "add_s_01d", 13, 1), ("AUC%", "auc_add_s", 6, 1), ("AR_MSSD%", "ar_mssd", 8, 1),
-        ("AR_MSPD%", "ar_mspd", 8, 1), ("rot_deg", "median_rot_deg", 7, 1), ("t_mm", "median_trans_mm", 6, 1),
+        ("AR_MSPD%", "ar_mspd", 8, 1), ("AR_VSD%", "ar_vsd", 7, 1), ("rot_deg", "median_rot_deg", 7, 1), ("t_mm", "median_trans_mm", 6, 1),
         ("time_s", "median_time_s", 6, 3),
     ]
 

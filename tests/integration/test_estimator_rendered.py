@@ -265,3 +265,20 @@ def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
     np.testing.assert_array_equal(together[-1], seeds[-1])  # nothing to pull on: left as it was
     # the near seed converges onto the truth
     assert rotation_error_deg(together[0][:3, :3], T_true[:3, :3]) < 3
+
+
+def test_evaluation_reports_ar_vsd_from_the_rendered_models(rendered_set):
+    """Ground truth as results scores AR_VSD 100 %; the centroid baseline far less."""
+    from sinref_app.io.results_csv import PoseResult
+    from sinref_app.metrics.evaluation import iter_targets
+
+    ds, refs = rendered_set
+    gt_results = [PoseResult(scene.scene_id, im_id, inst.obj_id, 1.0, inst.T_obj2cam, 0.0)
+                  for scene, im_id, gi, inst in iter_targets(ds, "test", set(refs), refs, 0.1)]
+    report = evaluate_results(ds, gt_results, "test", refs)
+    assert report["mean"]["ar_vsd"] == pytest.approx(100.0)
+    assert all(o["ar_vsd"] == pytest.approx(100.0) for o in report["per_object"])
+    results, _ = predict_dataset(ds, make_estimator("centroid"), refs, "test", progress=False)
+    centroid = evaluate_results(ds, results, "test", refs)["mean"]
+    assert 0.0 <= centroid["ar_vsd"] < 60.0
+    assert np.isnan(evaluate_results(ds, results, "test", refs, vsd=False)["mean"]["ar_vsd"])
