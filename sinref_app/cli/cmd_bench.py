@@ -32,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pp.add_argument("--min-visib", type=float, default=0.1)
     pp.add_argument("--out", default="bench_out", help="folder for results CSVs, report JSON and plot")
     pp.add_argument("--overlays", type=int, default=1, help="pose overlay images per object and estimator (0 = none)")
+    pp.add_argument("--no-vsd", action="store_true", help="skip AR_VSD (it renders the model twice per target)")
     pp.set_defaults(func=run_pose)
     ps = bsub.add_parser("synth", help="generate the bench preset; print frames/s and the set's statistics")
     ps.add_argument("--out", default="bench_synth", help="output folder (an existing one is kept as .bak)")
@@ -81,7 +82,7 @@ def run_pose(args: argparse.Namespace) -> int:
                                          references=references)
         write_results(out / f"results_{name}.csv", results)
         keys = {tuple(k) for k in stats["target_keys"]} if args.limit is not None else None
-        report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, keys, overlaps)
+        report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, keys, overlaps, vsd=not args.no_vsd)
         stats.pop("target_keys")
         report["predict_stats"] = stats
         reports[name] = report

@@ -18,6 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refs", default=None, help="reference frames to exclude (default ROOT/refs.json if present)")
     p.add_argument("--min-visib", type=float, default=0.1)
     p.add_argument("--json", default=None, help="also write the report as JSON")
+    p.add_argument("--no-vsd", action="store_true", help="skip AR_VSD (it renders the model twice per target)")
     p.set_defaults(func=run)
 
 
@@ -26,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     results = read_results(args.results)
     refs = load_refs(dataset, args.refs)
     obj_ids = set(refs) if refs else None
-    report = evaluate_results(dataset, results, args.split, refs, obj_ids, args.min_visib)
+    report = evaluate_results(dataset, results, args.split, refs, obj_ids, args.min_visib, vsd=not args.no_vsd)
     print(format_table(report, f"{args.results} on {dataset.root} [{args.split}]"))
     if args.json:
         atomic_write_json(args.json, report)

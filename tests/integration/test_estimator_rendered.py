@@ -282,3 +282,33 @@ def test_evaluation_reports_ar_vsd_from_the_rendered_models(rendered_set):
     centroid = evaluate_results(ds, results, "test", refs)["mean"]
     assert 0.0 <= centroid["ar_vsd"] < 60.0
     assert np.isnan(evaluate_results(ds, results, "test", refs, vsd=False)["mean"]["ar_vsd"])
+
+
+def test_predict_evaluate_and_bench_from_the_command_line(rendered_set, tmp_path):
+    """`sinref predict` writes BOP results, `sinref evaluate` prints the per-object table (AR_VSD
+    included) and writes JSON, `sinref bench pose` reports estimators side by side."""
+    import json
+    import subprocess
+    import sys
+
+    from sinref_app.io.results_csv import read_results
+
+    ds, refs = rendered_set
+
+    def cli(*args):
+        proc = subprocess.run([sys.executable, "-m", "sinref_app", *map(str, args)], capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return proc.stdout
+
+    csv = tmp_path / "results.csv"
+    cli("predict", "--dataset", ds.root, "--estimator", "centroid", "--masks", "gt", "--out", csv)
+    results = read_results(csv)
+    assert len(results) >= 12 and {r.obj_id for r in results} == set(refs)
+    table = cli("evaluate", "--dataset", ds.root, "--results", csv, "--json", tmp_path / "report.json")
+    assert "AR_VSD%" in table and "mean" in table
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert {o["obj_id"] for o in report["per_object"]} == set(refs)
+    assert 0.0 <= report["mean"]["ar_vsd"] <= 100.0 and report["mean"]["targets"] == len(results)
+    out = cli("bench", "pose", "--dataset", ds.root, "--estimators", "centroid,o3d-ransac", "--limit", "2", "--overlays", "0",
+              "--no-vsd", "--out", tmp_path / "bench")
+    assert "== summary" in out and "o3d-ransac" in out and (tmp_path / "bench" / "report.json").is_file()
