@@ -145,10 +145,11 @@ def evaluate_results(
         oid = inst.obj_id
         info = dataset.models_info[oid]
         if oid not in model_pts:
-            V = dataset.load_model(oid).vertices
+            model = dataset.load_model(oid)
+            V = model.vertices
             model_pts[oid] = V[farthest_point_sample_indices(V, N_MODEL_POINTS)]
-            faces = dataset.load_model(oid).faces if vsd else None
-            renderers[oid] = ModelRenderer(V, faces) if faces is not None and len(faces) else None
+            has_mesh = vsd and model.faces is not None and len(model.faces) > 0
+            renderers[oid] = ModelRenderer(V, model.faces) if has_mesh else None
             scores[oid] = ObjectScores(oid, diameter=info.diameter, symmetric=info.is_symmetric)
         s = scores[oid]
         s.n_targets += 1
