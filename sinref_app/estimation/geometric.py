@@ -50,7 +50,7 @@ from sinref_app.estimation.support_plane import Plane, box_resting_hypotheses, f
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.registration import point_to_plane_steps, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
-from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R
+from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R, rotvecs_to_R
 from sinref_app.io.reference import ReferenceRecord
 
 
@@ -101,6 +101,11 @@ class GeometricConfig:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
 
 
+def _even_indices(n: int, at_most: int = 100) -> np.ndarray:
+    """At most ``at_most`` evenly spread indices into ``n`` items (the coarse scores' subsample)."""
+    return np.linspace(0, n - 1, min(n, at_most)).astype(int)
+
+
 @dataclass
 class _ReferenceState:
     cloud: PreparedCloud  # object frame
@@ -119,8 +124,7 @@ class _ReferenceState:
     @property
     def sub_index(self) -> np.ndarray:
         """Indices of at most 100 evenly picked reference points for the batched coarse scores."""
-        n = len(self.cloud.points)
-        return np.linspace(0, n - 1, min(n, 100)).astype(int)
+        return _even_indices(len(self.cloud.points))
 
 
 @dataclass
@@ -150,8 +154,7 @@ class _QueryState:
     @property
     def sub_points(self) -> np.ndarray:
         """At most 100 evenly picked query points (camera frame) for the batched coarse scores."""
-        P = self.cloud.points
-        return P[np.linspace(0, len(P) - 1, min(len(P), 100)).astype(int)]
+        return self.cloud.points[_even_indices(len(self.cloud.points))]
 
 
 GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
@@ -510,7 +513,7 @@ class GeometricBackend:
             # a star (7 moves) rather than the 3x3x3 cube (27): a quarter of the poses to score per round
             moves = [(0.0, 0.0, 0.0), (-yaw, 0.0, 0.0), (yaw, 0.0, 0.0), (0.0, -shift, 0.0), (0.0, shift, 0.0),
                      (0.0, 0.0, -shift), (0.0, 0.0, shift)]
-            Rm = np.stack([rotvec_to_R(n * dy) for dy, _, _ in moves])  # (k, 3, 3)
+            Rm = rotvecs_to_R(np.array([n * dy for dy, _, _ in moves]))  # (k, 3, 3)
             dt = np.array([a * e1 + b * e2 for _, a, b in moves])  # (k, 3)
             c = Ts[:, :3, :3] @ ref.box_center + Ts[:, :3, 3]  # (n, 3) box centres, camera frame
             cand = np.tile(np.eye(4), (len(Ts), len(moves), 1, 1))
@@ -561,7 +564,7 @@ class GeometricBackend:
                 # a box resting pose stays a candidate as it is: where the views barely overlap ICP has
                 # little to pull on and drags it off (tuning sets, low-overlap queries with a box seed
                 # within 0.1 d: 37 -> 26 and 34 -> 29 after a short ICP)
-                poses = [(name, T0), (f"{name}-icp", poses[0][1])]
+                poses = [(name, T0), (f"{name}-icp", T_icp)]
             for pose_name, T in poses:
                 if any(rotation_error_deg(T[:3, :3], T_old[:3, :3]) < 3 and np.linalg.norm(T[:3, 3] - T_old[:3, 3]) < 0.5 * ref.voxel
                        for _, _, T_old, _ in out):

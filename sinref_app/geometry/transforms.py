@@ -107,20 +107,21 @@ def translation_error(t_est: ArrayLike, t_gt: ArrayLike) -> float:
     return float(np.linalg.norm(np.asarray(t_est, float).ravel() - np.asarray(t_gt, float).ravel()))
 
 
+def _one_vector(v: ArrayLike) -> FloatArray:
+    a = np.asarray(v, dtype=np.float64).ravel()
+    if a.shape != (3,):
+        raise ValueError(f"expected a 3-vector, got {a.size} values")
+    return a
+
+
 def skew(v: ArrayLike) -> FloatArray:
     """Cross-product matrix ``[v]_x`` with ``[v]_x @ w == cross(v, w)``."""
-    x, y, z = np.asarray(v, dtype=np.float64).ravel()
-    return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]], dtype=np.float64)
+    return skews(_one_vector(v))[0]
 
 
 def rotvec_to_R(rotvec: ArrayLike) -> FloatArray:
     """Rotation matrix from an axis-angle vector (axis * angle, radians), Rodrigues' formula."""
-    v = np.asarray(rotvec, dtype=np.float64).ravel()
-    theta = float(np.linalg.norm(v))
-    if theta < 1e-12:
-        return np.eye(3) + skew(v)
-    K = skew(v / theta)
-    return np.eye(3) + np.sin(theta) * K + (1 - np.cos(theta)) * (K @ K)
+    return rotvecs_to_R(_one_vector(rotvec))[0]
 
 
 def skews(v: ArrayLike) -> FloatArray:
@@ -133,7 +134,8 @@ def skews(v: ArrayLike) -> FloatArray:
 
 
 def rotvecs_to_R(rotvecs: ArrayLike) -> FloatArray:
-    """(n, 3, 3) rotation matrices of (n, 3) axis-angle vectors (the batched :func:`rotvec_to_R`)."""
+    """(n, 3, 3) rotation matrices of (n, 3) axis-angle vectors (axis * angle, radians), Rodrigues'
+    formula; below 1e-12 rad its first-order form."""
     v = np.asarray(rotvecs, dtype=np.float64).reshape(-1, 3)
     theta = np.linalg.norm(v, axis=1)
     small = theta < 1e-12
@@ -141,7 +143,6 @@ def rotvecs_to_R(rotvecs: ArrayLike) -> FloatArray:
     s = np.where(small, 1.0, np.sin(theta))[:, None, None]
     c = np.where(small, 0.0, 1 - np.cos(theta))[:, None, None]
     R = np.eye(3) + s * K + c * (K @ K)
-    # below 1e-12 rad the first-order form, as rotvec_to_R
     R[small] = np.eye(3) + skews(v[small])
     return R
 

@@ -138,6 +138,7 @@ def evaluate_results(
     scores: dict[int, ObjectScores] = {}
     model_pts: dict[int, np.ndarray] = {}
     renderers: dict[int, ModelRenderer | None] = {}
+    frame_distance: tuple[tuple[int, int], np.ndarray] | None = None  # the last frame's test distance image
     passed: dict[tuple[int, int, int], bool] = {}  # target -> ADD(-S) < 0.1 d
     for scene, im_id, gi, inst in iter_targets(dataset, split, obj_ids, refs, min_visib):
         if target_keys is not None and (scene.scene_id, im_id, gi) not in target_keys:
@@ -174,7 +175,9 @@ def evaluate_results(
         s.trans_errors_mm.append(float(np.linalg.norm(best.T_obj2cam[:3, 3] - inst.T_obj2cam[:3, 3]) * 1000))
         if renderers[oid] is not None:
             K = cam.intrinsics
-            dist_test = depth_to_distance(scene.load_depth_m(im_id), K)
+            if frame_distance is None or frame_distance[0] != (scene.scene_id, im_id):  # targets come frame by frame
+                frame_distance = ((scene.scene_id, im_id), depth_to_distance(scene.load_depth_m(im_id), K))
+            dist_test = frame_distance[1]
             s.vsd_errors.append(vsd_errors(dist_test, renderers[oid].render_distance(best.T_obj2cam, K),
                                            renderers[oid].render_distance(inst.T_obj2cam, K), info.diameter))
         if best.time_s >= 0:

@@ -101,3 +101,28 @@ def test_look_at_points_the_optical_axis_at_the_target():
     # the target lies on the optical axis in front of the camera
     p = apply_T(invert_T(T_cam2world), [[0, 0, 0]])[0]
     assert p[2] > 0 and abs(p[0]) < 1e-12 and abs(p[1]) < 1e-12
+
+
+def test_batched_rodrigues_and_cross_matrices():
+    """rotvecs_to_R / skews over many vectors: proper rotations by the right angle about the
+    right axis (zero and tiny angles included), cross products; the single forms check sizes."""
+    from sinref_app.geometry.transforms import skew, skews, rotvecs_to_R
+
+    rng = np.random.default_rng(3)
+    v = np.r_[rng.normal(size=(5, 3)), [[0.0, 0.0, 0.0], [1e-14, 0.0, 0.0]]]
+    R = rotvecs_to_R(v)
+    for vi, Ri in zip(v, R):
+        np.testing.assert_allclose(Ri @ Ri.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(Ri) == pytest.approx(1.0)
+        np.testing.assert_allclose(Ri @ vi, vi, atol=1e-12)  # the axis stays put
+        angle = np.degrees(np.linalg.norm(vi)) % 360.0
+        assert rotation_error_deg(np.eye(3), Ri) == pytest.approx(min(angle, 360.0 - angle), abs=1e-6)
+        np.testing.assert_allclose(rotvec_to_R(vi), Ri)
+    w = rng.normal(size=3)
+    for vi, Si in zip(v, skews(v)):
+        np.testing.assert_allclose(Si @ w, np.cross(vi, w), atol=1e-12)
+        np.testing.assert_allclose(skew(vi), Si)
+    with pytest.raises(ValueError, match="3-vector"):
+        rotvec_to_R([1.0, 2.0])
+    with pytest.raises(ValueError, match="3-vector"):
+        skew(np.zeros(6))
