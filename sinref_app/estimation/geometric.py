@@ -10,7 +10,8 @@ Iteration 1 (global alignment), seeds from
       face down, yaw sampled (:mod:`sinref_app.estimation.support_plane`),
   (5) an exhaustive near-uniform rotation grid, ranked by a vectorised score, best few kept;
   (6) box resting poses: the annotated box on each of its faces on the query plane, yaw sampled,
-      the best few by a score that rewards poses the data cannot contradict, slid on the plane
+      the best of each face and the best few overall by a score that rewards poses the data
+      cannot contradict, slid on the plane
       (the object turned onto a side or upside down, where the query shows what the reference
       never saw); they stay candidates unrefined too, since ICP drags them where nothing overlaps;
 each seed is refined by visibility-aware robust point-to-plane ICP (agreeing SIFT matches as
@@ -71,8 +72,10 @@ class GeometricConfig:
     use_support_plane: bool = True
     n_yaw: int = 16
     box_rest_yaw: int = 24  # yaw samples of each box face resting on the query plane (0 = off)
-    box_rest_keep: int = 8  # box-face resting hypotheses kept (best by the cheap score)
+    box_rest_keep: int = 12  # box-face resting hypotheses kept (the best of each face, then the best by the cheap score)
     box_rest_support_prior: float = 0.3  # support pseudo-count (share of reference points) of that cheap score
+    box_rest_per_face: int = 1  # at least this many of the kept box hypotheses per box face (0 = best overall only)
+    box_rest_protect: bool = True  # box resting seeds skip the cheap pre-score cut (like the SIFT seed)
     try_flips: bool = True
     n_flip_seeds: int = 2
     n_refine: int = 5
@@ -435,6 +438,8 @@ class GeometricBackend:
             keep = set(np.argsort(-pre, kind="stable")[: cfg.max_seeds].tolist())
             if cfg.keep_sift_seed:  # texture evidence: its pose is checked by the keypoint score, not the cheap one
                 keep |= {i for i, (name, _) in enumerate(seeds) if name == "sift"}
+            if cfg.box_rest_protect:
+                keep |= {i for i, (name, _) in enumerate(seeds) if name.startswith("box")}
             seeds = [seeds[i] for i in sorted(keep, key=lambda i: -pre[i])]
         scored = self._refine_and_score(ref, q, seeds, short)
         # round 2: the best few, plus their 180-degree flips and small rotations about their centroid
@@ -483,8 +488,9 @@ class GeometricBackend:
         return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
     def _box_rest_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:
-        """The annotated box resting on the query plane on each face (yaw sampled), the best few by
-        the cheap score with a support prior, each polished on the plane (:meth:`_slide_on_plane`):
+        """The annotated box resting on the query plane on each face (yaw sampled), the best of each
+        face and then the best overall by the cheap score with a support prior (``box_rest_keep``
+        in all), each polished on the plane (:meth:`_slide_on_plane`):
         seeds for objects turned onto a side the reference never saw, where ICP has nothing to pull."""
         cfg = self.config
         Ts = np.stack(box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw))
@@ -495,7 +501,23 @@ class GeometricBackend:
             return score_poses_batch(T, Pr, Nr, q.image, tau=1.5 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points,
                                      support_prior=cfg.box_rest_support_prior)
 
-        best = np.argsort(-score(Ts), kind="stable")[: cfg.box_rest_keep]
+        sc = score(Ts)
+        order = np.argsort(-sc, kind="stable")
+        if cfg.box_rest_per_face > 0:
+            # the best of every face first: the cheap score has no colour, so a flat box's unseen
+            # face down (upside down) lost to its seen face glued onto the query's unseen one (tuning
+            # set seed 7, gelatin box upside down: the truth among the 144 hypotheses within 0.1 d
+            # in 9 of 11 queries, among the 8 kept in 1); with the best per face, 12 kept, the box
+            # seeds exempt from the pre-score cut and the unseen-pose rank floor
+            # (:data:`sinref_app.estimation.scoring.UNSEEN_RANK`): tuning sets 64.2 -> 65.3 % and
+            # 66.7 -> 68.6 % ADD(-S)-0.1d (the seeds alone 65.0 / 67.2, the floor alone 64.7 / 66.7)
+            face = order // cfg.box_rest_yaw
+            per_face = [int(i) for f in range(6) for i in order[face == f][: cfg.box_rest_per_face]]
+            taken = set(per_face)
+            rest = [int(i) for i in order if int(i) not in taken]
+            best = np.array(sorted(per_face, key=lambda i: -sc[i]) + rest)[: max(cfg.box_rest_keep, len(per_face))]
+        else:
+            best = order[: cfg.box_rest_keep]
         Ts = self._slide_on_plane(ref, q, Ts[best], score)
         return [(f"box{int(i)}", T) for i, T in zip(best, Ts)]
 

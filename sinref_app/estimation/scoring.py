@@ -66,7 +66,19 @@ class PoseScore:
         well the pose fits; the prior says how plausible its view of the reference is), relaxed
         towards 1 by the texture matches the pose agrees with (see :data:`PRIOR_RELAX_KEYPOINTS`)."""
         relax = min(self.keypoint_inliers / PRIOR_RELAX_KEYPOINTS, 1.0) if PRIOR_RELAX_KEYPOINTS > 0 else 0.0
-        return self.score * (self.view_prior + (1.0 - self.view_prior) * relax)
+        return max(self.score * (self.view_prior + (1.0 - self.view_prior) * relax), self.unseen_rank)
+
+    @property
+    def unseen_rank(self) -> float:
+        """The rank floor of a pose that turns the reference's view away from the query camera
+        (see :data:`UNSEEN_RANK`): ``UNSEEN_RANK x unseen share x P / (P + weighted violations)``,
+        ``P = UNSEEN_PRIOR x n_points``; 0 for a pose the query sees all of the reference in."""
+        if UNSEEN_RANK <= 0 or self.n_points <= 0:
+            return 0.0
+        unseen = max(0.0, 1.0 - self.expected / self.n_points)
+        bad = VIOLATION_WEIGHT * self.violations + HULL_VIOLATION_WEIGHT * self.hull_violations * self.n_points / max(self.n_query, 1)
+        prior = UNSEEN_PRIOR * self.n_points
+        return UNSEEN_RANK * unseen * prior / (prior + bad)
 
     def as_dict(self) -> dict:
         return {
@@ -87,6 +99,17 @@ class PoseScore:
 # they do not 35.5 -> 33.1 and 23.9 -> 21.1 (chance matches lift the prior of a few wrong poses).
 # 8 instead of 12: 63.3 % on seed 7.
 PRIOR_RELAX_KEYPOINTS = 12
+
+# A pose that turns the reference's seen surface away from the query camera (the object upside
+# down or on a side the reference never saw) has nothing to support it: its fit score is 0
+# however well it agrees with the silhouette, the free space and the box, so it lost to any pose
+# that glues the reference's surface onto the query's unseen one, even one whose colours disagree
+# (tuning set seed 7, gelatin box upside down: the right pose scored 0, the glued twin 0.17 at
+# 12 % colour agreement). Such a pose ranks at least UNSEEN_RANK x its unseen share x
+# P / (P + weighted violations), P = UNSEEN_PRIOR x its points: uncontradicted beats contradicted,
+# confirmed poses (typically ranked 0.15-0.5) still beat it.
+UNSEEN_RANK = 0.15
+UNSEEN_PRIOR = 0.3
 
 
 @dataclass

@@ -177,7 +177,7 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     """On rendered views (noisy depth, the table plane fitted from the image) the annotated box's
     resting poses contain the truth of the printed box standing on the table (within half a yaw
     step, and the placement from the points' near edges within 0.15 d); the few the estimator keeps
-    usually hold it (the score cannot always tell a box from its flip without texture: that is
+    (the best of each face among them) usually hold it (the score cannot always tell a box from its flip without texture: that is
     the SIFT seed's job); and the estimator keeps such poses as candidates without ICP (``box*``)
     next to their refined versions (``box*-icp``)."""
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
@@ -207,8 +207,11 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
         assert len(Ts) == 6 * config.box_rest_yaw
         rot, shift = nearest(Ts, gt.T_obj2cam)
         in_all += rot <= half_step + 3 and shift < 0.15
-        kept = [T for _, T in backend._box_rest_seeds(ref_state, q)]  # support-prior score, slid on the plane
+        seeds = backend._box_rest_seeds(ref_state, q)  # support-prior score, slid on the plane
+        kept = [T for _, T in seeds]
         assert len(kept) == config.box_rest_keep
+        # every face of the box keeps a hypothesis (hypotheses are numbered face by face)
+        assert {int(name[3:]) // config.box_rest_yaw for name, _ in seeds} == set(range(6))
         rot, shift = nearest(kept, gt.T_obj2cam)
         in_kept += rot <= half_step + 3 and shift < 0.1
         names_kept = [name for name, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]

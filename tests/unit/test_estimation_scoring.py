@@ -159,3 +159,27 @@ def test_agreeing_texture_matches_lift_the_view_prior():
     right = dataclasses.replace(s, score=0.68, keypoint_inliers=37)
     resting = PoseScore(score=0.45, support=80, violations=0, expected=105, color=0.95, n_points=443, view_prior=0.86)
     assert right.rank > resting.rank
+
+
+def test_a_pose_nothing_contradicts_outranks_one_whose_colours_disagree():
+    """A pose that turns the reference's seen side away from the query camera (the object upside
+    down) has no support and a fit score of 0; if the silhouette, free space and box agree with it
+    it still ranks at the floor UNSEEN_RANK, above the tuning-set twin that glues the reference's
+    top face onto the query's unseen bottom at 12 % colour agreement, below a confirmed pose;
+    violations lower the floor, a pose the query sees all of the reference in gets none."""
+    import dataclasses
+
+    from sinref_app.estimation import scoring
+    from sinref_app.estimation.scoring import PoseScore
+
+    upside_down = PoseScore(score=0.0, support=0, violations=0, expected=0, color=0.0, n_points=348, n_query=100, view_prior=1.0)
+    assert upside_down.rank == pytest.approx(scoring.UNSEEN_RANK)
+    glued = PoseScore(score=0.181, support=299, violations=0, expected=327, color=0.12, n_points=348, hull_violations=8,
+                      n_query=100, view_prior=0.44)
+    confirmed = PoseScore(score=0.63, support=300, violations=2, expected=340, color=0.8, n_points=348, n_query=100, view_prior=0.42)
+    assert glued.rank < upside_down.rank < confirmed.rank
+    assert confirmed.rank == pytest.approx(0.63 * 0.42)  # the floor does not lift a pose with evidence
+    contradicted = dataclasses.replace(upside_down, violations=30, hull_violations=10)
+    assert 0.0 < contradicted.rank < upside_down.rank
+    all_seen = dataclasses.replace(upside_down, expected=348)
+    assert all_seen.unseen_rank == 0.0 and all_seen.rank == 0.0
