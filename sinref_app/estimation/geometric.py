@@ -679,14 +679,22 @@ class GeometricEstimator:
         timings = {f"{k}_s": v for k, v in result.timings.items()}
         if q_state is not None:
             timings.update({f"{k}_s": v for k, v in q_state.timings.items()})
-        if result.T_obj2cam is None or q_state is None:
+        if q_state is None or (result.T_obj2cam is None and q_state.best is None):
             timings["total_s"] = time.perf_counter() - t_start
             return PoseEstimate.none(result.reason or "no pose found", timings)
-        T = result.T_obj2cam
-        final = backend._score(backend.prepare_reference(ref_view), q_state, T)
-        if q_state.best_score is not None and q_state.best_score.score > final.score + 0.05:
-            # the WSVD refinement made the fit worse (too little overlap): keep the refined hypothesis
-            T, final = q_state.best, q_state.best_score
+        best = q_state.best_score
+        if result.T_obj2cam is None:
+            # the global alignment found a pose but the refinement had nothing to pull on (a pose
+            # that turns the reference's seen side away leaves no query point near a reference
+            # point): the hypothesis stands as it was chosen
+            T, final = q_state.best, best
+        else:
+            T = result.T_obj2cam
+            final = backend._score(backend.prepare_reference(ref_view), q_state, T)
+            if best is not None and (best.score > final.score + 0.05 or best.rank > final.rank + 0.05):
+                # the WSVD refinement made the fit (or, for a pose nothing contradicts, its rank)
+                # worse: too little overlap; keep the refined hypothesis
+                T, final = q_state.best, best
         timings["total_s"] = time.perf_counter() - t_start
         if final.score < self.config.min_score:
             return PoseEstimate.none(f"best pose scores {final.score:.2f} < min_score {self.config.min_score:.2f}", timings)

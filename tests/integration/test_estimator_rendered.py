@@ -315,3 +315,40 @@ def test_predict_evaluate_and_bench_from_the_command_line(rendered_set, tmp_path
     out = cli("bench", "pose", "--dataset", ds.root, "--estimators", "centroid,o3d-ransac", "--limit", "2", "--overlays", "0",
               "--no-vsd", "--out", tmp_path / "bench")
     assert "== summary" in out and "o3d-ransac" in out and (tmp_path / "bench" / "report.json").is_file()
+
+
+def test_a_chosen_pose_stands_when_the_refinement_has_nothing_to_pull_on(rendered_set):
+    """A pose that turns the reference's seen side away from the camera leaves no query point near
+    a reference point, so the loop's WSVD refinement gets no correspondences; the estimator then
+    returns the global alignment's pose (it returned "no estimate" for 13 of 702 bench queries).
+    The refinement finding nothing is simulated by zeroing the correspondence weights the real
+    backend returns (our own code, not a third-party boundary)."""
+    import dataclasses
+
+    from sinref_app.estimation.geometric import GeometricEstimator
+
+    ds, refs = rendered_set
+    oid, reference = _cracker_reference(ds, refs)
+    scene_id, im_id, gi = next((s, i, g) for s in ds.scene_ids() for i, g, gt in ds.scene(s).instances()
+                               if gt.obj_id == oid and (s, i) != tuple(refs[oid]))
+    scene = ds.scene(scene_id)
+    args = (reference, scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
+            scene.load_mask_visib(im_id, gi))
+    est = GeometricEstimator()
+    normal = est.estimate(*args)
+    assert normal.ok
+    backend, _ = est._backend(reference)
+    real = backend.correspond
+    chosen = []
+
+    def nothing_to_pull_on(ref_state, q_state, query_focal, iteration):
+        corr = real(ref_state, q_state, query_focal, iteration)
+        chosen.append(q_state.best.copy())
+        return dataclasses.replace(corr, weights=np.zeros_like(corr.weights))
+
+    backend.correspond = nothing_to_pull_on
+    stood = est.estimate(*args)
+    assert stood.ok, stood.reason
+    np.testing.assert_allclose(stood.T_obj2cam, chosen[0])
+    # the refinement only polishes: the unrefined pose is close to the refined one
+    assert np.linalg.norm(stood.T_obj2cam[:3, 3] - normal.T_obj2cam[:3, 3]) < 0.1 * reference.diameter_m
