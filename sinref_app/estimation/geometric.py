@@ -693,7 +693,7 @@ class GeometricEstimator:
             final = backend._score(backend.prepare_reference(ref_view), q_state, T)
             if best is not None and (best.score > final.score + 0.05 or best.rank > final.rank + 0.05):
                 # the WSVD refinement made the fit (or, for a pose nothing contradicts, its rank)
-                # worse: too little overlap; keep the refined hypothesis
+                # worse: too little overlap; keep the global alignment's (ICP-refined) hypothesis
                 T, final = q_state.best, best
         timings["total_s"] = time.perf_counter() - t_start
         if final.score < self.config.min_score:

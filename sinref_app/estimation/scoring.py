@@ -107,7 +107,9 @@ PRIOR_RELAX_KEYPOINTS = 12
 # (tuning set seed 7, gelatin box upside down: the right pose scored 0, the glued twin 0.17 at
 # 12 % colour agreement). Such a pose ranks at least UNSEEN_RANK x its unseen share x
 # P / (P + weighted violations), P = UNSEEN_PRIOR x its points: uncontradicted beats contradicted,
-# confirmed poses (typically ranked 0.15-0.5) still beat it.
+# confirmed poses (typically ranked 0.15-0.5) still beat it. Tuning sets (seeds 7 / 8, with the
+# per-face box seeds of the geometric estimator): 65.0 -> 65.3 % and 67.2 -> 68.6 % ADD(-S)-0.1d;
+# 0.12 and 0.18 within 0.6 points of 0.15; 0.27 and above lose where the views overlap.
 UNSEEN_RANK = 0.15
 UNSEEN_PRIOR = 0.3
 
