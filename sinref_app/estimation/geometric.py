@@ -373,8 +373,10 @@ class GeometricBackend:
             q.keypoint_matches = (ref.keypoints.points[pairs[:, 0]], q.keypoints.points[pairs[:, 1]])
         return q.keypoint_matches
 
-    def _keypoint_factor(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """((n,) score factors ``(1 + w f) / (1 + w)``, (n,) agreeing match counts) for (n, 4, 4) poses."""
+    def _keypoint_factor(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray,
+                         trust: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """((n,) score factors ``(1 + w f) / (1 + w)``, (n,) agreeing match counts) for (n, 4, 4) poses;
+        ``trust`` in [0, 1] scales ``f`` (:func:`sinref_app.estimation.scoring.texture_trust`)."""
         cfg = self.config
         P_ref, P_q = self._keypoint_matches(ref, q)
         k = np.zeros(len(Ts), np.int64)
@@ -382,7 +384,7 @@ class GeometricBackend:
             posed = np.einsum("nij,mj->nmi", Ts[:, :3, :3], P_ref) + Ts[:, None, :3, 3]
             k = np.count_nonzero(np.linalg.norm(posed - P_q[None], axis=2) < 2 * ref.voxel, axis=1)
         w = cfg.keypoint_score_weight
-        return (1.0 + w * np.minimum(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w), k
+        return (1.0 + w * trust * np.minimum(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w), k
 
     def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
         """:func:`score_pose` weighed with the SIFT matches the pose maps onto each other:
@@ -400,7 +402,7 @@ class GeometricBackend:
                        color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
         if cfg.keypoint_score_weight <= 0 or not cfg.use_keypoints:
             return s
-        factor, k = self._keypoint_factor(ref, q, T[None])
+        factor, k = self._keypoint_factor(ref, q, T[None], scoring.texture_trust(s.color))
         return dataclasses.replace(s, score=s.score * float(factor[0]), keypoint_inliers=int(k[0]))
 
     def global_alignment(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, PoseScore]:

@@ -66,6 +66,7 @@ class PoseScore:
         well the pose fits; the prior says how plausible its view of the reference is), relaxed
         towards 1 by the texture matches the pose agrees with (see :data:`PRIOR_RELAX_KEYPOINTS`)."""
         relax = min(self.keypoint_inliers / PRIOR_RELAX_KEYPOINTS, 1.0) if PRIOR_RELAX_KEYPOINTS > 0 else 0.0
+        relax *= texture_trust(self.color)
         return max(self.score * (self.view_prior + (1.0 - self.view_prior) * relax), self.unseen_rank)
 
     @property
@@ -99,6 +100,22 @@ class PoseScore:
 # they do not 35.5 -> 33.1 and 23.9 -> 21.1 (chance matches lift the prior of a few wrong poses).
 # 8 instead of 12: 63.3 % on seed 7.
 PRIOR_RELAX_KEYPOINTS = 12
+
+# Texture matches a pose agrees with count in full only where its colours agree too: a box whose
+# back repeats the front's print layout in other colours has its flipped twin agree with 20-48
+# chance matches at 15-30 % colour agreement (tuning set seed 7, cracker box). Their weight (in
+# the score's keypoint factor and the view-prior relaxation) is scaled by
+# min(colour agreement / KEYPOINT_COLOR_GATE, 1); 0 = no gate. Tuning sets (seeds 7 / 8): 65.8 ->
+# 66.4 % and 69.4 -> 70.0 % ADD(-S)-0.1d (0.35: 66.1 / 70.0).
+KEYPOINT_COLOR_GATE = 0.5
+
+
+def texture_trust(color: float) -> float:
+    """In [0, 1]: how far the texture matches of a pose with colour agreement ``color`` count."""
+    if KEYPOINT_COLOR_GATE <= 0:
+        return 1.0
+    return float(min(max(color, 0.0) / KEYPOINT_COLOR_GATE, 1.0))
+
 
 # A pose that turns the reference's seen surface away from the query camera (the object upside
 # down or on a side the reference never saw) has nothing to support it: its fit score is 0

@@ -183,3 +183,24 @@ def test_a_pose_nothing_contradicts_outranks_one_whose_colours_disagree():
     assert 0.0 < contradicted.rank < upside_down.rank
     all_seen = dataclasses.replace(upside_down, expected=348)
     assert all_seen.unseen_rank == 0.0 and all_seen.rank == 0.0
+
+
+def test_texture_matches_count_only_as_far_as_the_colours_agree():
+    """A flipped box whose back repeats the front's print layout in other colours agrees with many
+    chance texture matches at low colour agreement: they lift its view prior only in proportion to
+    colour agreement / KEYPOINT_COLOR_GATE."""
+    import dataclasses
+
+    from sinref_app.estimation import scoring
+    from sinref_app.estimation.scoring import PoseScore, texture_trust
+
+    gate = scoring.KEYPOINT_COLOR_GATE
+    assert gate > 0
+    assert texture_trust(0.0) == 0.0 and texture_trust(gate / 2) == pytest.approx(0.5) and texture_trust(0.99) == 1.0
+    agreeing = PoseScore(score=0.4, support=250, violations=1, expected=290, color=max(gate, 0.6), n_points=291,
+                         keypoint_inliers=42, n_query=100, view_prior=0.4)
+    assert agreeing.rank == pytest.approx(0.4)  # full trust: the prior is lifted entirely
+    twin = dataclasses.replace(agreeing, color=gate / 2)
+    assert twin.rank == pytest.approx(0.4 * (0.4 + 0.6 * 0.5))
+    grey = dataclasses.replace(agreeing, color=0.0)
+    assert grey.rank == pytest.approx(0.4 * 0.4)
