@@ -438,10 +438,7 @@ class GeometricBackend:
             pre = score_poses_batch(np.stack([T for _, T in seeds]), ref.cloud.points[sub], ref.cloud.normals[sub],
                                     q.image, tau=3.0 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
             keep = set(np.argsort(-pre, kind="stable")[: cfg.max_seeds].tolist())
-            if cfg.keep_sift_seed:  # texture evidence: its pose is checked by the keypoint score, not the cheap one
-                keep |= {i for i, (name, _) in enumerate(seeds) if name == "sift"}
-            if cfg.box_rest_protect:
-                keep |= {i for i, (name, _) in enumerate(seeds) if name.startswith("box")}
+            keep |= {i for i, (name, _) in enumerate(seeds) if self._spared_by_pre_score(name)}
             seeds = [seeds[i] for i in sorted(keep, key=lambda i: -pre[i])]
         scored = self._refine_and_score(ref, q, seeds, short)
         # round 2: the best few, plus their 180-degree flips and small rotations about their centroid
@@ -457,6 +454,13 @@ class GeometricBackend:
         q.candidates = final + refined[3:] + scored
         q.timings.update({"ransac_fpfh": t1 - t0, "seeds_other": t2 - t1, "refine_and_score": t3 - t2, "n_seeds": float(len(seeds) + len(seeds2))})
         return final[0][2], final[0][3]
+
+    def _spared_by_pre_score(self, seed_name: str) -> bool:
+        """Seeds refined whatever the cheap pre-score says: the SIFT seed (texture evidence, which
+        the keypoint score checks and the cheap one cannot) and the box resting seeds (the cheap
+        score has no colour and already chose them per face)."""
+        return ((self.config.keep_sift_seed and seed_name == "sift")
+                or (self.config.box_rest_protect and seed_name.startswith("box")))
 
     def _grid_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:
         """Exhaustive coarse search: a near-uniform rotation grid, each placed by a few

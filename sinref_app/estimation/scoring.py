@@ -77,9 +77,8 @@ class PoseScore:
         if UNSEEN_RANK <= 0 or self.n_points <= 0:
             return 0.0
         unseen = max(0.0, 1.0 - self.expected / self.n_points)
-        bad = VIOLATION_WEIGHT * self.violations + HULL_VIOLATION_WEIGHT * self.hull_violations * self.n_points / max(self.n_query, 1)
-        prior = UNSEEN_PRIOR * self.n_points
-        return UNSEEN_RANK * unseen * prior / (prior + bad)
+        hull_scaled = self.hull_violations * self.n_points / max(self.n_query, 1)
+        return UNSEEN_RANK * unseen * float(_combine(0, self.violations, hull_scaled, UNSEEN_PRIOR * self.n_points))
 
     def as_dict(self) -> dict:
         return {

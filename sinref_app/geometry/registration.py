@@ -56,14 +56,11 @@ def point_to_plane_step(src: ArrayLike, dst: ArrayLike, dst_normals: ArrayLike, 
     leaves free (a can's turn about its axis). Units: those of the points.
     """
     X = np.asarray(src, dtype=np.float64).reshape(-1, 3)
-    w = np.asarray(weights, dtype=np.float64).ravel()
     anchor_groups = None
     if anchors is not None:
         Xa = np.asarray(anchors[0], dtype=np.float64).reshape(-1, 3)
         anchor_groups = (np.zeros(len(Xa), np.int64), Xa, anchors[1], anchors[2])
-    if w.shape != (len(X),):
-        raise ValueError("src, dst, dst_normals and weights must describe the same N correspondences")
-    return point_to_plane_steps(np.zeros(len(X), np.int64), 1, X, dst, dst_normals, w, point_weight, anchor_groups)[0]
+    return point_to_plane_steps(np.zeros(len(X), np.int64), 1, X, dst, dst_normals, weights, point_weight, anchor_groups)[0]
 
 
 def point_to_plane_steps(groups: ArrayLike, n_groups: int, src: ArrayLike, dst: ArrayLike, dst_normals: ArrayLike,

@@ -24,8 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sinref_app.errors import IntrinsicsError
-from sinref_app.geometry.camera import CameraIntrinsics
+from sinref_app.geometry.camera import CameraIntrinsics, project_points
 from sinref_app.geometry.transforms import apply_T
 
 VSD_DELTA_M = 0.015
@@ -45,8 +44,7 @@ def ray_norms(intrinsics: CameraIntrinsics) -> np.ndarray:
 def depth_to_distance(depth_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
     """Depth image (metres along the optical axis, 0 = none) -> distance from the camera centre."""
     depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float64))
-    if depth.shape != (intrinsics.height, intrinsics.width):
-        raise IntrinsicsError(f"depth is {depth.shape[1]}x{depth.shape[0]}, intrinsics say {intrinsics.width}x{intrinsics.height}")
+    intrinsics.check_image(depth, "depth image")  # IntrinsicsError on a size mismatch
     return depth * ray_norms(intrinsics)
 
 
@@ -78,9 +76,7 @@ class ModelRenderer:
         front = P[:, 2] > 1e-6
         if not front.any():
             return out
-        z = P[front, 2]
-        u = K.fx * P[front, 0] / z + K.cx
-        v = K.fy * P[front, 1] / z + K.cy
+        u, v = project_points(P[front], K).T
         if not front.all():  # part of the model behind the camera: it may cover any pixel
             u0, v0, u1, v1 = 0, 0, K.width - 1, K.height - 1
         else:
@@ -90,7 +86,7 @@ class ModelRenderer:
             return out
         uu, vv = np.meshgrid(np.arange(u0, u1 + 1), np.arange(v0, v1 + 1))
         d_cam = np.stack([(uu - K.cx) / K.fx, (vv - K.cy) / K.fy, np.ones_like(uu, dtype=np.float64)], axis=-1)
-        d_cam /= np.linalg.norm(d_cam, axis=-1, keepdims=True)  # unit rays: t_hit is the distance
+        d_cam /= ray_norms(K)[v0:v1 + 1, u0:u1 + 1, None]  # unit rays: t_hit is the distance
         R, t = T[:3, :3], T[:3, 3]
         origin_obj = -R.T @ t
         d_obj = d_cam.reshape(-1, 3) @ R  # R^T d for each ray
