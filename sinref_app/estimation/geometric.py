@@ -47,7 +47,10 @@ from sinref_app.estimation import scoring
 from sinref_app.estimation.scoring import (
     PoseScore, QueryImage, ReferenceHull, chromaticity, grow_mask, make_query_image, score_pose, score_poses_batch,
 )
-from sinref_app.estimation.support_plane import Plane, box_resting_hypotheses, fit_support_plane, resting_pose_hypotheses
+from sinref_app.estimation.support_plane import (
+    Plane, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
+    seen_face_support,
+)
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.registration import point_to_plane_steps, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
@@ -76,6 +79,7 @@ class GeometricConfig:
     box_rest_support_prior: float = 0.3  # support pseudo-count (share of reference points) of that cheap score
     box_rest_per_face: int = 1  # at least this many of the kept box hypotheses per box face (0 = best overall only)
     box_rest_protect: bool = True  # box resting seeds skip the cheap pre-score cut (like the SIFT seed)
+    box_face_keep: int = 6  # box hypotheses on the query's seen face (the box off the table; 0 = off)
     try_flips: bool = True
     n_flip_seeds: int = 2
     n_refine: int = 5
@@ -426,8 +430,14 @@ class GeometricBackend:
         if q.plane is not None and ref.up_obj is not None:
             for k, T in enumerate(resting_pose_hypotheses(ref.up_obj, ref.origin_height, ref.centroid_obj, q.plane, c_q, cfg.n_yaw)):
                 seeds.append((f"rest{k * 360 // cfg.n_yaw}", T))
-        if q.plane is not None and cfg.box_rest_yaw > 0 and cfg.box_rest_keep > 0:
-            seeds += self._box_rest_seeds(ref, q)
+        if cfg.box_rest_yaw > 0:
+            if q.plane is not None and cfg.box_rest_keep > 0:
+                Ts = box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw)
+                seeds += self._box_seeds(ref, q, np.stack(Ts), q.plane, cfg.box_rest_keep, "box")
+            face = fit_visible_face(q.cloud.points, ref.d) if cfg.box_face_keep > 0 else None
+            if face is not None:
+                Ts = box_face_hypotheses(ref.box_center, ref.box_half, face, q.cloud.points, cfg.box_rest_yaw)
+                seeds += self._box_seeds(ref, q, np.stack(Ts), seen_face_support(face), cfg.box_face_keep, "boxface")
         if cfg.n_grid > 0:
             seeds += self._grid_seeds(ref, q)
         t2 = time.perf_counter()
@@ -493,13 +503,14 @@ class GeometricBackend:
         scores = np.concatenate([sc for _, sc in parts])
         return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
-    def _box_rest_seeds(self, ref: _ReferenceState, q: _QueryState) -> list[tuple[str, np.ndarray]]:
-        """The annotated box resting on the query plane on each face (yaw sampled), the best of each
-        face and then the best overall by the cheap score with a support prior (``box_rest_keep``
-        in all), each polished on the plane (:meth:`_slide_on_plane`):
-        seeds for objects turned onto a side the reference never saw, where ICP has nothing to pull."""
+    def _box_seeds(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray, plane: Plane, keep: int,
+                   prefix: str) -> list[tuple[str, np.ndarray]]:
+        """Of the (6 x ``box_rest_yaw``, 4, 4) box poses ``Ts`` resting on ``plane`` (each face down,
+        yaw sampled): the best of each face and then the best overall by the cheap score with a
+        support prior (``keep`` in all), each polished on the plane (:meth:`_slide_on_plane`), named
+        ``prefix`` + hypothesis index: seeds for objects turned onto a side the reference never saw,
+        where ICP has nothing to pull."""
         cfg = self.config
-        Ts = np.stack(box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw))
         sub = ref.sub_index
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
 
@@ -521,17 +532,17 @@ class GeometricBackend:
             per_face = [int(i) for f in range(6) for i in order[face == f][: cfg.box_rest_per_face]]
             taken = set(per_face)
             rest = [int(i) for i in order if int(i) not in taken]
-            best = np.array(sorted(per_face, key=lambda i: -sc[i]) + rest)[: max(cfg.box_rest_keep, len(per_face))]
+            best = np.array(sorted(per_face, key=lambda i: -sc[i]) + rest)[: max(keep, len(per_face))]
         else:
-            best = order[: cfg.box_rest_keep]
-        Ts = self._slide_on_plane(ref, q, Ts[best], score)
-        return [(f"box{int(i)}", T) for i, T in zip(best, Ts)]
+            best = order[:keep]
+        Ts = self._slide_on_plane(ref, Ts[best], plane, score)
+        return [(f"{prefix}{int(i)}", T) for i, T in zip(best, Ts)]
 
-    def _slide_on_plane(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray, score, rounds: int = 4) -> np.ndarray:
+    def _slide_on_plane(self, ref: _ReferenceState, Ts: np.ndarray, plane: Plane, score, rounds: int = 4) -> np.ndarray:
         """Local search of (n, 4, 4) resting poses over the three in-plane degrees of freedom (yaw
-        about the plane normal through the box centre, shifts along the plane) by ``score``;
+        about the normal of ``plane`` through the box centre, shifts along it) by ``score``;
         steps start at half the yaw sampling and 0.05 d and halve each round."""
-        n = q.plane.normal
+        n = plane.normal
         e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(n, e1)

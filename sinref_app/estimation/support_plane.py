@@ -23,7 +23,9 @@ from sinref_app.geometry.transforms import make_T, rotvec_to_R
 
 @dataclass(frozen=True)
 class Plane:
-    """Plane ``n . p = offset`` in the camera frame, ``n`` a unit normal pointing towards the camera."""
+    """Plane ``n . p = offset`` in the camera frame; ``n`` a unit normal pointing to the side the
+    object is on (for a table seen from above: towards the camera; for a box's seen face taken as
+    what the box rests on, :func:`box_face_hypotheses`: away from it)."""
 
     normal: np.ndarray
     offset: float
@@ -61,6 +63,25 @@ def fit_support_plane(depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraI
     if frac < 0.5:
         return None
     if offset > 0:  # orient the normal towards the camera (the camera at the origin is "above")
+        n, offset = -n, -offset
+    return Plane(n, float(offset), float(frac))
+
+
+def fit_visible_face(points_cam: np.ndarray, object_size: float, min_fraction: float = 0.25) -> Plane | None:
+    """The dominant plane among the object's own query points (camera frame, metres): for a box,
+    the face the camera sees most of. Normal towards the camera; None if fewer than 30 points or
+    no plane holds ``min_fraction`` of them (inlier distance 0.02 ``object_size``, at least 2 mm).
+
+    This is what places a box that does not rest on the table the query shows (stacked, leaning,
+    or no table around it): its seen face fixes one box axis and, with the box, its depth.
+    """
+    P = np.asarray(points_cam, dtype=np.float64)
+    if len(P) < 30:
+        return None
+    n, offset, frac = _ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
+    if frac < min_fraction:
+        return None
+    if offset > 0:  # towards the camera at the origin
         n, offset = -n, -offset
     return Plane(n, float(offset), float(frac))
 
@@ -120,6 +141,28 @@ def resting_pose_hypotheses(
         t = t + (origin_height - query_plane.height(t)) * n_q  # origin at its reference height
         out.append(make_T(R, t))
     return out
+
+
+def box_face_hypotheses(
+    box_center: np.ndarray,
+    box_half: np.ndarray,
+    face: Plane,
+    query_points: np.ndarray,
+    n_yaw: int = 24,
+) -> list[np.ndarray]:
+    """``T_obj2cam`` hypotheses that put each of the annotated box's six faces onto the query's
+    seen ``face`` (:func:`fit_visible_face`), yaw sampled, the box behind it (away from the camera).
+
+    The same construction as :func:`box_resting_hypotheses` with the face as the "table" seen from
+    below: the box rests on a plane whose normal points away from the camera.
+    """
+    return box_resting_hypotheses(box_center, box_half, seen_face_support(face), query_points, n_yaw)
+
+
+def seen_face_support(face: Plane) -> Plane:
+    """The seen ``face`` (normal towards the camera) as the plane a box rests on from behind it:
+    the same plane, normal away from the camera."""
+    return Plane(-np.asarray(face.normal, dtype=np.float64), -face.offset, face.inlier_fraction)
 
 
 def box_resting_hypotheses(

@@ -207,7 +207,7 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
         assert len(Ts) == 6 * config.box_rest_yaw
         rot, shift = nearest(Ts, gt.T_obj2cam)
         in_all += rot <= half_step + 3 and shift < 0.15
-        seeds = backend._box_rest_seeds(ref_state, q)  # support-prior score, slid on the plane
+        seeds = backend._box_seeds(ref_state, q, np.stack(Ts), q.plane, config.box_rest_keep, "box")  # support-prior score, slid on the plane
         kept = [T for _, T in seeds]
         assert len(kept) == config.box_rest_keep
         # every face of the box keeps a hypothesis (hypotheses are numbered face by face)

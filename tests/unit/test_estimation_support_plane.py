@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from sinref_app.estimation.support_plane import (
-    Plane, box_resting_hypotheses, fit_support_plane, resting_pose_hypotheses, rotation_between,
+    Plane, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
+    rotation_between,
 )
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.transforms import make_T, rotation_error_deg, rotvec_to_R
@@ -102,3 +103,63 @@ def test_box_resting_hypotheses_off_the_yaw_grid_are_within_half_a_step():
     Ts = box_resting_hypotheses(BOX_CENTER, BOX_HALF, PLANE, _visible_box_points(T_gt), n_yaw=24)
     rot = min(rotation_error_deg(T[:3, :3], T_gt[:3, :3]) for T in Ts)
     assert rot <= 7.5 + 1e-6
+
+
+def _box_in_the_air(rotvec) -> np.ndarray:
+    """T_obj2cam of the box tilted by ``rotvec`` (no table under it: stacked, leaning, held)."""
+    return make_T(rotvec_to_R(np.asarray(rotvec, float)), np.array([0.02, -0.03, 0.55]))
+
+
+def test_fit_visible_face_finds_the_face_the_camera_sees_most_of():
+    T_gt = _box_in_the_air([0.2, 1.3, 0.1])  # the large +x face seen most, two others at a slant
+    # faces sampled by area (a depth camera sees more points on a larger face)
+    rng = np.random.default_rng(1)
+    pts, best_face, best_count = [], None, 0
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            n_obj = np.zeros(3)
+            n_obj[axis] = sign
+            n_cam = T_gt[:3, :3] @ n_obj
+            centre = T_gt[:3, :3] @ (BOX_CENTER + BOX_HALF[axis] * n_obj) + T_gt[:3, 3]  # the face's centre
+            if n_cam @ centre >= 0:
+                continue  # turned away
+            others = [j for j in range(3) if j != axis]
+            count = int(4e5 * BOX_HALF[others[0]] * BOX_HALF[others[1]] * -(n_cam @ centre) / np.linalg.norm(centre))
+            P = BOX_CENTER + rng.uniform(-1, 1, (count, 3)) * BOX_HALF
+            P[:, axis] = BOX_CENTER[axis] + sign * BOX_HALF[axis]
+            pts.append(P @ T_gt[:3, :3].T + T_gt[:3, 3])
+            if count > best_count:
+                best_face, best_count = (n_cam, centre), count
+    Q = np.concatenate(pts)
+    assert best_count > 0.6 * len(Q)
+    face = fit_visible_face(Q, object_size=0.2)
+    assert face is not None
+    n_cam, centre = best_face
+    assert np.degrees(np.arccos(np.clip(face.normal @ n_cam, -1, 1))) < 1.0
+    assert face.height(centre) == pytest.approx(0.0, abs=1e-3)
+    assert face.height(np.zeros(3)) > 0  # the normal points towards the camera
+    assert fit_visible_face(Q[:20], object_size=0.2) is None  # too few points to tell
+    blob = np.random.default_rng(2).normal(size=(500, 3)) * 0.05 + [0, 0, 0.6]
+    assert fit_visible_face(blob, object_size=0.2) is None  # no face dominates a round blob
+
+
+@pytest.mark.parametrize("rotvec", [[0.4, -0.3, 0.2], [2.5, 0.3, -0.4], [0.1, 1.4, 0.9]])
+def test_box_face_hypotheses_place_a_box_off_the_table_behind_its_seen_face(rotvec):
+    """No table under the box: putting each box face onto the seen face (yaw sampled) and the box
+    behind it contains the truth within half a yaw step and a few millimetres."""
+    T_gt = _box_in_the_air(rotvec)
+    Q = _visible_box_points(T_gt, per_face=1500)
+    face = fit_visible_face(Q, object_size=0.2)
+    assert face is not None
+    Ts = box_face_hypotheses(BOX_CENTER, BOX_HALF, face, Q, n_yaw=24)
+    assert len(Ts) == 6 * 24
+    cost = [rotation_error_deg(T[:3, :3], T_gt[:3, :3]) + 1e3 * np.linalg.norm(T[:3, 3] - T_gt[:3, 3]) for T in Ts]
+    T = Ts[int(np.argmin(cost))]
+    assert rotation_error_deg(T[:3, :3], T_gt[:3, :3]) <= 7.5 + 1.0
+    # the box centre: behind the face by the half size, in the face from the points' edges
+    c, c_gt = T[:3, :3] @ BOX_CENTER + T[:3, 3], T_gt[:3, :3] @ BOX_CENTER + T_gt[:3, 3]
+    assert np.linalg.norm(c - c_gt) < 0.012
+    # every hypothesis keeps the whole box behind the seen face (away from the camera)
+    corners = BOX_CENTER + BOX_HALF * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+    for T in Ts:
+        assert face.height(corners @ T[:3, :3].T + T[:3, 3]).max() == pytest.approx(0.0, abs=1e-9)
