@@ -14,6 +14,8 @@ Iteration 1 (global alignment), seeds from
       cannot contradict, slid on the plane
       (the object turned onto a side or upside down, where the query shows what the reference
       never saw); they stay candidates unrefined too, since ICP drags them where nothing overlaps;
+  (7) the same box poses behind the query's seen face (the dominant plane of the object's own
+      points) instead of on the table: a box stacked, leaning or with no table in view;
 each seed is refined by visibility-aware robust point-to-plane ICP (agreeing SIFT matches as
 anchors) and scored render-free against the query's depth, mask (silhouette) and colour, the
 query's points against the reference view's free space and the annotated box
@@ -48,7 +50,7 @@ from sinref_app.estimation.scoring import (
     PoseScore, QueryImage, ReferenceHull, chromaticity, grow_mask, make_query_image, score_pose, score_poses_batch,
 )
 from sinref_app.estimation.support_plane import (
-    Plane, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
+    Plane, box_face_down, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
     seen_face_support,
 )
 from sinref_app.geometry.camera import CameraIntrinsics
@@ -79,7 +81,10 @@ class GeometricConfig:
     box_rest_support_prior: float = 0.3  # support pseudo-count (share of reference points) of that cheap score
     box_rest_per_face: int = 1  # at least this many of the kept box hypotheses per box face (0 = best overall only)
     box_rest_protect: bool = True  # box resting seeds skip the cheap pre-score cut (like the SIFT seed)
-    box_face_keep: int = 6  # box hypotheses on the query's seen face (the box off the table; 0 = off)
+    # box hypotheses behind the query's seen face (a box off the table; 0 = off). Tuning sets
+    # (seeds 7 / 8): none 66.4 / 70.0 %, 6 69.7 / 72.5, 12 70.8 / 73.1 ADD(-S)-0.1d at +7 % time;
+    # a second face (the plane of the points off the first) 71.4 / 73.1 at +5 % more: not kept
+    box_face_keep: int = 12
     try_flips: bool = True
     n_flip_seeds: int = 2
     n_refine: int = 5
@@ -505,8 +510,8 @@ class GeometricBackend:
 
     def _box_seeds(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray, plane: Plane, keep: int,
                    prefix: str) -> list[tuple[str, np.ndarray]]:
-        """Of the (6 x ``box_rest_yaw``, 4, 4) box poses ``Ts`` resting on ``plane`` (each face down,
-        yaw sampled): the best of each face and then the best overall by the cheap score with a
+        """Of the (n, 4, 4) box poses ``Ts`` resting on ``plane`` (each face down, yaw sampled, see
+        :func:`box_resting_hypotheses`): the best of each face and then the best overall by the cheap score with a
         support prior (``keep`` in all), each polished on the plane (:meth:`_slide_on_plane`), named
         ``prefix`` + hypothesis index: seeds for objects turned onto a side the reference never saw,
         where ICP has nothing to pull."""
@@ -528,7 +533,7 @@ class GeometricBackend:
             # seeds exempt from the pre-score cut and the unseen-pose rank floor
             # (:data:`sinref_app.estimation.scoring.UNSEEN_RANK`): tuning sets 64.2 -> 65.3 % and
             # 66.7 -> 68.6 % ADD(-S)-0.1d (the seeds alone 65.0 / 67.2, the floor alone 64.7 / 66.7)
-            face = order // cfg.box_rest_yaw
+            face = np.array([box_face_down(Ts[i], plane) for i in order])
             per_face = [int(i) for f in range(6) for i in order[face == f][: cfg.box_rest_per_face]]
             taken = set(per_face)
             rest = [int(i) for i in order if int(i) not in taken]

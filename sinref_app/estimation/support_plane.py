@@ -174,7 +174,8 @@ def box_resting_hypotheses(
     edge_percentile: float = 3.0,
 ) -> list[np.ndarray]:
     """``T_obj2cam`` hypotheses that rest the annotated box on the query plane on each of its six
-    faces, yaw sampled, placed so that the box fits the query points.
+    faces, yaw sampled, placed so that the box fits the query points; face by face, in the order
+    of :func:`box_face_down`.
 
     ``box_center`` / ``box_half``: the annotated box in the object frame (metres); ``query_points``
     (N, 3): the object's points in the query camera frame (metres). The reference's own resting
@@ -183,6 +184,8 @@ def box_resting_hypotheses(
     one face down, its height above the plane follows from the box, and its position on the plane
     from the query points: along each in-plane box axis the face turned towards the camera is the
     visible one, so the box's near face is put at the points' near edge (a robust percentile).
+    (An occluder that cuts that edge off shifts the box; also trying the far edge there did not
+    pay on the tuning sets: 70.8 / 73.1 -> 70.3 / 73.6 % ADD(-S)-0.1d at +2 % time.)
     """
     n = query_plane.normal
     c = np.asarray(box_center, dtype=np.float64)
@@ -209,3 +212,11 @@ def box_resting_hypotheses(
     out = np.tile(np.eye(4), (len(Rs), 1, 1))
     out[:, :3, :3], out[:, :3, 3] = Rs, t
     return list(out)
+
+
+def box_face_down(T_obj2cam: np.ndarray, plane: Plane) -> int:
+    """Which face of the box ``T_obj2cam`` rests on ``plane`` with: 2 x axis + (1 if the face is
+    the axis' negative end), the numbering :func:`box_resting_hypotheses` goes through in order."""
+    down_obj = -np.asarray(T_obj2cam)[:3, :3].T @ plane.normal
+    axis = int(np.argmax(np.abs(down_obj)))
+    return 2 * axis + int(down_obj[axis] < 0)

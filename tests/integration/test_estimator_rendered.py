@@ -182,7 +182,7 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     next to their refined versions (``box*-icp``)."""
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
     from sinref_app.estimation.loop import run_sinref_loop
-    from sinref_app.estimation.support_plane import box_resting_hypotheses
+    from sinref_app.estimation.support_plane import box_face_down, box_resting_hypotheses
     from sinref_app.geometry.transforms import rotation_error_deg
 
     ds, refs = rendered_set
@@ -211,7 +211,7 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
         kept = [T for _, T in seeds]
         assert len(kept) == config.box_rest_keep
         # every face of the box keeps a hypothesis (hypotheses are numbered face by face)
-        assert {int(name[3:]) // config.box_rest_yaw for name, _ in seeds} == set(range(6))
+        assert {box_face_down(T, q.plane) for _, T in seeds} == set(range(6))
         rot, shift = nearest(kept, gt.T_obj2cam)
         in_kept += rot <= half_step + 3 and shift < 0.1
         names_kept = [name for name, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
@@ -220,6 +220,54 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     assert in_all == tried, (in_all, tried)
     assert in_kept >= tried / 2, (in_kept, tried)
     assert kept_raw >= 1, "no unrefined box resting pose among the candidates"
+
+
+def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
+    """With no table to rest on (the support plane switched off, as for a box stacked on another
+    or held), the box poses behind the query's seen face (``boxface*`` seeds) still contain the
+    rendered cracker box's pose within half a yaw step and 0.1 d (in 5 of the 7 views: in the other
+    two an occluder cuts the box's near edge off and shifts it by 0.13-0.15 d), the kept ones hold
+    it in most views, and the estimator refines them; with the seeds switched off none appear."""
+    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.loop import run_sinref_loop
+    from sinref_app.estimation.support_plane import box_face_hypotheses, fit_visible_face, seen_face_support
+    from sinref_app.geometry.transforms import rotation_error_deg
+
+    ds, refs = rendered_set
+    oid, reference = _cracker_reference(ds, refs)
+    config = GeometricConfig(use_support_plane=False)
+    est = GeometricEstimator(config)
+    backend, ref_view = est._backend(reference)
+    ref_state = backend.prepare_reference(ref_view)
+    d = reference.diameter_m
+    half_step = 180.0 / config.box_rest_yaw
+
+    def close(Ts, T_gt):
+        return any(rotation_error_deg(T[:3, :3], T_gt[:3, :3]) <= half_step + 3 and np.linalg.norm(T[:3, 3] - T_gt[:3, 3]) < 0.1 * d
+                   for T in Ts)
+
+    tried, in_all, in_kept, offered = 0, 0, 0, 0
+    for gt, view in _query_views(ds, refs, est, oid):
+        q = backend.prepare_query(view)
+        assert q.plane is None  # no table known
+        face = fit_visible_face(q.cloud.points, ref_state.d)
+        assert face is not None  # a box always shows a face
+        tried += 1
+        Ts = np.stack(box_face_hypotheses(ref_state.box_center, ref_state.box_half, face, q.cloud.points, config.box_rest_yaw))
+        in_all += close(Ts, gt.T_obj2cam)
+        seeds = backend._box_seeds(ref_state, q, Ts, seen_face_support(face), config.box_face_keep, "boxface")
+        assert len(seeds) == max(config.box_face_keep, 6)
+        in_kept += close([T for _, T in seeds], gt.T_obj2cam)
+        names = [n for n, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
+        offered += any(n.startswith("boxface") for n in names)
+    assert tried >= 3
+    assert in_all >= 0.7 * tried, (in_all, tried)
+    assert in_kept >= tried / 2, (in_kept, tried)
+    assert offered == tried
+    off = GeometricEstimator(GeometricConfig(use_support_plane=False, box_face_keep=0))
+    backend_off, ref_view_off = off._backend(reference)
+    _, view = next(_query_views(ds, refs, off, oid))
+    assert not any(n.startswith("box") for n, _ in run_sinref_loop(backend_off, ref_view_off, view, 1).query_state.hypotheses)
 
 
 def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sinref_app.estimation.support_plane import (
-    Plane, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
+    Plane, box_face_down, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
     rotation_between,
 )
 from sinref_app.geometry.camera import CameraIntrinsics
@@ -163,3 +163,10 @@ def test_box_face_hypotheses_place_a_box_off_the_table_behind_its_seen_face(rotv
     corners = BOX_CENTER + BOX_HALF * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
     for T in Ts:
         assert face.height(corners @ T[:3, :3].T + T[:3, 3]).max() == pytest.approx(0.0, abs=1e-9)
+
+
+def test_box_face_down_names_the_face_each_hypothesis_rests_on():
+    T_gt = _box_on_table(1, -1.0, 0.3, np.zeros(3))
+    Ts = box_resting_hypotheses(BOX_CENTER, BOX_HALF, PLANE, _visible_box_points(T_gt), n_yaw=8)
+    assert [box_face_down(T, PLANE) for T in Ts] == [i // 8 for i in range(6 * 8)]
+    assert box_face_down(T_gt, PLANE) == 2 * 1 + 1  # resting on its -y face
