@@ -50,8 +50,8 @@ from sinref_app.estimation.scoring import (
     PoseScore, QueryImage, ReferenceHull, chromaticity, grow_mask, make_query_image, score_pose, score_poses_batch,
 )
 from sinref_app.estimation.support_plane import (
-    Plane, box_face_down, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
-    seen_face_support,
+    Plane, box_face_down, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face,
+    resting_pose_hypotheses, seen_face_support,
 )
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.registration import point_to_plane_steps, ransac_rigid, tukey_weights, weighted_procrustes
@@ -511,10 +511,10 @@ class GeometricBackend:
     def _box_seeds(self, ref: _ReferenceState, q: _QueryState, Ts: np.ndarray, plane: Plane, keep: int,
                    prefix: str) -> list[tuple[str, np.ndarray]]:
         """Of the (n, 4, 4) box poses ``Ts`` resting on ``plane`` (each face down, yaw sampled, see
-        :func:`box_resting_hypotheses`): the best of each face and then the best overall by the cheap score with a
-        support prior (``keep`` in all), each polished on the plane (:meth:`_slide_on_plane`), named
-        ``prefix`` + hypothesis index: seeds for objects turned onto a side the reference never saw,
-        where ICP has nothing to pull."""
+        :func:`box_resting_hypotheses`): the best of each face and then the best overall by the
+        cheap score with a support prior (``keep`` in all), each polished on the plane
+        (:meth:`_slide_on_plane`), named ``prefix`` + hypothesis index: seeds for objects turned
+        onto a side the reference never saw, where ICP has nothing to pull."""
         cfg = self.config
         sub = ref.sub_index
         Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]

@@ -8,7 +8,9 @@ feature matching has nothing to match. Non-planar placements (tilted, stacked) s
 poor-scoring plane hypotheses and the others win.
 
 An object turned onto another face than the reference's (on its side, upside down) is covered by
-:func:`box_resting_hypotheses`: the annotated box resting on each of its six faces.
+:func:`box_resting_hypotheses`: the annotated box resting on each of its six faces; a box that does
+not rest on the table in view (stacked, leaning, no table) by :func:`box_face_hypotheses`: the box
+behind the face the query sees most of (:func:`fit_visible_face`).
 """
 
 from __future__ import annotations
