@@ -56,7 +56,7 @@ from sinref_app.estimation.support_plane import (
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.registration import point_to_plane_steps, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
-from sinref_app.geometry.transforms import invert_T, make_T, rotation_error_deg, rotvec_to_R, rotvecs_to_R
+from sinref_app.geometry.transforms import invert_T, make_T, rotvec_to_R, rotvecs_to_R
 from sinref_app.io.reference import ReferenceRecord
 
 
@@ -111,6 +111,17 @@ class GeometricConfig:
             raise ValueError(f"icp_solver must be 'plane' or 'foot', got {self.icp_solver!r}")
         if self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
+
+
+def _near_any(T: np.ndarray, Ts: np.ndarray, max_deg: float, max_shift: float) -> bool:
+    """Whether the 4x4 pose ``T`` lies within ``max_deg`` degrees (geodesic) and ``max_shift``
+    metres of any of the (n, 4, 4) poses ``Ts``."""
+    if len(Ts) == 0:
+        return False
+    near_t = np.linalg.norm(Ts[:, :3, 3] - T[:3, 3], axis=1) < max_shift
+    # geodesic angle of R_old^T R via its trace: angle < a  <=>  (trace - 1) / 2 > cos(a)
+    cos_angle = (np.einsum("nij,ij->n", Ts[:, :3, :3], T[:3, :3]) - 1.0) / 2.0
+    return bool(np.any(near_t & (cos_angle > np.cos(np.radians(max_deg)))))
 
 
 def _even_indices(n: int, at_most: int = 100) -> np.ndarray:
@@ -533,7 +544,7 @@ class GeometricBackend:
             # seeds exempt from the pre-score cut and the unseen-pose rank floor
             # (:data:`sinref_app.estimation.scoring.UNSEEN_RANK`): tuning sets 64.2 -> 65.3 % and
             # 66.7 -> 68.6 % ADD(-S)-0.1d (the seeds alone 65.0 / 67.2, the floor alone 64.7 / 66.7)
-            face = np.array([box_face_down(Ts[i], plane) for i in order])
+            face = box_face_down(Ts[order], plane)
             per_face = [int(i) for f in range(6) for i in order[face == f][: cfg.box_rest_per_face]]
             taken = set(per_face)
             rest = [int(i) for i in order if int(i) not in taken]
@@ -601,6 +612,7 @@ class GeometricBackend:
         """ICP each seed, drop duplicates, score; best ``PoseScore.rank`` first. Box resting seeds
         (``box*``) are scored both as they are and after ICP (``box*-icp``)."""
         out: list[tuple[float, str, np.ndarray, PoseScore]] = []
+        kept = np.zeros((len(seeds) * 2, 4, 4))  # the poses in ``out``, for the vectorised duplicate check
         refined = self._icp_batch(ref, q, np.stack([T for _, T in seeds]), iterations, fine) if seeds else []
         for (name, T0), T_icp in zip(seeds, refined):
             poses = [(name, T_icp)]
@@ -610,10 +622,10 @@ class GeometricBackend:
                 # within 0.1 d: 37 -> 26 and 34 -> 29 after a short ICP)
                 poses = [(name, T0), (f"{name}-icp", T_icp)]
             for pose_name, T in poses:
-                if any(rotation_error_deg(T[:3, :3], T_old[:3, :3]) < 3 and np.linalg.norm(T[:3, 3] - T_old[:3, 3]) < 0.5 * ref.voxel
-                       for _, _, T_old, _ in out):
+                if _near_any(T, kept[: len(out)], 3.0, 0.5 * ref.voxel):
                     continue
                 s = self._score(ref, q, T)
+                kept[len(out)] = T
                 out.append((s.rank, pose_name, T, s))
         out.sort(key=lambda x: -x[0])
         return out

@@ -216,9 +216,13 @@ def box_resting_hypotheses(
     return list(out)
 
 
-def box_face_down(T_obj2cam: np.ndarray, plane: Plane) -> int:
-    """Which face of the box ``T_obj2cam`` rests on ``plane`` with: 2 x axis + (1 if the face is
-    the axis' negative end), the numbering :func:`box_resting_hypotheses` goes through in order."""
-    down_obj = -np.asarray(T_obj2cam)[:3, :3].T @ plane.normal
-    axis = int(np.argmax(np.abs(down_obj)))
-    return 2 * axis + int(down_obj[axis] < 0)
+def box_face_down(T_obj2cam: np.ndarray, plane: Plane) -> int | np.ndarray:
+    """Which face of the box posed by ``T_obj2cam`` (4x4, or (n, 4, 4) for an array of answers)
+    rests on ``plane``: 2 x axis + (1 if the face is the axis' negative end), the numbering
+    :func:`box_resting_hypotheses` goes through in order."""
+    R = np.asarray(T_obj2cam, dtype=np.float64)[..., :3, :3]
+    down_obj = -np.einsum("...ji,j->...i", R, plane.normal)  # R^T n, the table's "down" in the object frame
+    axis = np.argmax(np.abs(down_obj), axis=-1)
+    negative = np.take_along_axis(down_obj, axis[..., None], axis=-1)[..., 0] < 0
+    face = 2 * axis + negative.astype(int)
+    return int(face) if face.ndim == 0 else face

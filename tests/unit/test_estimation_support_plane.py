@@ -169,4 +169,5 @@ def test_box_face_down_names_the_face_each_hypothesis_rests_on():
     T_gt = _box_on_table(1, -1.0, 0.3, np.zeros(3))
     Ts = box_resting_hypotheses(BOX_CENTER, BOX_HALF, PLANE, _visible_box_points(T_gt), n_yaw=8)
     assert [box_face_down(T, PLANE) for T in Ts] == [i // 8 for i in range(6 * 8)]
+    assert box_face_down(np.stack(Ts), PLANE).tolist() == [i // 8 for i in range(6 * 8)]  # batched
     assert box_face_down(T_gt, PLANE) == 2 * 1 + 1  # resting on its -y face
