@@ -207,10 +207,11 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
         assert len(Ts) == 6 * config.box_rest_yaw
         rot, shift = nearest(Ts, gt.T_obj2cam)
         in_all += rot <= half_step + 3 and shift < 0.15
-        seeds = backend._box_seeds(ref_state, q, np.stack(Ts), q.plane, config.box_rest_keep, "box")  # support-prior score, slid on the plane
+        # support-prior score, slid on the plane
+        seeds = backend._box_seeds(ref_state, q, np.stack(Ts), q.plane, config.box_rest_keep, "box")
         kept = [T for _, T in seeds]
         assert len(kept) == config.box_rest_keep
-        # every face of the box keeps a hypothesis (hypotheses are numbered face by face)
+        # every face of the box keeps a hypothesis
         assert {box_face_down(T, q.plane) for _, T in seeds} == set(range(6))
         rot, shift = nearest(kept, gt.T_obj2cam)
         in_kept += rot <= half_step + 3 and shift < 0.1
@@ -253,7 +254,8 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
         face = fit_visible_face(q.cloud.points, ref_state.d)
         assert face is not None  # a box always shows a face
         tried += 1
-        Ts = np.stack(box_face_hypotheses(ref_state.box_center, ref_state.box_half, face, q.cloud.points, config.box_rest_yaw))
+        Ts = np.stack(box_face_hypotheses(ref_state.box_center, ref_state.box_half, face, q.cloud.points,
+                                          config.box_rest_yaw))
         in_all += close(Ts, gt.T_obj2cam)
         seeds = backend._box_seeds(ref_state, q, Ts, seen_face_support(face), config.box_face_keep, "boxface")
         assert len(seeds) == max(config.box_face_keep, 6)
@@ -267,7 +269,8 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
     off = GeometricEstimator(GeometricConfig(use_support_plane=False, box_face_keep=0))
     backend_off, ref_view_off = off._backend(reference)
     _, view = next(_query_views(ds, refs, off, oid))
-    assert not any(n.startswith("box") for n, _ in run_sinref_loop(backend_off, ref_view_off, view, 1).query_state.hypotheses)
+    names_off = [n for n, _ in run_sinref_loop(backend_off, ref_view_off, view, 1).query_state.hypotheses]
+    assert not any(n.startswith("box") for n in names_off)
 
 
 def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):

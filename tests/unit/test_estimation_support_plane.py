@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from sinref_app.estimation.support_plane import (
-    Plane, box_face_down, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face, resting_pose_hypotheses,
-    rotation_between,
+    Plane, box_face_down, box_face_hypotheses, box_resting_hypotheses, fit_support_plane, fit_visible_face,
+    resting_pose_hypotheses, rotation_between,
 )
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.transforms import make_T, rotation_error_deg, rotvec_to_R
@@ -146,7 +146,8 @@ def test_fit_visible_face_finds_the_face_the_camera_sees_most_of():
 @pytest.mark.parametrize("rotvec", [[0.4, -0.3, 0.2], [2.5, 0.3, -0.4], [0.1, 1.4, 0.9]])
 def test_box_face_hypotheses_place_a_box_off_the_table_behind_its_seen_face(rotvec):
     """No table under the box: putting each box face onto the seen face (yaw sampled) and the box
-    behind it contains the truth within half a yaw step and a few millimetres."""
+    behind it contains the truth within half a yaw step, its box centre within 12 mm (the points'
+    edges are robust percentiles, the depth behind the face follows from the box)."""
     T_gt = _box_in_the_air(rotvec)
     Q = _visible_box_points(T_gt, per_face=1500)
     face = fit_visible_face(Q, object_size=0.2)
