@@ -95,6 +95,8 @@ def _ransac_plane(P: np.ndarray, dist: float, rng: np.random.Generator, n_hypoth
     N = np.cross(B - A, C - A)
     norm = np.linalg.norm(N, axis=1)
     ok = norm > 1e-12
+    if not np.any(ok):  # every sample collinear (a line of points): no plane to speak of
+        return np.array([0.0, 0.0, 1.0]), 0.0, 0.0
     N = N[ok] / norm[ok, None]
     off = np.einsum("ij,ij->i", N, A[ok])
     counts = (np.abs(P @ N.T - off) < dist).sum(axis=0)

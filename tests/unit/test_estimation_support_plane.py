@@ -141,6 +141,8 @@ def test_fit_visible_face_finds_the_face_the_camera_sees_most_of():
     assert fit_visible_face(Q[:20], object_size=0.2) is None  # too few points to tell
     blob = np.random.default_rng(2).normal(size=(500, 3)) * 0.05 + [0, 0, 0.6]
     assert fit_visible_face(blob, object_size=0.2) is None  # no face dominates a round blob
+    line = np.linspace([0.0, 0.0, 0.5], [0.1, 0.02, 0.6], 200)
+    assert fit_visible_face(line, object_size=0.2) is None  # collinear points (a one-pixel-wide mask)
 
 
 @pytest.mark.parametrize("rotvec", [[0.4, -0.3, 0.2], [2.5, 0.3, -0.4], [0.1, 1.4, 0.9]])
