@@ -273,6 +273,29 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
     assert not any(n.startswith("box") for n in names_off)
 
 
+def test_global_alignment_returns_the_best_ranked_pose_of_all_rounds(rendered_set):
+    """The pose the global alignment hands to the refinement is the best-ranked candidate of every
+    round (seeds refined once, the second round, the polished few), and the candidates come best
+    first: the polish may lower a pose's rank below one an earlier round found."""
+    from sinref_app.estimation.geometric import GeometricEstimator
+    from sinref_app.estimation.loop import run_sinref_loop
+
+    ds, refs = rendered_set
+    oid, reference = _cracker_reference(ds, refs)
+    est = GeometricEstimator()
+    backend, ref_view = est._backend(reference)
+    checked = 0
+    for _, view in list(_query_views(ds, refs, est, oid))[:3]:
+        q = run_sinref_loop(backend, ref_view, view, 1).query_state
+        ranks = [rank for rank, _, _, _ in q.candidates]
+        assert ranks == sorted(ranks, reverse=True)
+        assert len(ranks) > 3  # more than the polished few
+        np.testing.assert_array_equal(q.best, q.candidates[0][2])
+        assert q.best_score.rank == ranks[0]
+        checked += 1
+    assert checked == 3
+
+
 def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
     from sinref_app.estimation.predict import build_references
