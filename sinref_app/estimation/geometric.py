@@ -180,6 +180,9 @@ class _QueryState:
         return self.cloud.points[_even_indices(len(self.cloud.points))]
 
 
+# The refinement's pose replaces the global alignment's unless that one scores or ranks more than
+# this much higher (the WSVD refinement made the fit worse: too little overlap).
+REFINE_KEEP_MARGIN = 0.05
 GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
 GRID_ICP_STEPS = 3  # translation-only ICP steps that place each grid rotation (2: same tuning-set recall, kept 3)
 # every how many of the (at most 100) scored reference points take part in them: the k-d tree
@@ -729,7 +732,7 @@ class GeometricEstimator:
         else:
             T = result.T_obj2cam
             final = backend._score(backend.prepare_reference(ref_view), q_state, T)
-            if best is not None and (best.score > final.score + 0.05 or best.rank > final.rank + 0.05):
+            if best is not None and (best.score > final.score + REFINE_KEEP_MARGIN or best.rank > final.rank + REFINE_KEEP_MARGIN):
                 # the WSVD refinement made the fit (or, for a pose nothing contradicts, its rank)
                 # worse: too little overlap; keep the global alignment's (ICP-refined) hypothesis
                 T, final = q_state.best, best
