@@ -181,7 +181,8 @@ class _QueryState:
 
 
 # The refinement's pose replaces the global alignment's unless that one scores or ranks more than
-# this much higher (the WSVD refinement made the fit worse: too little overlap).
+# this much higher (the WSVD refinement made the fit worse: too little overlap). Tuning sets (seeds
+# 7 / 8): 0 and 0.05 both 72.2 / 73.3 % ADD(-S)-0.1d, 0.1 71.7 / 73.1.
 REFINE_KEEP_MARGIN = 0.05
 GRID_P2P_WEIGHT = 1.0  # point-to-point weight of the grid's translation steps (plane term = 1)
 GRID_ICP_STEPS = 3  # translation-only ICP steps that place each grid rotation (2: same tuning-set recall, kept 3)
