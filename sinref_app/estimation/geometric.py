@@ -484,8 +484,9 @@ class GeometricBackend:
         # the best-ranked pose of all rounds, not just of the polished three: the polish can lower a
         # pose's rank below one an earlier round refined (tuning sets: the earlier pose was right and
         # the polished one wrong in 14 and 16 of 360 queries, the other way round in 3 and 6; ADD(-S)-0.1d
-        # 70.8 -> 72.2 % and 73.1 -> 73.3 %)
-        q.candidates = sorted(final + refined[3:] + scored, key=lambda x: -x[0])
+        # 70.8 -> 72.2 % and 73.1 -> 73.3 %; with the three before their polish as candidates too
+        # 73.1 / 73.3 %)
+        q.candidates = sorted(final + refined + scored, key=lambda x: -x[0])
         q.timings.update({"ransac_fpfh": t1 - t0, "seeds_other": t2 - t1, "refine_and_score": t3 - t2, "n_seeds": float(len(seeds) + len(seeds2))})
         return q.candidates[0][2], q.candidates[0][3]
 
