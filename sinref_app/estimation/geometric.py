@@ -56,7 +56,7 @@ from sinref_app.estimation.support_plane import (
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.registration import point_to_plane_steps, ransac_rigid, tukey_weights, weighted_procrustes
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
-from sinref_app.geometry.transforms import invert_T, make_T, rotvec_to_R, rotvecs_to_R
+from sinref_app.geometry.transforms import invert_T, make_T, rotation_errors_deg, rotvec_to_R, rotvecs_to_R
 from sinref_app.io.reference import ReferenceRecord
 
 
@@ -119,9 +119,7 @@ def _near_any(T: np.ndarray, Ts: np.ndarray, max_deg: float, max_shift: float) -
     if len(Ts) == 0:
         return False
     near_t = np.linalg.norm(Ts[:, :3, 3] - T[:3, 3], axis=1) < max_shift
-    # geodesic angle of R_old^T R via its trace: angle < a  <=>  (trace - 1) / 2 > cos(a)
-    cos_angle = (np.einsum("nij,ij->n", Ts[:, :3, :3], T[:3, :3]) - 1.0) / 2.0
-    return bool(np.any(near_t & (cos_angle > np.cos(np.radians(max_deg)))))
+    return bool(np.any(near_t & (rotation_errors_deg(Ts[:, :3, :3], T[:3, :3]) < max_deg)))
 
 
 def _even_indices(n: int, at_most: int = 100) -> np.ndarray:

@@ -64,9 +64,7 @@ def fit_support_plane(depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraI
     n, offset, frac = _ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
     if frac < 0.5:
         return None
-    if offset > 0:  # orient the normal towards the camera (the camera at the origin is "above")
-        n, offset = -n, -offset
-    return Plane(n, float(offset), float(frac))
+    return _plane_towards_camera(n, offset, frac)  # the camera at the origin is "above" the table
 
 
 def fit_visible_face(points_cam: np.ndarray, object_size: float, min_fraction: float = 0.25) -> Plane | None:
@@ -83,9 +81,14 @@ def fit_visible_face(points_cam: np.ndarray, object_size: float, min_fraction: f
     n, offset, frac = _ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
     if frac < min_fraction:
         return None
-    if offset > 0:  # towards the camera at the origin
+    return _plane_towards_camera(n, offset, frac)
+
+
+def _plane_towards_camera(n: np.ndarray, offset: float, inlier_fraction: float) -> Plane:
+    """The plane ``n . p = offset`` (camera frame) with its normal turned towards the camera at the origin."""
+    if offset > 0:
         n, offset = -n, -offset
-    return Plane(n, float(offset), float(frac))
+    return Plane(n, float(offset), float(inlier_fraction))
 
 
 def _ransac_plane(P: np.ndarray, dist: float, rng: np.random.Generator, n_hypotheses: int = 300) -> tuple[np.ndarray, float, float]:

@@ -102,6 +102,14 @@ def rotation_error_deg(R_est: ArrayLike, R_gt: ArrayLike) -> float:
     return float(np.degrees(rotation_angle(R_est.T @ R_gt)))
 
 
+def rotation_errors_deg(R_ests: ArrayLike, R_gt: ArrayLike) -> FloatArray:
+    """(n,) geodesic angles (degrees) between each of the (n, 3, 3) ``R_ests`` and ``R_gt``, as
+    :func:`rotation_error_deg` (the trace of ``R_est^T R_gt`` is the sum of the elementwise product)."""
+    R_ests = np.asarray(R_ests, dtype=np.float64).reshape(-1, 3, 3)
+    c = (np.einsum("nij,ij->n", R_ests, np.asarray(R_gt, dtype=np.float64)) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
 def translation_error(t_est: ArrayLike, t_gt: ArrayLike) -> float:
     """Euclidean distance between translations, in the translations' unit."""
     return float(np.linalg.norm(np.asarray(t_est, float).ravel() - np.asarray(t_gt, float).ravel()))

@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from sinref_app.geometry import (
     R_to_quat_xyzw, R_to_rotvec, apply_T, check_T, compose, invert_T, look_at, make_T, orthonormalize,
-    quat_xyzw_to_R, random_rotation, rotation_error_deg, rotvec_to_R, translation_error,
+    quat_xyzw_to_R, random_rotation, rotation_error_deg, rotation_errors_deg, rotvec_to_R, translation_error,
 )
 
 seeds = st.integers(min_value=0, max_value=2**31 - 1)
@@ -60,6 +60,17 @@ def test_rotation_error_is_invariant_and_symmetric(seed):
     assert e == pytest.approx(rotation_error_deg(C @ A, C @ B), abs=1e-6)  # left invariance
     assert e == pytest.approx(rotation_error_deg(A @ C, B @ C), abs=1e-6)  # right invariance
     assert 0 <= e <= 180
+
+
+@given(seeds)
+@settings(max_examples=20, deadline=None)
+def test_batched_rotation_errors_match_the_single_ones(seed):
+    rng = np.random.default_rng(seed)
+    Rs = np.stack([random_rotation(rng) for _ in range(5)] + [np.eye(3)])
+    R = random_rotation(rng)
+    expected = [rotation_error_deg(A, R) for A in Rs]
+    np.testing.assert_allclose(rotation_errors_deg(Rs, R), expected, atol=1e-6)
+    assert rotation_errors_deg(R[None], R)[0] == pytest.approx(0.0, abs=1e-5)
 
 
 def test_rotation_error_known_value():
