@@ -39,6 +39,17 @@ def _cracker_reference(ds, refs):
     return oid, build_references(ds, {oid: refs[oid]}, "test")[oid]
 
 
+def _cracker_backend(ds, refs, config=None):
+    """(obj_id, reference, estimator, backend, reference view, prepared reference state) of the
+    cracker box under ``config`` (default: the default configuration)."""
+    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+
+    oid, reference = _cracker_reference(ds, refs)
+    est = GeometricEstimator(config or GeometricConfig())
+    backend, ref_view = est._backend(reference)
+    return oid, reference, est, backend, ref_view, backend.prepare_reference(ref_view)
+
+
 def _query_views(ds, refs, est, oid, min_points=100):
     """(GT instance, query view) for every frame showing ``oid`` except its reference frame,
     skipping views with fewer than ``min_points`` points."""
@@ -104,14 +115,10 @@ def test_reference_overlap_is_one_for_the_reference_view_and_splits_the_recall(r
 def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     """The cracker box's print: at the true pose many SIFT matches land on each other, at the
     pose turned 180 degrees about a box axis (same box, other print or upside down) few do."""
-    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
     from sinref_app.geometry.transforms import make_T, rotvec_to_R
 
     ds, refs = rendered_set
-    oid, reference = _cracker_reference(ds, refs)
-    est = GeometricEstimator(GeometricConfig())  # default: SIFT matches weigh in the score
-    backend, ref_view = est._backend(reference)
-    ref_state = backend.prepare_reference(ref_view)
+    oid, reference, est, backend, ref_view, ref_state = _cracker_backend(ds, refs)  # default: SIFT matches weigh in the score
     assert len(ref_state.keypoints.points) > 400  # the simulated views add keypoints to the plain 400
     at_truth, at_flip = [], []
     c = np.asarray(reference.box_center_m, float)
@@ -180,17 +187,14 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     (the best of each face among them) usually hold it (the score cannot always tell a box from its flip without texture: that is
     the SIFT seed's job); and the estimator keeps such poses as candidates without ICP (``box*``)
     next to their refined versions (``box*-icp``)."""
-    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.geometric import GeometricConfig
     from sinref_app.estimation.loop import run_sinref_loop
     from sinref_app.estimation.support_plane import box_face_down, box_resting_hypotheses
     from sinref_app.geometry.transforms import rotation_error_deg
 
     ds, refs = rendered_set
-    oid, reference = _cracker_reference(ds, refs)
     config = GeometricConfig()
-    est = GeometricEstimator(config)
-    backend, ref_view = est._backend(reference)
-    ref_state = backend.prepare_reference(ref_view)
+    oid, reference, est, backend, ref_view, ref_state = _cracker_backend(ds, refs, config)
     d = reference.diameter_m
     half_step = 180.0 / config.box_rest_yaw
 
@@ -235,11 +239,8 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
     from sinref_app.geometry.transforms import rotation_error_deg
 
     ds, refs = rendered_set
-    oid, reference = _cracker_reference(ds, refs)
     config = GeometricConfig(use_support_plane=False)
-    est = GeometricEstimator(config)
-    backend, ref_view = est._backend(reference)
-    ref_state = backend.prepare_reference(ref_view)
+    oid, reference, est, backend, ref_view, ref_state = _cracker_backend(ds, refs, config)
     d = reference.diameter_m
     half_step = 180.0 / config.box_rest_yaw
 
@@ -277,13 +278,10 @@ def test_global_alignment_returns_the_best_ranked_pose_of_all_rounds(rendered_se
     """The pose the global alignment hands to the refinement is the best-ranked candidate of every
     round (seeds refined once, the second round, the polished few), and the candidates come best
     first: the polish may lower a pose's rank below one an earlier round found."""
-    from sinref_app.estimation.geometric import GeometricEstimator
     from sinref_app.estimation.loop import run_sinref_loop
 
     ds, refs = rendered_set
-    oid, reference = _cracker_reference(ds, refs)
-    est = GeometricEstimator()
-    backend, ref_view = est._backend(reference)
+    oid, reference, est, backend, ref_view, _ = _cracker_backend(ds, refs)
     checked = 0
     for _, view in list(_query_views(ds, refs, est, oid))[:3]:
         q = run_sinref_loop(backend, ref_view, view, 1).query_state
@@ -318,14 +316,10 @@ def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):
 def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
     """The seeds of a query are refined side by side; each must end where ICP of that seed alone
     ends (seeds stop at different iterations, some converge, some run out of partners)."""
-    from sinref_app.estimation.geometric import GeometricEstimator
     from sinref_app.geometry.transforms import make_T, rotvec_to_R, rotation_error_deg
 
     ds, refs = rendered_set
-    oid, reference = _cracker_reference(ds, refs)
-    est = GeometricEstimator()
-    backend, ref_view = est._backend(reference)
-    ref = backend.prepare_reference(ref_view)
+    oid, reference, est, backend, ref_view, ref = _cracker_backend(ds, refs)
     gt, view = next(_query_views(ds, refs, est, oid))
     q = backend.prepare_query(view)
     rng = np.random.default_rng(0)

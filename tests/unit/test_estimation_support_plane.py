@@ -16,6 +16,7 @@ POINT_ON_TABLE = np.array([0.0, 0.1, 0.6])
 PLANE = Plane(NORMAL, float(NORMAL @ POINT_ON_TABLE), 1.0)
 BOX_CENTER = np.array([0.005, -0.01, 0.02])
 BOX_HALF = np.array([0.03, 0.05, 0.08])
+BOX_CORNERS = BOX_CENTER + BOX_HALF * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])  # object frame
 
 
 def _plane_depth() -> np.ndarray:
@@ -93,9 +94,8 @@ def test_box_resting_hypotheses_contain_a_box_turned_onto_any_face(down_axis, do
     # the near faces are put at the points' edges: the box lands where it is, to the sampling
     assert np.linalg.norm(Ts[best][:3, 3] - T_gt[:3, 3]) < 2e-3
     # every hypothesis rests on the plane: its lowest box corner touches it
-    corners = BOX_CENTER + BOX_HALF * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
     for T in Ts:
-        assert PLANE.height(corners @ T[:3, :3].T + T[:3, 3]).min() == pytest.approx(0.0, abs=1e-9)
+        assert PLANE.height(BOX_CORNERS @ T[:3, :3].T + T[:3, 3]).min() == pytest.approx(0.0, abs=1e-9)
 
 
 def test_box_resting_hypotheses_off_the_yaw_grid_are_within_half_a_step():
@@ -163,9 +163,8 @@ def test_box_face_hypotheses_place_a_box_off_the_table_behind_its_seen_face(rotv
     c, c_gt = T[:3, :3] @ BOX_CENTER + T[:3, 3], T_gt[:3, :3] @ BOX_CENTER + T_gt[:3, 3]
     assert np.linalg.norm(c - c_gt) < 0.012
     # every hypothesis keeps the whole box behind the seen face (away from the camera)
-    corners = BOX_CENTER + BOX_HALF * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
     for T in Ts:
-        assert face.height(corners @ T[:3, :3].T + T[:3, 3]).max() == pytest.approx(0.0, abs=1e-9)
+        assert face.height(BOX_CORNERS @ T[:3, :3].T + T[:3, 3]).max() == pytest.approx(0.0, abs=1e-9)
 
 
 def test_box_face_down_names_the_face_each_hypothesis_rests_on():
