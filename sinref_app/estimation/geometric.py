@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sinref_app.estimation.appearance import ReferenceTexture, blurred_rgb01, check_appearance, reference_texture
 from sinref_app.estimation.features import PreparedCloud, prepare_cloud
 from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.estimation.keypoints import ASIFT_VIEWS, Keypoints3D, detect_keypoints_3d, match_keypoints
@@ -94,6 +95,7 @@ class GeometricConfig:
     max_seeds: int = 20  # refine only the best seeds by the cheap score (0 = all; 24: same recall, slower)
     n_grid: int = 600
     use_hull: bool = True  # check query points against the reference view's free space and the box
+    use_appearance: bool = True  # dense photometric check (:mod:`sinref_app.estimation.appearance`)
     grid_keep: int = 16
     icp_max_iteration: int = 15  # the plane solver converges in a few; 24 gains 0.2 points at +20 % time
     icp_solver: str = "plane"  # "plane": Gauss-Newton point-to-plane; "foot": Procrustes onto tangent-plane feet
@@ -141,6 +143,7 @@ class _ReferenceState:
     box_half: np.ndarray = field(default_factory=lambda: np.zeros(3))
     up_obj: np.ndarray | None = None  # reference support-plane normal in the object frame
     origin_height: float = 0.0  # object origin above the reference support plane, metres
+    texture: ReferenceTexture | None = None  # reference pixels for the dense appearance check
 
     @property
     def sub_index(self) -> np.ndarray:
@@ -155,6 +158,7 @@ class _QueryState:
     image: QueryImage
     plane: Plane | None = None
     tree: object = None  # scipy cKDTree over cloud.points
+    rgb_blur: np.ndarray | None = None  # blurred query image in [0, 1] for the appearance check
     feature_pairs: tuple[np.ndarray, np.ndarray] | None = None
     keypoint_matches: tuple[np.ndarray, np.ndarray] | None = None  # matched SIFT points (ref obj frame, query cam frame)
     best: np.ndarray | None = None
@@ -254,6 +258,8 @@ class GeometricBackend:
             if plane is not None:
                 state.up_obj = ref.T_obj2cam[:3, :3].T @ plane.normal
                 state.origin_height = float(plane.height(ref.T_obj2cam[:3, 3]))
+        if self.config.use_appearance:
+            state.texture = reference_texture(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, ref.T_obj2cam)
         self._ref_state = state
         return state
 
@@ -274,7 +280,8 @@ class GeometricBackend:
         image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics)
         from scipy.spatial import cKDTree
 
-        return _QueryState(cloud, kps, image, plane, cKDTree(cloud.points))
+        rgb_blur = blurred_rgb01(query_cam.rgb, query_cam.mask) if self.config.use_appearance else None
+        return _QueryState(cloud, kps, image, plane, cKDTree(cloud.points), rgb_blur=rgb_blur)
 
     # -- global alignment -----------------------------------------------------------------
     def _feature_pairs(self, ref: _ReferenceState, q: _QueryState) -> tuple[np.ndarray, np.ndarray]:
@@ -420,8 +427,12 @@ class GeometricBackend:
         to trust chance matches on views the reference never saw.
         """
         cfg = self.config
-        s = score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=1.5 * ref.voxel,
+        tau = 1.5 * ref.voxel
+        s = score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=tau,
                        color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
+        if ref.texture is not None and q.rgb_blur is not None:
+            app = check_appearance(T, ref.texture, q.rgb_blur, q.image.depth_m, q.image.mask, q.image.intrinsics, tau)
+            s = dataclasses.replace(s, score=s.score * app.factor, appearance_ncc=app.ncc, appearance_pixels=app.pixels)
         if cfg.keypoint_score_weight <= 0 or not cfg.use_keypoints:
             return s
         factor, k = self._keypoint_factor(ref, q, T[None], scoring.texture_trust(s.color))

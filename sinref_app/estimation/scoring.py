@@ -59,6 +59,8 @@ class PoseScore:
     n_query: int = 0  # query points checked against the reference hull (0 = not checked)
     keypoint_inliers: int = 0  # appearance matches (reference, query) the pose maps onto each other
     view_prior: float = 1.0  # (0, 1]: viewpoint prior the candidates are ranked with, see :func:`view_prior`
+    appearance_ncc: float = 0.0  # dense texture correlation (:mod:`sinref_app.estimation.appearance`; 0 = not measured)
+    appearance_pixels: int = 0  # reference pixels it paired with the query's
 
     @property
     def rank(self) -> float:
@@ -87,6 +89,7 @@ class PoseScore:
             "residual": self.residual, "n_points": self.n_points,
             "hull_violations": self.hull_violations, "n_query": self.n_query,
             "keypoint_inliers": self.keypoint_inliers, "view_prior": self.view_prior,
+            "appearance_ncc": self.appearance_ncc, "appearance_pixels": self.appearance_pixels,
         }
 
 

@@ -132,6 +132,32 @@ def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     assert sum(at_truth) > 2 * sum(at_flip), (at_truth, at_flip)
 
 
+def test_dense_appearance_tells_the_printed_box_from_its_flip(rendered_set):
+    """The cracker box's print, pixel by pixel: where a query sees part of what the reference saw,
+    the true pose's reference pixels correlate with the query image and its flip's do not, so the
+    flip pays the appearance factor and the truth does not."""
+    from sinref_app.estimation.appearance import FULL_NCC, check_appearance
+    from sinref_app.geometry.transforms import make_T, rotvec_to_R
+
+    ds, refs = rendered_set
+    oid, reference, est, backend, ref_view, ref_state = _cracker_backend(ds, refs)
+    assert ref_state.texture is not None and len(ref_state.texture.points_obj) > 1000
+    c = np.asarray(reference.box_center_m, float)
+    R = rotvec_to_R(np.array([0.0, 0.0, np.pi]))
+    pairs = []
+    for gt, view in _query_views(ds, refs, est, oid):
+        q = backend.prepare_query(view)
+        tau = 1.5 * ref_state.voxel
+        check = lambda T: check_appearance(T, ref_state.texture, q.rgb_blur, q.image.depth_m, q.image.mask, q.image.intrinsics, tau)
+        truth, flip = check(gt.T_obj2cam), check(gt.T_obj2cam @ make_T(R, c - R @ c))
+        if truth.checked:
+            pairs.append((truth, flip))
+    assert len(pairs) >= 2, "no cracker-box query sees enough of the reference's print"
+    assert all(t.ncc > f.ncc for t, f in pairs), [(t.ncc, f.ncc) for t, f in pairs]
+    assert all(t.ncc > FULL_NCC and t.factor == 1.0 for t, _ in pairs), [t.ncc for t, _ in pairs]
+    assert all(f.factor < 1.0 for _, f in pairs if f.checked), [f.ncc for _, f in pairs]
+
+
 def test_point_to_plane_icp_converges_from_further_than_the_foot_point_step(rendered_set):
     """From the truth turned 10 degrees and shifted ~1 cm, 8 Gauss-Newton point-to-plane steps
     end nearer the truth than 8 Procrustes steps onto tangent-plane feet (the old solver). (A

@@ -1,0 +1,147 @@
+"""Dense photometric check of a pose: does the query image show the reference's texture where the
+pose puts it?
+
+The render-free score (:mod:`sinref_app.estimation.scoring`) compares colours on a few hundred
+voxel points in a chromaticity space; that tells a red surface from a blue one but not a box's
+front print from its back print in the same colours, nor a can's label from the label turned by
+a quarter. This check uses every other pixel of the reference mask instead: each is lifted with
+the reference depth into the object frame once (``P^o = R_r^T (P_r - t_r)``), and for a candidate
+``T_obj2cam`` projected into the query image. Where it lands inside the query mask on a measured
+surface within ``tau`` of its own depth (the query sees that surface point), its colour is paired
+with the query's colour at that pixel. The agreement is the normalised cross-correlation of the
+pairs, per RGB channel and averaged: invariant to a gain and an offset per channel (exposure,
+white balance, a brighter lamp), high only when the *pattern* lines up. Both images are blurred
+by :data:`BLUR_PX` first so that a pose a few pixels off (still well inside 0.1 d) keeps its
+correlation.
+
+A pose whose visible pairs cover at least :data:`MIN_SHARE` of the reference pixels and whose
+reference pixels carry texture (:data:`MIN_TEXTURE`) has its score multiplied by
+``clip(ncc / FULL_NCC, FLOOR, 1)``: the pose claims the query sees a good part of the
+reference, so the reference's pattern must be there. Poses that turn the reference away from the
+query camera are not checked (factor 1): there is nothing to compare.
+
+Units: depth in metres, colours RGB in [0, 1], ``tau`` metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sinref_app.geometry.camera import CameraIntrinsics
+
+# Tuning sets (seeds 7 / 8, offline re-ranking of the pipeline's candidates, 360 queries each):
+# ADD(-S)-0.1d 72.2 -> 72.8 % and 73.0 -> 76.0 %; FULL_NCC 0.2 / 0.4: 73.1 / 74.7 and 71.7 / 75.5,
+# FLOOR 0.6 / 0.8: 72.5 / 74.7 and 72.2 / 75.8; the texture gate 0-0.04 changes nothing there.
+BLUR_PX = 2.0  # Gaussian sigma, pixels, applied to both images
+STRIDE = 2  # every STRIDE-th reference pixel in each direction
+ERODE_PX = 2  # reference mask erosion: depth at the silhouette mixes object and background
+FULL_NCC = 0.3  # correlation at which the factor reaches 1
+FLOOR = 0.7  # the factor of a pose whose pattern does not correlate at all
+MIN_SHARE = 0.1  # share of the reference pixels the pose must show the query camera to be checked
+MIN_PIXELS = 30
+MIN_TEXTURE = 0.02  # mean per-channel std of the visible reference pixels (uniform surfaces: no check)
+
+
+def blurred_rgb01(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """(H, W, 3) uint8 (or [0, 1] float) RGB -> float32 in [0, 1], Gaussian-blurred by :data:`BLUR_PX`.
+
+    With ``mask`` only its bounding box (grown by the blur's reach) is blurred and the rest is 0:
+    the check reads query pixels inside the mask only, and a query frame is mostly background."""
+    import cv2
+
+    img = np.asarray(rgb)
+    f = img.astype(np.float32) / 255.0 if img.dtype == np.uint8 else img.astype(np.float32)
+    if mask is None or not np.any(mask):
+        return cv2.GaussianBlur(f, (0, 0), BLUR_PX)
+    ys, xs = np.nonzero(mask)
+    r = int(np.ceil(4 * BLUR_PX))
+    y0, y1 = max(ys.min() - r, 0), min(ys.max() + r + 1, f.shape[0])
+    x0, x1 = max(xs.min() - r, 0), min(xs.max() + r + 1, f.shape[1])
+    out = np.zeros_like(f)
+    out[y0:y1, x0:x1] = cv2.GaussianBlur(f[y0:y1, x0:x1], (0, 0), BLUR_PX)
+    return out
+
+
+@dataclass(frozen=True)
+class ReferenceTexture:
+    """Reference pixels for the check: ``points_obj`` (N, 3) object frame, metres, and their
+    blurred colours ``colors`` (N, 3) RGB in [0, 1]."""
+
+    points_obj: np.ndarray
+    colors: np.ndarray
+
+
+def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraIntrinsics,
+                      T_obj2cam: np.ndarray) -> ReferenceTexture:
+    """Lift the eroded reference mask's pixels (every :data:`STRIDE`-th, with depth) into the object frame."""
+    import cv2
+
+    m = np.asarray(mask) > 0
+    if ERODE_PX > 0:
+        m = cv2.erode(m.astype(np.uint8), np.ones((2 * ERODE_PX + 1, 2 * ERODE_PX + 1), np.uint8)) > 0
+    m &= np.isfinite(depth_m) & (depth_m > 0)
+    ys, xs = np.nonzero(m)
+    keep = (ys % STRIDE == 0) & (xs % STRIDE == 0)
+    ys, xs = ys[keep], xs[keep]
+    K = intrinsics
+    z = depth_m[ys, xs].astype(np.float64)
+    P_cam = np.stack([(xs - K.cx) / K.fx * z, (ys - K.cy) / K.fy * z, z], axis=1)
+    P_obj = (P_cam - T_obj2cam[:3, 3]) @ T_obj2cam[:3, :3]
+    return ReferenceTexture(P_obj, blurred_rgb01(rgb)[ys, xs].astype(np.float64))
+
+
+@dataclass(frozen=True)
+class AppearanceCheck:
+    """Result of :func:`check_appearance`: ``ncc`` in [-1, 1] (0 when not checked), ``pixels``
+    paired, ``share`` = pixels / reference pixels, ``checked`` whether the factor applies."""
+
+    ncc: float
+    pixels: int
+    share: float
+    checked: bool
+
+    @property
+    def factor(self) -> float:
+        """Score factor in [:data:`FLOOR`, 1]: ``clip(ncc / FULL_NCC, FLOOR, 1)``, 1 when not checked."""
+        if not self.checked:
+            return 1.0
+        return float(np.clip(self.ncc / FULL_NCC, FLOOR, 1.0))
+
+
+def _channel_ncc(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean over channels of the normalised cross-correlation of (n, 3) colour pairs."""
+    a = a - a.mean(axis=0)
+    b = b - b.mean(axis=0)
+    num = np.sum(a * b, axis=0)
+    den = np.sqrt(np.sum(a * a, axis=0) * np.sum(b * b, axis=0)) + 1e-9
+    return float(np.mean(num / den))
+
+
+def check_appearance(T_obj2cam: np.ndarray, texture: ReferenceTexture, query_blur: np.ndarray, query_depth_m: np.ndarray,
+                     query_mask: np.ndarray, intrinsics: CameraIntrinsics, tau: float) -> AppearanceCheck:
+    """Pair the reference pixels the pose shows the query camera with the query's pixels (see
+    module docstring). ``query_blur``: :func:`blurred_rgb01` of the query image."""
+    n_ref = len(texture.points_obj)
+    if n_ref == 0:
+        return AppearanceCheck(0.0, 0, 0.0, False)
+    P = texture.points_obj @ T_obj2cam[:3, :3].T + T_obj2cam[:3, 3]
+    z = P[:, 2]
+    ahead = z > 1e-6
+    zs = np.where(ahead, z, 1.0)
+    K = intrinsics
+    u = np.round(K.fx * P[:, 0] / zs + K.cx).astype(np.int64)
+    v = np.round(K.fy * P[:, 1] / zs + K.cy).astype(np.int64)
+    inside = ahead & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
+    z_obs = query_depth_m[vc, uc]
+    seen = inside & query_mask[vc, uc] & (z_obs > 0) & (np.abs(z_obs - z) < tau)
+    n = int(np.count_nonzero(seen))
+    share = n / n_ref
+    if n < MIN_PIXELS:
+        return AppearanceCheck(0.0, n, share, False)
+    ref_c = texture.colors[seen]
+    ncc = _channel_ncc(ref_c, query_blur[vc[seen], uc[seen]].astype(np.float64))
+    textured = float(ref_c.std(axis=0).mean()) >= MIN_TEXTURE
+    return AppearanceCheck(ncc, n, share, share >= MIN_SHARE and textured)
