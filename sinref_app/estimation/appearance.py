@@ -41,6 +41,9 @@ FULL_NCC = 0.3  # correlation at which the factor reaches 1
 FLOOR = 0.7  # the factor of a pose whose pattern does not correlate at all
 MIN_SHARE = 0.1  # share of the reference pixels the pose must show the query camera to be checked
 MIN_PIXELS = 30
+# at most this many reference pixels, evenly spread (a close-up reference has 10k+): the check runs
+# for every scored candidate, ~65 per query
+MAX_PIXELS = 1500
 MIN_TEXTURE = 0.02  # mean per-channel std of the visible reference pixels (uniform surfaces: no check)
 
 
@@ -75,7 +78,8 @@ class ReferenceTexture:
 
 def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraIntrinsics,
                       T_obj2cam: np.ndarray) -> ReferenceTexture:
-    """Lift the eroded reference mask's pixels (every :data:`STRIDE`-th, with depth) into the object frame."""
+    """Lift the eroded reference mask's pixels (every :data:`STRIDE`-th, with depth, at most
+    :data:`MAX_PIXELS` evenly picked) into the object frame."""
     import cv2
 
     m = np.asarray(mask) > 0
@@ -85,6 +89,9 @@ def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, in
     ys, xs = np.nonzero(m)
     keep = (ys % STRIDE == 0) & (xs % STRIDE == 0)
     ys, xs = ys[keep], xs[keep]
+    if len(ys) > MAX_PIXELS:
+        pick = np.linspace(0, len(ys) - 1, MAX_PIXELS).round().astype(np.int64)
+        ys, xs = ys[pick], xs[pick]
     K = intrinsics
     z = depth_m[ys, xs].astype(np.float64)
     P_cam = np.stack([(xs - K.cx) / K.fx * z, (ys - K.cy) / K.fy * z, z], axis=1)

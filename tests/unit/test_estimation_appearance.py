@@ -38,9 +38,13 @@ def _check(T, ref_img, query_img):
 def test_reference_pixels_are_lifted_into_the_object_frame():
     rgb, depth, mask = _card_image()
     texture = reference_texture(rgb, depth, mask, K, T_CARD)
-    # every other pixel of the eroded 100 x 100 px card
+    # every other pixel of the eroded 100 x 100 px card (about 2,400), at most MAX_PIXELS of them
     side = 101 - 2 * appearance.ERODE_PX
-    assert abs(len(texture.points_obj) - (side / appearance.STRIDE) ** 2) < 2 * side
+    assert (side / appearance.STRIDE) ** 2 > appearance.MAX_PIXELS
+    assert len(texture.points_obj) == appearance.MAX_PIXELS
+    # spread over the whole card, not its first rows
+    extent = np.ptp(texture.points_obj[:, :2], axis=0)
+    assert np.all(extent > 2 * HALF * 0.9), extent
     np.testing.assert_allclose(texture.points_obj[:, 2], 0.0, atol=1e-9)  # the card plane, z = 0 in the object frame
     assert np.all(np.abs(texture.points_obj[:, :2]) <= HALF)
     assert texture.colors.min() >= 0.0 and texture.colors.max() <= 1.0
