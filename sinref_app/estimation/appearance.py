@@ -41,10 +41,11 @@ FULL_NCC = 0.3  # correlation at which the factor reaches 1
 FLOOR = 0.7  # the factor of a pose whose pattern does not correlate at all
 MIN_SHARE = 0.1  # share of the reference pixels the pose must show the query camera to be checked
 MIN_PIXELS = 30
+MIN_FACET_PIXELS = 10  # a facet (pixels of one surface orientation) with fewer pairs is left out
 # at most this many reference pixels, evenly spread (a close-up reference has 10k+): the check runs
 # for every scored candidate, ~65 per query
 MAX_PIXELS = 1500
-MIN_TEXTURE = 0.02  # mean per-channel std of the visible reference pixels (uniform surfaces: no check)
+MIN_TEXTURE = 0.02  # mean per-channel std of the visible reference pixels within their facets (uniform surfaces: no check)
 
 
 def blurred_rgb01(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -69,17 +70,53 @@ def blurred_rgb01(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray
 
 @dataclass(frozen=True)
 class ReferenceTexture:
-    """Reference pixels for the check: ``points_obj`` (N, 3) object frame, metres, and their
-    blurred colours ``colors`` (N, 3) RGB in [0, 1]."""
+    """Reference pixels for the check: ``points_obj`` (N, 3) object frame, metres, their blurred
+    colours ``colors`` (N, 3) RGB in [0, 1], and ``facet`` (N,) the index of the surface
+    orientation (object frame, one of :data:`FACET_DIRECTIONS`) each pixel's normal is closest to."""
 
     points_obj: np.ndarray
     colors: np.ndarray
+    facet: np.ndarray
+
+
+def _facet_directions() -> np.ndarray:
+    """The 26 unit directions of a cube's faces, edges and corners."""
+    d = np.array([(x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if (x, y, z) != (0, 0, 0)], float)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+FACET_DIRECTIONS = _facet_directions()
+
+
+def _depth_normals(depth_m: np.ndarray, intrinsics: CameraIntrinsics, ys: np.ndarray, xs: np.ndarray,
+                   step: int = 2) -> np.ndarray:
+    """(N, 3) unit surface normals (camera frame, towards the camera) at pixels (ys, xs) from
+    central differences of the back-projected depth ``step`` pixels apart (zero where unknown)."""
+    K = intrinsics
+    H, W = depth_m.shape
+
+    def point(y, x):
+        y, x = np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)
+        z = depth_m[y, x]
+        return np.stack([(x - K.cx) / K.fx * z, (y - K.cy) / K.fy * z, z], axis=1), z > 0
+
+    (px0, a), (px1, b) = point(ys, xs - step), point(ys, xs + step)
+    (py0, c), (py1, d) = point(ys - step, xs), point(ys + step, xs)
+    n = np.cross(px1 - px0, py1 - py0)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    ok = (a & b & c & d)[:, None] & (norm > 1e-12)
+    n = np.where(ok, n / np.maximum(norm, 1e-12), 0.0)
+    # towards the camera: the view ray from the camera to the point has a negative dot product
+    P, _ = point(ys, xs)
+    flip = np.einsum("ij,ij->i", n, P) > 0
+    n[flip] *= -1
+    return n
 
 
 def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraIntrinsics,
                       T_obj2cam: np.ndarray) -> ReferenceTexture:
     """Lift the eroded reference mask's pixels (every :data:`STRIDE`-th, with depth, at most
-    :data:`MAX_PIXELS` evenly picked) into the object frame."""
+    :data:`MAX_PIXELS` evenly picked) into the object frame and sort them into facets by normal."""
     import cv2
 
     m = np.asarray(mask) > 0
@@ -95,8 +132,11 @@ def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, in
     K = intrinsics
     z = depth_m[ys, xs].astype(np.float64)
     P_cam = np.stack([(xs - K.cx) / K.fx * z, (ys - K.cy) / K.fy * z, z], axis=1)
-    P_obj = (P_cam - T_obj2cam[:3, 3]) @ T_obj2cam[:3, :3]
-    return ReferenceTexture(P_obj, blurred_rgb01(rgb)[ys, xs].astype(np.float64))
+    R, t = T_obj2cam[:3, :3], T_obj2cam[:3, 3]
+    P_obj = (P_cam - t) @ R
+    normals_obj = _depth_normals(np.nan_to_num(depth_m), intrinsics, ys, xs) @ R
+    facet = np.argmax(normals_obj @ FACET_DIRECTIONS.T, axis=1)
+    return ReferenceTexture(P_obj, blurred_rgb01(rgb)[ys, xs].astype(np.float64), facet)
 
 
 @dataclass(frozen=True)
@@ -117,13 +157,34 @@ class AppearanceCheck:
         return float(np.clip(self.ncc / FULL_NCC, FLOOR, 1.0))
 
 
-def _channel_ncc(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean over channels of the normalised cross-correlation of (n, 3) colour pairs."""
-    a = a - a.mean(axis=0)
-    b = b - b.mean(axis=0)
-    num = np.sum(a * b, axis=0)
-    den = np.sqrt(np.sum(a * a, axis=0) * np.sum(b * b, axis=0)) + 1e-9
-    return float(np.mean(num / den))
+def _facet_ncc(a: np.ndarray, b: np.ndarray, facet: np.ndarray) -> tuple[float, float]:
+    """(correlation, texture) of (n, 3) colour pairs normalised per facet: each facet's pairs have
+    their own mean removed and are scaled by their own spread, per channel (a facet keeps its
+    lighting across the face: shading differs between the views, the print does not), then
+    correlated. Facets with fewer than :data:`MIN_FACET_PIXELS` pairs are left out. ``texture``:
+    the mean per-channel spread of ``a`` within its facets (0 for a uniformly coloured object)."""
+    ids, inv, counts = np.unique(facet, return_inverse=True, return_counts=True)
+    use = counts[inv] >= MIN_FACET_PIXELS
+    if np.count_nonzero(use) < MIN_PIXELS:
+        return 0.0, 0.0
+    a, b, inv = a[use], b[use], inv[use]
+    n_g = len(ids)
+    cnt = np.bincount(inv, minlength=n_g)[:, None].astype(float)
+    cnt = np.maximum(cnt, 1.0)
+
+    def centred(x):
+        mean = np.stack([np.bincount(inv, x[:, c], n_g) for c in range(3)], axis=1) / cnt
+        return x - mean[inv]
+
+    da, db = centred(a), centred(b)
+    sa = np.stack([np.bincount(inv, da[:, c] ** 2, n_g) for c in range(3)], axis=1)
+    sb = np.stack([np.bincount(inv, db[:, c] ** 2, n_g) for c in range(3)], axis=1)
+    sab = np.stack([np.bincount(inv, da[:, c] * db[:, c], n_g) for c in range(3)], axis=1)
+    per_facet = sab / (np.sqrt(sa * sb) + 1e-9)  # (groups, 3) correlation per facet and channel
+    weight = cnt[:, 0] * (cnt[:, 0] >= MIN_FACET_PIXELS)
+    ncc = float(np.sum(per_facet.mean(axis=1) * weight) / max(weight.sum(), 1.0))
+    texture = float(np.sum(np.sqrt(sa / cnt).mean(axis=1) * weight) / max(weight.sum(), 1.0))
+    return ncc, texture
 
 
 def check_appearance(T_obj2cam: np.ndarray, texture: ReferenceTexture, query_blur: np.ndarray, query_depth_m: np.ndarray,
@@ -148,7 +209,5 @@ def check_appearance(T_obj2cam: np.ndarray, texture: ReferenceTexture, query_blu
     share = n / n_ref
     if n < MIN_PIXELS:
         return AppearanceCheck(0.0, n, share, False)
-    ref_c = texture.colors[seen]
-    ncc = _channel_ncc(ref_c, query_blur[vc[seen], uc[seen]].astype(np.float64))
-    textured = float(ref_c.std(axis=0).mean()) >= MIN_TEXTURE
-    return AppearanceCheck(ncc, n, share, share >= MIN_SHARE and textured)
+    ncc, spread = _facet_ncc(texture.colors[seen], query_blur[vc[seen], uc[seen]].astype(np.float64), texture.facet[seen])
+    return AppearanceCheck(ncc, n, share, share >= MIN_SHARE and spread >= MIN_TEXTURE)

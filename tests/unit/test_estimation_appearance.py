@@ -93,3 +93,31 @@ def test_blurring_only_around_the_mask_gives_the_same_pixels_inside_it():
     full, cropped = blurred_rgb01(rgb), blurred_rgb01(rgb, mask)
     np.testing.assert_allclose(cropped[mask], full[mask], atol=1e-6)
     assert np.all(cropped[0, 0] == 0.0)  # far from the card: not computed
+
+
+def test_shading_that_differs_between_the_views_per_face_does_not_hide_the_print():
+    """Two faces of a box: lit bright / dark in the reference and dark / bright in the query. A
+    plain correlation of all pairs is dominated by that shading and comes out negative; normalised
+    per facet (surface orientation) the print still correlates."""
+    from sinref_app.estimation.appearance import _facet_ncc
+
+    rng = np.random.default_rng(3)
+    print_ = rng.uniform(0.0, 0.2, size=(400, 3))
+    facet = np.repeat([0, 1], 200)
+    ref = print_ + np.where(facet == 0, 0.7, 0.1)[:, None]
+    query = 0.8 * print_ + np.where(facet == 0, 0.05, 0.6)[:, None]
+    plain = np.mean([np.corrcoef(ref[:, c], query[:, c])[0, 1] for c in range(3)])
+    assert plain < -0.5
+    ncc, texture = _facet_ncc(ref, query, facet)
+    assert ncc > 0.99
+    assert texture > appearance.MIN_TEXTURE
+    # a uniformly coloured object has no texture within its faces: nothing to check
+    _, flat = _facet_ncc(np.where(facet == 0, 0.7, 0.1)[:, None] * np.ones((1, 3)), query, facet)
+    assert flat < appearance.MIN_TEXTURE
+
+
+def test_reference_pixels_are_sorted_into_facets_by_their_normal():
+    rgb, depth, mask = _card_image()
+    texture = reference_texture(rgb, depth, mask, K, T_CARD)
+    # the card faces the camera: normal -z in the camera frame = -z in the object frame
+    assert np.all(appearance.FACET_DIRECTIONS[texture.facet] @ np.array([0.0, 0.0, -1.0]) > 0.99)
