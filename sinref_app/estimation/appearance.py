@@ -9,10 +9,11 @@ the reference depth into the object frame once (``P^o = R_r^T (P_r - t_r)``), an
 ``T_obj2cam`` projected into the query image. Where it lands inside the query mask on a measured
 surface within ``tau`` of its own depth (the query sees that surface point), its colour is paired
 with the query's colour at that pixel. The agreement is the normalised cross-correlation of the
-pairs, per RGB channel and averaged: invariant to a gain and an offset per channel (exposure,
-white balance, a brighter lamp), high only when the *pattern* lines up. Both images are blurred
-by :data:`BLUR_PX` first so that a pose a few pixels off (still well inside 0.1 d) keeps its
-correlation.
+pairs, per RGB channel and per *facet* (the pixels whose surface normal, from the reference depth,
+points the same way in the object frame), averaged: invariant to a gain and an offset per channel
+and face (exposure, white balance, a lamp that lights another face in the query than in the
+reference), high only when the *pattern* lines up. Both images are blurred by :data:`BLUR_PX`
+first so that a pose a few pixels off (still well inside 0.1 d) keeps its correlation.
 
 A pose whose visible pairs cover at least :data:`MIN_SHARE` of the reference pixels and whose
 reference pixels carry texture (:data:`MIN_TEXTURE`) has its score multiplied by
@@ -31,14 +32,14 @@ import numpy as np
 
 from sinref_app.geometry.camera import CameraIntrinsics
 
-# Tuning sets (seeds 7 / 8, offline re-ranking of the pipeline's candidates, 360 queries each):
-# ADD(-S)-0.1d 72.2 -> 72.8 % and 73.0 -> 76.0 %; FULL_NCC 0.2 / 0.4: 73.1 / 74.7 and 71.7 / 75.5,
-# FLOOR 0.6 / 0.8: 72.5 / 74.7 and 72.2 / 75.8; the texture gate 0-0.04 changes nothing there.
+# Tuning sets (seeds 7 / 8, full pipeline, 360 queries each; ADD(-S)-0.1d): without the check
+# 73.1 / 73.3 %; one correlation over all pairs 73.1 / 75.0; per facet 74.2 / 75.0 (FLOOR 0.7),
+# FLOOR 0.6 75.0 / 75.0 (kept), 0.5 73.6 / 74.4; FULL_NCC 0.25 74.7 / 75.0, 0.4 73.9 / 75.6.
 BLUR_PX = 2.0  # Gaussian sigma, pixels, applied to both images
 STRIDE = 2  # every STRIDE-th reference pixel in each direction
 ERODE_PX = 2  # reference mask erosion: depth at the silhouette mixes object and background
 FULL_NCC = 0.3  # correlation at which the factor reaches 1
-FLOOR = 0.7  # the factor of a pose whose pattern does not correlate at all
+FLOOR = 0.6  # the factor of a pose whose pattern does not correlate at all
 MIN_SHARE = 0.1  # share of the reference pixels the pose must show the query camera to be checked
 MIN_PIXELS = 30
 MIN_FACET_PIXELS = 10  # a facet (pixels of one surface orientation) with fewer pairs is left out
@@ -136,7 +137,10 @@ def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, in
     P_obj = (P_cam - t) @ R
     normals_obj = _depth_normals(np.nan_to_num(depth_m), intrinsics, ys, xs) @ R
     facet = np.argmax(normals_obj @ FACET_DIRECTIONS.T, axis=1)
-    return ReferenceTexture(P_obj, blurred_rgb01(rgb)[ys, xs].astype(np.float64), facet)
+    # sorted by facet: any subset the check pairs stays sorted, so its per-facet sums need no sort
+    order = np.argsort(facet, kind="stable")
+    colors = blurred_rgb01(rgb)[ys, xs].astype(np.float64)
+    return ReferenceTexture(P_obj[order], colors[order], facet[order])
 
 
 @dataclass(frozen=True)
@@ -161,30 +165,30 @@ def _facet_ncc(a: np.ndarray, b: np.ndarray, facet: np.ndarray) -> tuple[float, 
     """(correlation, texture) of (n, 3) colour pairs normalised per facet: each facet's pairs have
     their own mean removed and are scaled by their own spread, per channel (a facet keeps its
     lighting across the face: shading differs between the views, the print does not), then
-    correlated. Facets with fewer than :data:`MIN_FACET_PIXELS` pairs are left out. ``texture``:
-    the mean per-channel spread of ``a`` within its facets (0 for a uniformly coloured object)."""
-    ids, inv, counts = np.unique(facet, return_inverse=True, return_counts=True)
-    use = counts[inv] >= MIN_FACET_PIXELS
-    if np.count_nonzero(use) < MIN_PIXELS:
+    correlated; the facets' correlations are averaged weighted by their pairs. Facets with fewer
+    than :data:`MIN_FACET_PIXELS` pairs are left out. ``texture``: the mean per-channel spread of
+    ``a`` within its facets (0 for a uniformly coloured object)."""
+    if len(facet) and np.any(np.diff(facet) < 0):
+        order = np.argsort(facet, kind="stable")
+        a, b, facet = a[order], b[order], facet[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(facet) != 0])
+    counts = np.diff(np.r_[starts, len(facet)])
+    big = counts >= MIN_FACET_PIXELS
+    if counts[big].sum() < MIN_PIXELS:
         return 0.0, 0.0
-    a, b, inv = a[use], b[use], inv[use]
-    n_g = len(ids)
-    cnt = np.bincount(inv, minlength=n_g)[:, None].astype(float)
-    cnt = np.maximum(cnt, 1.0)
-
-    def centred(x):
-        mean = np.stack([np.bincount(inv, x[:, c], n_g) for c in range(3)], axis=1) / cnt
-        return x - mean[inv]
-
-    da, db = centred(a), centred(b)
-    sa = np.stack([np.bincount(inv, da[:, c] ** 2, n_g) for c in range(3)], axis=1)
-    sb = np.stack([np.bincount(inv, db[:, c] ** 2, n_g) for c in range(3)], axis=1)
-    sab = np.stack([np.bincount(inv, da[:, c] * db[:, c], n_g) for c in range(3)], axis=1)
-    per_facet = sab / (np.sqrt(sa * sb) + 1e-9)  # (groups, 3) correlation per facet and channel
-    weight = cnt[:, 0] * (cnt[:, 0] >= MIN_FACET_PIXELS)
-    ncc = float(np.sum(per_facet.mean(axis=1) * weight) / max(weight.sum(), 1.0))
-    texture = float(np.sum(np.sqrt(sa / cnt).mean(axis=1) * weight) / max(weight.sum(), 1.0))
-    return ncc, texture
+    rows = np.repeat(big, counts)
+    a, b, counts = a[rows], b[rows], counts[big]
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    # one pass of sums per facet: a, b, a^2, b^2, ab (each per channel)
+    sums = np.add.reduceat(np.concatenate([a, b, a * a, b * b, a * b], axis=1), starts, axis=0)
+    n = counts[:, None].astype(float)
+    Sa, Sb, Saa, Sbb, Sab = (sums[:, 3 * k:3 * k + 3] for k in range(5))
+    var_a = np.maximum(Saa - Sa * Sa / n, 0.0)
+    var_b = np.maximum(Sbb - Sb * Sb / n, 0.0)
+    cov = Sab - Sa * Sb / n
+    per_facet = (cov / (np.sqrt(var_a * var_b) + 1e-9)).mean(axis=1)
+    w = counts / counts.sum()
+    return float(per_facet @ w), float(np.sqrt(var_a / n).mean(axis=1) @ w)
 
 
 def check_appearance(T_obj2cam: np.ndarray, texture: ReferenceTexture, query_blur: np.ndarray, query_depth_m: np.ndarray,

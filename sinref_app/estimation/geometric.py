@@ -19,8 +19,10 @@ Iteration 1 (global alignment), seeds from
 each seed is refined by visibility-aware robust point-to-plane ICP (agreeing SIFT matches as
 anchors) and scored render-free against the query's depth, mask (silhouette) and colour, the
 query's points against the reference view's free space and the annotated box
-(:mod:`sinref_app.estimation.scoring`), and the SIFT matches the pose maps onto each other (the
-print tells a box from its flip). A second round
+(:mod:`sinref_app.estimation.scoring`), the SIFT matches the pose maps onto each other (the
+print tells a box from its flip), and the reference's pixels against the query image where the
+pose shows them (:mod:`sinref_app.estimation.appearance`: a pose that shows much of the reference
+but not its pattern pays). A second round
 refines the best few plus their 180-degree flips about the reference's principal axes and small
 rotations (boxes, cans: geometry cannot tell, appearance and the silhouette can); a final polish
 at a tighter distance picks the pose. Iterations 2..T (refine): point-to-plane soft
