@@ -40,6 +40,12 @@ STRIDE = 2  # every STRIDE-th reference pixel in each direction
 ERODE_PX = 2  # reference mask erosion: depth at the silhouette mixes object and background
 FULL_NCC = 0.3  # correlation at which the factor reaches 1
 FLOOR = 0.6  # the factor of a pose whose pattern does not correlate at all
+# The chromaticity agreement of the render-free score misses a right pose whose colours shift
+# between the views (a red-and-white can under another light: 0.2-0.4) where the print still
+# correlates; the score's colour term takes the better of the two, the correlation counting in full
+# from AGREEMENT_NCC. Tuning sets (offline re-ranking of the pipeline's candidates): 75.0 / 74.7 ->
+# 75.8 / 76.6 % ADD(-S)-0.1d (0.5: 75.3 / 76.3, 1.0: 75.6 / 75.8).
+AGREEMENT_NCC = 0.7
 MIN_SHARE = 0.1  # share of the reference pixels the pose must show the query camera to be checked
 MIN_PIXELS = 30
 MIN_FACET_PIXELS = 10  # a facet (pixels of one surface orientation) with fewer pairs is left out
@@ -152,6 +158,14 @@ class AppearanceCheck:
     pixels: int
     share: float
     checked: bool
+
+    @property
+    def agreement(self) -> float:
+        """In [0, 1]: the correlation as a colour agreement, ``clip(ncc / AGREEMENT_NCC, 0, 1)``
+        (0 when not checked); the scorer uses it where it beats the chromaticity agreement."""
+        if not self.checked:
+            return 0.0
+        return float(np.clip(self.ncc / AGREEMENT_NCC, 0.0, 1.0))
 
     @property
     def factor(self) -> float:

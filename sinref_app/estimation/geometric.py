@@ -23,7 +23,7 @@ query's points against the reference view's free space and the annotated box
 print tells a box from its flip), and the reference's pixels against the query image where the
 pose shows them (:mod:`sinref_app.estimation.appearance`: a pose that shows much of the reference
 but not its pattern pays). A second round
-refines the best few plus their 180-degree flips about the reference's principal axes and small
+refines the best few plus their 180-degree turns about the annotated box's axes and small
 rotations (boxes, cans: geometry cannot tell, appearance and the silhouette can); a final polish
 at a tighter distance picks the pose. Iterations 2..T (refine): point-to-plane soft
 correspondences of the focalised query against the camera-facing reference points, weighted by a
@@ -89,6 +89,11 @@ class GeometricConfig:
     # a second face (the plane of the points off the first) 71.4 / 73.1 at +5 % more: not kept
     box_face_keep: int = 12
     try_flips: bool = True
+    # the second round's 180-degree turns: "box" about the annotated box's axes through its centre
+    # (the box's twins, which keep its footprint), "principal" about the reference cloud's principal
+    # axes through its centroid (a partial view's centroid is off the object's centre), "both".
+    # Tuning sets (seeds 7 / 8): principal 75.0 / 75.0 %, box 75.6 / 75.3, both 76.1 / 75.6 at +12 % time
+    flip_axes: str = "box"
     n_flip_seeds: int = 2
     n_refine: int = 5
     perturb_deg: float = 20.0
@@ -111,6 +116,8 @@ class GeometricConfig:
     threads: int = 2  # worker threads of the rotation-grid search (1 = in the calling thread)
 
     def __post_init__(self) -> None:
+        if self.flip_axes not in ("principal", "box", "both"):
+            raise ValueError(f"flip_axes must be 'principal', 'box' or 'both', got {self.flip_axes!r}")
         if self.icp_solver not in ("plane", "foot"):
             raise ValueError(f"icp_solver must be 'plane' or 'foot', got {self.icp_solver!r}")
         if self.threads < 1:
@@ -139,7 +146,7 @@ class _ReferenceState:
     voxel: float
     R_ref: np.ndarray  # reference camera rotation (object -> reference camera)
     centroid_obj: np.ndarray
-    flips: list[np.ndarray]  # 4x4 T_obj2obj 180-degree flips about principal axes through the centroid
+    flips: list[np.ndarray]  # 4x4 T_obj2obj 180-degree turns tried in round 2 (GeometricConfig.flip_axes)
     hull: ReferenceHull | None = None  # where the reference view and the box allow the object to be
     box_center: np.ndarray = field(default_factory=lambda: np.zeros(3))  # annotated box, object frame, metres
     box_half: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -214,6 +221,16 @@ def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
     return out
 
 
+def _box_flips(center: np.ndarray) -> list[np.ndarray]:
+    """T_obj2obj 180-degree turns about the object (= annotated box) axes through the box centre:
+    the box's twins, which keep its footprint and extent."""
+    out = []
+    for axis in np.eye(3):
+        R = rotvec_to_R(axis * np.pi)
+        out.append(make_T(R, center - R @ center))
+    return out
+
+
 def _principal_flips(points: np.ndarray) -> list[np.ndarray]:
     c = points.mean(axis=0)
     _, _, Vt = np.linalg.svd(points - c, full_matrices=False)
@@ -252,7 +269,7 @@ class GeometricBackend:
         hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, grow_mask(ref.mask, scoring.HULL_SILHOUETTE_MARGIN), ref.intrinsics,
                              np.asarray(ref.box_center_m, float), np.asarray(ref.box_size_m, float) / 2)
         state = _ReferenceState(
-            cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), _principal_flips(cloud.points),
+            cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), self._flips(cloud.points),
             hull if self.config.use_hull else None, hull.box_center, hull.box_half,
         )
         if self.config.use_support_plane:
@@ -264,6 +281,11 @@ class GeometricBackend:
             state.texture = reference_texture(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, ref.T_obj2cam)
         self._ref_state = state
         return state
+
+    def _flips(self, points_obj: np.ndarray) -> list[np.ndarray]:
+        box = _box_flips(np.asarray(self.reference.box_center_m, float))
+        principal = _principal_flips(points_obj)
+        return {"principal": principal, "box": box, "both": principal + box}[self.config.flip_axes]
 
     # -- query ----------------------------------------------------------------------------
     def prepare_query(self, query_cam: CloudView) -> _QueryState:
@@ -434,7 +456,10 @@ class GeometricBackend:
                        color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
         if ref.texture is not None and q.rgb_blur is not None:
             app = check_appearance(T, ref.texture, q.rgb_blur, q.image.depth_m, q.image.mask, q.image.intrinsics, tau)
-            s = dataclasses.replace(s, score=s.score * app.factor, appearance_ncc=app.ncc, appearance_pixels=app.pixels)
+            # a pose that shows much of the reference pays for a print that does not line up, and
+            # one whose print lines up gets the colour credit its shifted colours withheld
+            lift = scoring.color_factor(max(s.color, app.agreement)) / scoring.color_factor(s.color)
+            s = dataclasses.replace(s, score=s.score * app.factor * lift, appearance_ncc=app.ncc, appearance_pixels=app.pixels)
         if cfg.keypoint_score_weight <= 0 or not cfg.use_keypoints:
             return s
         factor, k = self._keypoint_factor(ref, q, T[None], scoring.texture_trust(s.color))

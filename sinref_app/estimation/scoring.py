@@ -236,7 +236,7 @@ def score_pose(
     if hull is not None and query_points_cam is not None and len(query_points_cam):
         hull_v = int(hull_violations_batch(T_obj2cam[None], query_points_cam, hull, tau)[0])
         n_q = len(query_points_cam)
-    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * (COLOR_FLOOR + (1 - COLOR_FLOOR) * color)
+    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * color_factor(color)
                   * (1.0 - RESIDUAL_WEIGHT * min(residual, 1.0)))
     return PoseScore(score, support, violations, expected, color, residual, len(P), hull_v, n_q,
                      view_prior=view_prior(expected, len(P)))
@@ -249,6 +249,11 @@ def score_pose(
 VIOLATION_WEIGHT = 3.0
 HULL_VIOLATION_WEIGHT = 2.0
 COLOR_FLOOR = 0.3
+
+
+def color_factor(color: float) -> float:
+    """The score's colour term ``COLOR_FLOOR + (1 - COLOR_FLOOR) x color`` for an agreement in [0, 1]."""
+    return COLOR_FLOOR + (1.0 - COLOR_FLOOR) * color
 
 
 # The fit term: a right pose lands its supported points close to the measured surface, a

@@ -121,3 +121,15 @@ def test_reference_pixels_are_sorted_into_facets_by_their_normal():
     texture = reference_texture(rgb, depth, mask, K, T_CARD)
     # the card faces the camera: normal -z in the camera frame = -z in the object frame
     assert np.all(appearance.FACET_DIRECTIONS[texture.facet] @ np.array([0.0, 0.0, -1.0]) > 0.99)
+
+
+def test_agreement_counts_the_correlation_as_colour_agreement_only_when_checked():
+    from sinref_app.estimation.appearance import AppearanceCheck
+
+    assert AppearanceCheck(appearance.AGREEMENT_NCC, 500, 0.5, True).agreement == 1.0
+    assert AppearanceCheck(0.5 * appearance.AGREEMENT_NCC, 500, 0.5, True).agreement == pytest.approx(0.5)
+    assert AppearanceCheck(-0.3, 500, 0.5, True).agreement == 0.0
+    assert AppearanceCheck(0.9, 20, 0.01, False).agreement == 0.0  # too few pixels: no credit either
+    ref = _card_image()
+    dimmer = _check(T_CARD, ref, _card_image(gain=0.6, offset=30.0))
+    assert dimmer.agreement == 1.0
