@@ -34,7 +34,8 @@ from sinref_app.geometry.camera import CameraIntrinsics
 
 # Tuning sets (seeds 7 / 8, full pipeline, 360 queries each; ADD(-S)-0.1d): without the check
 # 73.1 / 73.3 %; one correlation over all pairs 73.1 / 75.0; per facet 74.2 / 75.0 (FLOOR 0.7),
-# FLOOR 0.6 75.0 / 75.0 (kept), 0.5 73.6 / 74.4; FULL_NCC 0.25 74.7 / 75.0, 0.4 73.9 / 75.6.
+# FLOOR 0.6 75.0 / 75.0 (kept), 0.5 73.6 / 74.4; FULL_NCC 0.25 74.7 / 75.0, 0.4 73.9 / 75.6; with the
+# colour credit and the box-axis turns 76.4 / 77.8 (kept), MIN_SHARE 0.05 76.4 / 77.2, BLUR_PX 3 75.6 / 76.4.
 BLUR_PX = 2.0  # Gaussian sigma, pixels, applied to both images
 STRIDE = 2  # every STRIDE-th reference pixel in each direction
 ERODE_PX = 2  # reference mask erosion: depth at the silhouette mixes object and background
@@ -79,7 +80,8 @@ def blurred_rgb01(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray
 class ReferenceTexture:
     """Reference pixels for the check: ``points_obj`` (N, 3) object frame, metres, their blurred
     colours ``colors`` (N, 3) RGB in [0, 1], and ``facet`` (N,) the index of the surface
-    orientation (object frame, one of :data:`FACET_DIRECTIONS`) each pixel's normal is closest to."""
+    orientation (object frame, one of :data:`FACET_DIRECTIONS`) each pixel's normal is closest to,
+    ``len(FACET_DIRECTIONS)`` for pixels whose normal is unknown), sorted by facet."""
 
     points_obj: np.ndarray
     colors: np.ndarray
@@ -142,7 +144,8 @@ def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, in
     R, t = T_obj2cam[:3, :3], T_obj2cam[:3, 3]
     P_obj = (P_cam - t) @ R
     normals_obj = _depth_normals(np.nan_to_num(depth_m), intrinsics, ys, xs) @ R
-    facet = np.argmax(normals_obj @ FACET_DIRECTIONS.T, axis=1)
+    # pixels without a normal (a depth hole next to them) form a facet of their own
+    facet = np.where(np.any(normals_obj != 0, axis=1), np.argmax(normals_obj @ FACET_DIRECTIONS.T, axis=1), len(FACET_DIRECTIONS))
     # sorted by facet: any subset the check pairs stays sorted, so its per-facet sums need no sort
     order = np.argsort(facet, kind="stable")
     colors = blurred_rgb01(rgb)[ys, xs].astype(np.float64)

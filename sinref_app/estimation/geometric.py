@@ -284,6 +284,7 @@ class GeometricBackend:
         return state
 
     def _flips(self, points_obj: np.ndarray) -> list[np.ndarray]:
+        """The round-2 turns (T_obj2obj) :attr:`GeometricConfig.flip_axes` asks for."""
         box = _box_flips(np.asarray(self.reference.box_center_m, float))
         principal = _principal_flips(points_obj)
         return {"principal": principal, "box": box, "both": principal + box}[self.config.flip_axes]
@@ -441,9 +442,11 @@ class GeometricBackend:
         return (1.0 + w * trust * np.minimum(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w), k
 
     def _score(self, ref: _ReferenceState, q: _QueryState, T: np.ndarray) -> PoseScore:
-        """:func:`score_pose` weighed with the SIFT matches the pose maps onto each other:
-        ``score x (1 + w f) / (1 + w)``, ``f`` = agreeing matches / ``keypoint_score_full``
-        (at most 1), ``w`` = ``keypoint_score_weight``; still in [0, 1].
+        """:func:`score_pose` weighed with the dense appearance check
+        (:func:`sinref_app.estimation.appearance.check_appearance`: its factor, and its agreement
+        in place of the chromaticity agreement where it is higher) and with the SIFT matches the
+        pose maps onto each other: ``score x (1 + w f) / (1 + w)``, ``f`` = agreeing matches /
+        ``keypoint_score_full`` (at most 1), ``w`` = ``keypoint_score_weight``; still in [0, 1].
 
         Matched texture is the one cue that tells a box's front from its back print and a can's
         label angle; a pose that lands many independent matches within 2 voxels is rarely wrong.
@@ -508,13 +511,14 @@ class GeometricBackend:
             keep |= {i for i, (name, _) in enumerate(seeds) if self._spared_by_pre_score(name)}
             seeds = [seeds[i] for i in sorted(keep, key=lambda i: -pre[i])]
         scored = self._refine_and_score(ref, q, seeds, short)
-        # round 2: the best few, plus their 180-degree flips and small rotations about their centroid
+        # round 2: the best few, plus their 180-degree turns and small rotations about the annotated
+        # box's centre (about the partial cloud's centroid instead: tuning sets 76.7 / 78.1 -> 76.4 / 77.8 %)
         top = scored[: cfg.n_refine]
         seeds2: list[tuple[str, np.ndarray]] = [(name, T) for _, name, T, _ in top]
         for _, name, T, _ in top[: cfg.n_flip_seeds]:
             if cfg.try_flips:
                 seeds2 += [(f"{name}+flip{k}", T @ F) for k, F in enumerate(ref.flips)]
-            seeds2 += [(f"{name}+rot{k}", T @ P) for k, P in enumerate(_perturbations(ref.centroid_obj, cfg.perturb_deg))]
+            seeds2 += [(f"{name}+rot{k}", T @ P) for k, P in enumerate(_perturbations(ref.box_center, cfg.perturb_deg))]
         refined = self._refine_and_score(ref, q, seeds2, short)
         final = self._refine_and_score(ref, q, [(name, T) for _, name, T, _ in refined[:3]], cfg.icp_max_iteration, fine=True)
         t3 = time.perf_counter()
