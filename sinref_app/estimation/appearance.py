@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sinref_app.geometry.camera import CameraIntrinsics
+from sinref_app.geometry.camera import CameraIntrinsics, points_seen_in_frame
 
 # Tuning sets (seeds 7 / 8, full pipeline, 360 queries each; ADD(-S)-0.1d): without the check
 # 73.1 / 73.3 %; one correlation over all pairs 73.1 / 75.0; per facet 74.2 / 75.0 (FLOOR 0.7),
@@ -215,17 +215,7 @@ def check_appearance(T_obj2cam: np.ndarray, texture: ReferenceTexture, query_blu
     n_ref = len(texture.points_obj)
     if n_ref == 0:
         return AppearanceCheck(0.0, 0, 0.0, False)
-    P = texture.points_obj @ T_obj2cam[:3, :3].T + T_obj2cam[:3, 3]
-    z = P[:, 2]
-    ahead = z > 1e-6
-    zs = np.where(ahead, z, 1.0)
-    K = intrinsics
-    u = np.round(K.fx * P[:, 0] / zs + K.cx).astype(np.int64)
-    v = np.round(K.fy * P[:, 1] / zs + K.cy).astype(np.int64)
-    inside = ahead & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
-    z_obs = query_depth_m[vc, uc]
-    seen = inside & query_mask[vc, uc] & (z_obs > 0) & (np.abs(z_obs - z) < tau)
+    seen, uc, vc = points_seen_in_frame(texture.points_obj, T_obj2cam, query_depth_m, query_mask, intrinsics, tau)
     n = int(np.count_nonzero(seen))
     share = n / n_ref
     if n < MIN_PIXELS:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sinref_app.geometry.camera import CameraIntrinsics
+from sinref_app.geometry.camera import CameraIntrinsics, points_seen_in_frame
 from sinref_app.geometry.pointcloud import farthest_point_sample_indices
 from sinref_app.io.bop import BopDataset
 
@@ -27,17 +27,7 @@ N_SURFACE_POINTS = 1000
 def visible_points(points_obj: np.ndarray, T_obj2cam: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
                    intrinsics: CameraIntrinsics, tol_m: float) -> np.ndarray:
     """(N,) bool: which model points (object frame, metres) the frame sees (mask and depth agree)."""
-    P = points_obj @ T_obj2cam[:3, :3].T + T_obj2cam[:3, 3]
-    z = P[:, 2]
-    ok = z > 1e-6
-    zs = np.where(ok, z, 1.0)
-    K = intrinsics
-    u = np.round(K.fx * P[:, 0] / zs + K.cx).astype(np.int64)
-    v = np.round(K.fy * P[:, 1] / zs + K.cy).astype(np.int64)
-    ok &= (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
-    m = np.asarray(mask) > 0
-    return ok & m[vc, uc] & (np.abs(depth_m[vc, uc] - z) < tol_m)
+    return points_seen_in_frame(points_obj, T_obj2cam, depth_m, mask, intrinsics, tol_m)[0]
 
 
 def reference_overlaps(dataset: BopDataset, refs: dict[int, tuple[int, int]], targets, split: str = "test") -> dict[tuple[int, int, int], float]:

@@ -84,3 +84,27 @@ def test_voxel_downsample_one_point_per_voxel():
     assert len(idx) == 2
     with pytest.raises(ValueError):
         voxel_downsample_indices(P, 0)
+
+
+def test_points_seen_in_frame_need_mask_depth_and_the_camera_in_front():
+    from sinref_app.geometry.camera import CameraIntrinsics, points_seen_in_frame
+    from sinref_app.geometry import make_T
+
+    K = CameraIntrinsics(100.0, 100.0, 32.0, 24.0, 64, 48)
+    depth = np.full((48, 64), 1.0)
+    depth[:, :8] = 0.0  # no depth on the left edge
+    mask = np.zeros((48, 64), bool)
+    mask[10:40, :40] = True
+    T = make_T(np.eye(3), [0.0, 0.0, 1.0])  # object frame 1 m in front of the camera
+    pts = np.array([
+        [0.0, 0.0, 0.0],      # on the measured surface, in the mask: seen
+        [0.0, 0.0, 0.2],      # 20 cm behind it: hidden
+        [0.1, 0.0, 0.0],      # pixel (42, 24): outside the mask
+        [-0.3, 0.0, 0.0],     # pixel (2, 24): in the mask, no depth
+        [0.0, 0.0, -2.0],     # behind the camera
+        [5.0, 0.0, 0.0],      # beyond the image border
+    ])
+    seen, u, v = points_seen_in_frame(pts, T, depth, mask, K, 0.01)
+    assert seen.tolist() == [True, False, False, False, False, False]
+    assert u.min() >= 0 and u.max() < 64 and v.min() >= 0 and v.max() < 48
+    assert (u[0], v[0]) == (32, 24)
