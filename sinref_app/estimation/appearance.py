@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sinref_app.geometry.camera import CameraIntrinsics, points_seen_in_frame
+from sinref_app.geometry.camera import CameraIntrinsics, backproject_depth, points_seen_in_frame
 
 # Tuning sets (seeds 7 / 8, full pipeline, 360 queries each; ADD(-S)-0.1d): without the check
 # 73.1 / 73.3 %; one correlation over all pairs 73.1 / 75.0; per facet 74.2 / 75.0 (FLOOR 0.7),
@@ -97,27 +97,23 @@ def _facet_directions() -> np.ndarray:
 FACET_DIRECTIONS = _facet_directions()
 
 
-def _depth_normals(depth_m: np.ndarray, intrinsics: CameraIntrinsics, ys: np.ndarray, xs: np.ndarray,
-                   step: int = 2) -> np.ndarray:
-    """(N, 3) unit surface normals (camera frame, towards the camera) at pixels (ys, xs) from
-    central differences of the back-projected depth ``step`` pixels apart (zero where unknown)."""
-    K = intrinsics
-    H, W = depth_m.shape
+def _depth_normals(xyz: np.ndarray, ys: np.ndarray, xs: np.ndarray, step: int = 2) -> np.ndarray:
+    """(N, 3) unit surface normals (camera frame, towards the camera) at pixels (ys, xs) of the
+    back-projected depth image ``xyz`` (H, W, 3; :func:`backproject_depth`), from central
+    differences ``step`` pixels apart (zero where a neighbour has no depth)."""
+    H, W = xyz.shape[:2]
 
-    def point(y, x):
-        y, x = np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)
-        z = depth_m[y, x]
-        return np.stack([(x - K.cx) / K.fx * z, (y - K.cy) / K.fy * z, z], axis=1), z > 0
+    def at(y, x):
+        return xyz[np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)]
 
-    (px0, a), (px1, b) = point(ys, xs - step), point(ys, xs + step)
-    (py0, c), (py1, d) = point(ys - step, xs), point(ys + step, xs)
+    px0, px1, py0, py1 = at(ys, xs - step), at(ys, xs + step), at(ys - step, xs), at(ys + step, xs)
     n = np.cross(px1 - px0, py1 - py0)
     norm = np.linalg.norm(n, axis=1, keepdims=True)
-    ok = (a & b & c & d)[:, None] & (norm > 1e-12)
+    has_depth = (px0[:, 2] > 0) & (px1[:, 2] > 0) & (py0[:, 2] > 0) & (py1[:, 2] > 0)
+    ok = has_depth[:, None] & (norm > 1e-12)
     n = np.where(ok, n / np.maximum(norm, 1e-12), 0.0)
     # towards the camera: the view ray from the camera to the point has a negative dot product
-    P, _ = point(ys, xs)
-    flip = np.einsum("ij,ij->i", n, P) > 0
+    flip = np.einsum("ij,ij->i", n, at(ys, xs)) > 0
     n[flip] *= -1
     return n
 
@@ -138,17 +134,15 @@ def reference_texture(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, in
     if len(ys) > MAX_PIXELS:
         pick = np.linspace(0, len(ys) - 1, MAX_PIXELS).round().astype(np.int64)
         ys, xs = ys[pick], xs[pick]
-    K = intrinsics
-    z = depth_m[ys, xs].astype(np.float64)
-    P_cam = np.stack([(xs - K.cx) / K.fx * z, (ys - K.cy) / K.fy * z, z], axis=1)
+    xyz = backproject_depth(np.nan_to_num(depth_m), intrinsics)
     R, t = T_obj2cam[:3, :3], T_obj2cam[:3, 3]
-    P_obj = (P_cam - t) @ R
-    normals_obj = _depth_normals(np.nan_to_num(depth_m), intrinsics, ys, xs) @ R
+    P_obj = (xyz[ys, xs] - t) @ R
+    normals_obj = _depth_normals(xyz, ys, xs) @ R
     # pixels without a normal (a depth hole next to them) form a facet of their own
     facet = np.where(np.any(normals_obj != 0, axis=1), np.argmax(normals_obj @ FACET_DIRECTIONS.T, axis=1), len(FACET_DIRECTIONS))
     # sorted by facet: any subset the check pairs stays sorted, so its per-facet sums need no sort
     order = np.argsort(facet, kind="stable")
-    colors = blurred_rgb01(rgb)[ys, xs].astype(np.float64)
+    colors = blurred_rgb01(rgb, mask)[ys, xs].astype(np.float64)
     return ReferenceTexture(P_obj[order], colors[order], facet[order])
 
 

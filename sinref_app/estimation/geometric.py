@@ -212,34 +212,32 @@ def _thread_pool(n: int) -> ThreadPoolExecutor:
     return _POOLS[n]
 
 
+def _turns(center: np.ndarray, rotvecs: np.ndarray) -> list[np.ndarray]:
+    """T_obj2obj rotations by each rotation vector (radians, object frame) about ``center``."""
+    out = []
+    for rv in rotvecs:
+        R = rotvec_to_R(rv)
+        out.append(make_T(R, center - R @ center))
+    return out
+
+
 def _perturbations(center: np.ndarray, angle_deg: float) -> list[np.ndarray]:
     """T_obj2obj rotations by +-angle about the object axes through ``center`` (local search seeds)."""
-    out = []
-    for axis in np.eye(3):
-        for sign in (1.0, -1.0):
-            R = rotvec_to_R(axis * sign * np.radians(angle_deg))
-            out.append(make_T(R, center - R @ center))
-    return out
+    a = np.radians(angle_deg)
+    return _turns(center, [axis * sign * a for axis in np.eye(3) for sign in (1.0, -1.0)])
 
 
 def _box_flips(center: np.ndarray) -> list[np.ndarray]:
     """T_obj2obj 180-degree turns about the object (= annotated box) axes through the box centre:
     the box's twins, which keep its footprint and extent."""
-    out = []
-    for axis in np.eye(3):
-        R = rotvec_to_R(axis * np.pi)
-        out.append(make_T(R, center - R @ center))
-    return out
+    return _turns(center, np.eye(3) * np.pi)
 
 
 def _principal_flips(points: np.ndarray) -> list[np.ndarray]:
+    """T_obj2obj 180-degree turns about the principal axes of ``points`` through their centroid."""
     c = points.mean(axis=0)
     _, _, Vt = np.linalg.svd(points - c, full_matrices=False)
-    flips = []
-    for axis in Vt:
-        R = rotvec_to_R(axis * np.pi)
-        flips.append(make_T(R, c - R @ c))
-    return flips
+    return _turns(c, Vt * np.pi)
 
 
 class GeometricBackend:
@@ -285,9 +283,10 @@ class GeometricBackend:
 
     def _flips(self, points_obj: np.ndarray) -> list[np.ndarray]:
         """The round-2 turns (T_obj2obj) :attr:`GeometricConfig.flip_axes` asks for."""
-        box = _box_flips(np.asarray(self.reference.box_center_m, float))
-        principal = _principal_flips(points_obj)
-        return {"principal": principal, "box": box, "both": principal + box}[self.config.flip_axes]
+        axes = self.config.flip_axes
+        principal = _principal_flips(points_obj) if axes in ("principal", "both") else []
+        box = _box_flips(np.asarray(self.reference.box_center_m, float)) if axes in ("box", "both") else []
+        return principal + box
 
     # -- query ----------------------------------------------------------------------------
     def prepare_query(self, query_cam: CloudView) -> _QueryState:
