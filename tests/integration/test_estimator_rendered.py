@@ -137,19 +137,18 @@ def test_dense_appearance_tells_the_printed_box_from_its_flip(rendered_set):
     the true pose's reference pixels correlate with the query image and its flip's do not, so the
     flip pays the appearance factor and the truth does not."""
     from sinref_app.estimation.appearance import FULL_NCC, check_appearance
-    from sinref_app.geometry.transforms import make_T, rotvec_to_R
+    from sinref_app.estimation.geometric import _box_flips
 
     ds, refs = rendered_set
     oid, reference, est, backend, ref_view, ref_state = _cracker_backend(ds, refs)
     assert ref_state.texture is not None and len(ref_state.texture.points_obj) > 1000
-    c = np.asarray(reference.box_center_m, float)
-    R = rotvec_to_R(np.array([0.0, 0.0, np.pi]))
+    turn_about_z = _box_flips(np.asarray(reference.box_center_m, float))[2]  # 180 degrees about the box's z axis
     pairs = []
     for gt, view in _query_views(ds, refs, est, oid):
         q = backend.prepare_query(view)
         tau = 1.5 * ref_state.voxel
         check = lambda T: check_appearance(T, ref_state.texture, q.rgb_blur, q.image.depth_m, q.image.mask, q.image.intrinsics, tau)
-        truth, flip = check(gt.T_obj2cam), check(gt.T_obj2cam @ make_T(R, c - R @ c))
+        truth, flip = check(gt.T_obj2cam), check(gt.T_obj2cam @ turn_about_z)
         if truth.checked:
             pairs.append((truth, flip))
     assert len(pairs) >= 2, "no cracker-box query sees enough of the reference's print"
