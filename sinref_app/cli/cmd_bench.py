@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pp.add_argument("--dataset", required=True, help="BOP root, e.g. the output of `sinref synth --preset bench`")
     pp.add_argument("--split", default="test")
     pp.add_argument("--refs", default=None)
-    pp.add_argument("--estimators", default="geometric,centroid,o3d-ransac", help="comma-separated estimator names")
+    pp.add_argument("--estimators", default="geometric,centroid,o3d-ransac,o3d-ransac-tuned", help="comma-separated estimator names")
     pp.add_argument("--weights", default=None, help="checkpoint for learned estimators")
     pp.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
     pp.add_argument("--min-visib", type=float, default=0.1)
@@ -91,11 +91,12 @@ def run_pose(args: argparse.Namespace) -> int:
         print(format_table(report, f"\n== {name} =="))
     print("\n== summary (mean over objects; time = median per pose) ==")
     low_hdr, high_hdr = f"ov<{LOW_OVERLAP:g}", f"ov>={LOW_OVERLAP:g}"
-    print(f"{'estimator':>12} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'AR_VSD%':>7} {'time_s':>7} {'targets':>7}"
+    w = max([12, *map(len, reports)])  # the name column fits the longest estimator name
+    print(f"{'estimator':>{w}} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'AR_VSD%':>7} {'time_s':>7} {'targets':>7}"
           f" {low_hdr:>8} {high_hdr:>8}")
     for name, rep in reports.items():
         m, b = rep["mean"], rep["by_overlap"]
-        print(f"{name:>12} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} {m['ar_vsd']:>7.1f} "
+        print(f"{name:>{w}} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} {m['ar_vsd']:>7.1f} "
               f"{m['median_time_s']:>7.3f} {m['targets']:>7} {b['low']['add_s_01d']:>8.1f} {b['high']['add_s_01d']:>8.1f}")
     some = next(iter(reports.values()))["by_overlap"]
     print(f"(ov = reference overlap, the share of the query's visible surface the reference also saw; ADD(-S)-0.1d recall"

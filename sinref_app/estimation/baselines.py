@@ -6,12 +6,17 @@
   normals r = 2 voxels, FPFH r = 5 voxels / 100 nn, RANSAC with mutual filter, distance 1.5
   voxels, 3-point samples, edge-length 0.9 + distance checkers, 100000 iterations / 0.999,
   then point-to-plane ICP at 0.4 voxels). The tutorial's voxel of 5 cm is meant for rooms, so
-  the voxel is scaled to the object (d / 20) — otherwise the baseline would not run on objects.
+  the voxel is scaled to the object (d / 20) — otherwise the baseline would not run on objects;
+- ``o3d-ransac-tuned``: the same pipeline with its parameters tuned on the tuning sets (seeds 7 and
+  8, never the bench's), :data:`TUNED_O3D_RANSAC`: what a practitioner gets out of it, which puts
+  a benchmark set's difficulty on the scale of other sets.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -38,42 +43,80 @@ class CentroidBaseline:
         return PoseEstimate(T, 0.0, {"total_s": time.perf_counter() - t0})
 
 
+@dataclass(frozen=True)
+class Open3dRansacConfig:
+    """Parameters of baseline (b); lengths in voxels (the voxel is ``d / voxels_per_diameter``,
+    ``d`` the reference's annotated box diagonal, metres). The defaults are the Open3D global
+    registration tutorial's, with its room-sized 5 cm voxel scaled to the object."""
+
+    voxels_per_diameter: float = 20.0
+    normal_radius: float = 2.0  # normals: hybrid search radius (voxels), at most 30 neighbours
+    fpfh_radius: float = 5.0  # FPFH: hybrid search radius (voxels)
+    fpfh_max_nn: int = 100
+    mutual_filter: bool = True
+    ransac_distance: float = 1.5  # inlier distance of RANSAC and of its distance checker (voxels)
+    edge_length_check: float = 0.9
+    ransac_iterations: int = 100000
+    ransac_confidence: float = 0.999
+    icp_distance: float = 0.4  # point-to-plane ICP correspondence distance (voxels)
+    icp_iterations: int = 30
+
+
 class Open3dRansacBaseline:
-    """Baseline (b): Open3D FPFH + RANSAC + point-to-plane ICP with the tutorial's parameters."""
+    """Baseline (b): Open3D FPFH + RANSAC + point-to-plane ICP (geometry only).
+
+    ``Open3dRansacBaseline()`` is ``o3d-ransac``, the tutorial's parameters;
+    :data:`TUNED_O3D_RANSAC` is ``o3d-ransac-tuned``, the same pipeline with its parameters tuned
+    on the tuning sets (seeds 7 and 8, never the bench's): what a practitioner gets out of it.
+    """
 
     name = "o3d-ransac"
 
-    def __init__(self, voxels_per_diameter: float = 20.0) -> None:
-        self.voxels_per_diameter = voxels_per_diameter
+    def __init__(self, config: Open3dRansacConfig | None = None, name: str | None = None, **overrides) -> None:
+        self.config = dataclasses.replace(config or Open3dRansacConfig(), **overrides)
+        if name:
+            self.name = name
 
-    @staticmethod
-    def _prep(points: np.ndarray, voxel: float):
+    def _prep(self, points: np.ndarray, voxel: float):
         import open3d as o3d
 
+        cfg = self.config
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         down = pc.voxel_down_sample(voxel)
-        down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
-        fpfh = o3d.pipelines.registration.compute_fpfh_feature(down, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100))
+        down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.normal_radius * voxel, max_nn=30))
+        fpfh = o3d.pipelines.registration.compute_fpfh_feature(
+            down, o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.fpfh_radius * voxel, max_nn=cfg.fpfh_max_nn))
         return down, fpfh
 
     def estimate(self, reference: ReferenceRecord, query_rgb, query_depth_m, intrinsics: CameraIntrinsics, query_mask) -> PoseEstimate:
         import open3d as o3d
 
+        cfg = self.config
         t0 = time.perf_counter()
         validate_query(query_rgb, query_depth_m, intrinsics, query_mask)
         q = masked_point_cloud(query_depth_m, query_mask, intrinsics, min_points=1)
         if len(q) < 30:
             return PoseEstimate.none(f"query mask has only {len(q)} points with valid depth")
-        voxel = reference.diameter_m / self.voxels_per_diameter
+        voxel = reference.diameter_m / cfg.voxels_per_diameter
         P_obj, _ = reference.cloud_obj()
         src, f_src = self._prep(P_obj, voxel)
         tgt, f_tgt = self._prep(q.points, voxel)
         reg = o3d.pipelines.registration
-        dist = 1.5 * voxel
+        dist = cfg.ransac_distance * voxel
         res = reg.registration_ransac_based_on_feature_matching(
-            src, tgt, f_src, f_tgt, True, dist, reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
-            reg.RANSACConvergenceCriteria(100000, 0.999),
+            src, tgt, f_src, f_tgt, cfg.mutual_filter, dist, reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(cfg.edge_length_check), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+            reg.RANSACConvergenceCriteria(cfg.ransac_iterations, cfg.ransac_confidence),
         )
-        icp = reg.registration_icp(src, tgt, 0.4 * voxel, res.transformation, reg.TransformationEstimationPointToPlane())
+        icp = reg.registration_icp(src, tgt, cfg.icp_distance * voxel, res.transformation, reg.TransformationEstimationPointToPlane(),
+                                   reg.ICPConvergenceCriteria(max_iteration=cfg.icp_iterations))
         return PoseEstimate(np.asarray(icp.transformation), float(icp.fitness), {"total_s": time.perf_counter() - t0})
+
+
+# Tuned on the tuning sets (seeds 7 / 8, 20 queries per object, ADD(-S)-0.1d %): tutorial
+# parameters 19.7 / 17.2; voxel d/30 26.7 / 25.3; d/40 30.8 / 29.4 (d/50 29.7, d/15 7.2); + ICP at
+# 1 voxel 31.1 / 29.7; + RANSAC up to 1e6 iterations at confidence 0.99999 34.2 / 31.7 at a median
+# 0.26 / 0.34 s. No effect or worse: the mutual filter off, FPFH radius 4 or 7-8 voxels, RANSAC
+# distance 1.0 or 2.5 voxels, edge-length check 0.8.
+TUNED_O3D_RANSAC = Open3dRansacConfig(voxels_per_diameter=40.0, icp_distance=1.0, ransac_iterations=1_000_000,
+                                      ransac_confidence=0.99999)

@@ -1,5 +1,6 @@
-"""Estimators by name: ``geometric`` (default), ``centroid``, ``o3d-ransac``, and the learned
-``sinref`` / ``hybrid`` from :mod:`sinref_app.model` (imported lazily: torch loads only if used)."""
+"""Estimators by name: ``geometric`` (default), the baselines ``centroid``, ``o3d-ransac`` and
+``o3d-ransac-tuned``, and the learned ``sinref`` / ``hybrid`` from :mod:`sinref_app.model`
+(imported lazily: torch loads only if used)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from sinref_app.errors import EstimationError
 from sinref_app.estimation.interface import PoseEstimator
 
 DEFAULT_ESTIMATOR = "geometric"
-CLASSICAL = ("geometric", "centroid", "o3d-ransac")
+CLASSICAL = ("geometric", "centroid", "o3d-ransac", "o3d-ransac-tuned")
 LEARNED = ("sinref", "hybrid")
 
 
@@ -29,6 +30,10 @@ def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None) ->
         from sinref_app.estimation.baselines import Open3dRansacBaseline
 
         return Open3dRansacBaseline()
+    if name == "o3d-ransac-tuned":
+        from sinref_app.estimation.baselines import TUNED_O3D_RANSAC, Open3dRansacBaseline
+
+        return Open3dRansacBaseline(TUNED_O3D_RANSAC, name="o3d-ransac-tuned")
     if name in LEARNED:
         try:
             from sinref_app.model.estimator import make_estimator as make_learned

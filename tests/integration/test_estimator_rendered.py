@@ -445,3 +445,24 @@ def test_a_chosen_pose_stands_when_the_refinement_has_nothing_to_pull_on(rendere
     np.testing.assert_allclose(stood.T_obj2cam, chosen[0])
     # the refinement only polishes: the unrefined pose is close to the refined one
     assert np.linalg.norm(stood.T_obj2cam[:3, 3] - normal.T_obj2cam[:3, 3]) < 0.1 * reference.diameter_m
+
+
+@pytest.mark.parametrize("name", ["o3d-ransac", "o3d-ransac-tuned"])
+def test_open3d_baselines_recover_the_reference_frame_as_query(rendered_set, name):
+    """Both Open3D baselines (tutorial and tuned parameters) find the annotated pose when the
+    query is the reference frame itself: the same points on both sides."""
+    from sinref_app.estimation.predict import build_references
+
+    ds, refs = rendered_set
+    est = make_estimator(name)
+    assert est.name == name
+    for oid, (sid, im) in sorted(refs.items()):
+        reference = build_references(ds, {oid: (sid, im)}, "test")[oid]
+        scene = ds.scene(sid)
+        gi = next(k for k, g in enumerate(scene.gt(im)) if g.obj_id == oid)
+        result = est.estimate(reference, scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics,
+                              scene.load_mask_visib(im, gi))
+        assert result.T_obj2cam is not None
+        V = ds.load_model(oid).vertices[::10]
+        err = add_or_adds(result.T_obj2cam, reference.T_obj2cam, V, ds.models_info[oid].is_symmetric)
+        assert err < 0.02 * ds.models_info[oid].diameter, (name, oid, err)
