@@ -65,6 +65,9 @@ class Open3dRansacConfig:
 class Open3dRansacBaseline:
     """Baseline (b): Open3D FPFH + RANSAC + point-to-plane ICP (geometry only).
 
+    Not deterministic: Open3D's RANSAC threads draw from one generator in whatever order they
+    run (reseeding it before each estimate still gave other poses from run to run).
+
     ``Open3dRansacBaseline()`` is ``o3d-ransac``, the tutorial's parameters;
     :data:`TUNED_O3D_RANSAC` is ``o3d-ransac-tuned``, the same pipeline with its parameters tuned
     on the tuning sets (seeds 7 and 8, never the bench's): what a practitioner gets out of it.
