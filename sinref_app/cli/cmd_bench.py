@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pp.add_argument("--dataset", required=True, help="BOP root, e.g. the output of `sinref synth --preset bench`")
     pp.add_argument("--split", default="test")
     pp.add_argument("--refs", default=None)
-    pp.add_argument("--estimators", default="geometric,centroid,o3d-ransac,o3d-ransac-tuned", help="comma-separated estimator names")
+    pp.add_argument("--estimators", default="geometric,centroid,o3d-ransac,o3d-ransac-tuned,asift-icp", help="comma-separated estimator names")
     pp.add_argument("--weights", default=None, help="checkpoint for learned estimators")
     pp.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
     pp.add_argument("--min-visib", type=float, default=0.1)

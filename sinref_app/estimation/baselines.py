@@ -9,7 +9,12 @@
   the voxel is scaled to the object (d / 20) — otherwise the baseline would not run on objects;
 - ``o3d-ransac-tuned``: the same pipeline with its parameters tuned on the tuning sets (seeds 7 and
   8, never the bench's), :data:`TUNED_O3D_RANSAC`: what a practitioner gets out of it, which puts
-  a benchmark set's difficulty on the scale of other sets.
+  a benchmark set's difficulty on the scale of other sets;
+- ``asift-icp``: a practitioner's texture-aware pipeline, as the geometric estimator without its
+  searches and checks (:func:`asift_icp_config`): ASIFT matches lifted to 3-D + 3-point RANSAC,
+  colour-FPFH RANSAC and the reference rotation as seeds, ICP with the matches as anchors, the
+  render-free score; no resting-pose, box or rotation-grid seeds, no 180-degree turns, no
+  reference-hull or dense appearance check. An ablation that shows what those add.
 """
 
 from __future__ import annotations
@@ -123,3 +128,11 @@ class Open3dRansacBaseline:
 # distance 1.0 or 2.5 voxels, edge-length check 0.8.
 TUNED_O3D_RANSAC = Open3dRansacConfig(voxels_per_diameter=40.0, icp_distance=1.0, ransac_iterations=1_000_000,
                                       ransac_confidence=0.99999)
+
+
+def asift_icp_config():
+    """:class:`sinref_app.estimation.geometric.GeometricConfig` of the ``asift-icp`` ablation."""
+    from sinref_app.estimation.geometric import GeometricConfig
+
+    return GeometricConfig(use_support_plane=False, box_rest_yaw=0, box_face_keep=0, n_grid=0, try_flips=False,
+                           n_flip_seeds=0, use_hull=False, use_appearance=False)

@@ -717,8 +717,10 @@ class GeometricEstimator:
 
     name = "geometric"
 
-    def __init__(self, config: GeometricConfig | None = None, cache_size: int = 32) -> None:
+    def __init__(self, config: GeometricConfig | None = None, cache_size: int = 32, name: str | None = None) -> None:
         self.config = config or GeometricConfig()
+        if name:
+            self.name = name  # a configuration benchmarked under its own name (an ablation)
         self._cache: OrderedDict[int, tuple[ReferenceRecord, GeometricBackend, CloudView]] = OrderedDict()
         self._cache_size = cache_size
 

@@ -1,5 +1,5 @@
-"""Estimators by name: ``geometric`` (default), the baselines ``centroid``, ``o3d-ransac`` and
-``o3d-ransac-tuned``, and the learned ``sinref`` / ``hybrid`` from :mod:`sinref_app.model`
+"""Estimators by name: ``geometric`` (default), the baselines ``centroid``, ``o3d-ransac``,
+``o3d-ransac-tuned`` and ``asift-icp`` (see :mod:`sinref_app.estimation.baselines`), and the learned ``sinref`` / ``hybrid`` from :mod:`sinref_app.model`
 (imported lazily: torch loads only if used)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from sinref_app.errors import EstimationError
 from sinref_app.estimation.interface import PoseEstimator
 
 DEFAULT_ESTIMATOR = "geometric"
-CLASSICAL = ("geometric", "centroid", "o3d-ransac", "o3d-ransac-tuned")
+CLASSICAL = ("geometric", "centroid", "o3d-ransac", "o3d-ransac-tuned", "asift-icp")
 LEARNED = ("sinref", "hybrid")
 
 
@@ -34,6 +34,11 @@ def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None) ->
         from sinref_app.estimation.baselines import TUNED_O3D_RANSAC, Open3dRansacBaseline
 
         return Open3dRansacBaseline(TUNED_O3D_RANSAC, name="o3d-ransac-tuned")
+    if name == "asift-icp":
+        from sinref_app.estimation.baselines import asift_icp_config
+        from sinref_app.estimation.geometric import GeometricEstimator
+
+        return GeometricEstimator(asift_icp_config(), name="asift-icp")
     if name in LEARNED:
         try:
             from sinref_app.model.estimator import make_estimator as make_learned

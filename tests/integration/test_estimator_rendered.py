@@ -405,9 +405,9 @@ def test_predict_evaluate_and_bench_from_the_command_line(rendered_set, tmp_path
     report = json.loads((tmp_path / "report.json").read_text())
     assert {o["obj_id"] for o in report["per_object"]} == set(refs)
     assert 0.0 <= report["mean"]["ar_vsd"] <= 100.0 and report["mean"]["targets"] == len(results)
-    out = cli("bench", "pose", "--dataset", ds.root, "--estimators", "centroid,o3d-ransac", "--limit", "2", "--overlays", "0",
+    out = cli("bench", "pose", "--dataset", ds.root, "--estimators", "centroid,o3d-ransac,asift-icp", "--limit", "2", "--overlays", "0",
               "--no-vsd", "--out", tmp_path / "bench")
-    assert "== summary" in out and "o3d-ransac" in out and (tmp_path / "bench" / "report.json").is_file()
+    assert "== summary" in out and "o3d-ransac" in out and "asift-icp" in out and (tmp_path / "bench" / "report.json").is_file()
 
 
 def test_a_chosen_pose_stands_when_the_refinement_has_nothing_to_pull_on(rendered_set):

@@ -28,3 +28,15 @@ def test_overrides_replace_single_parameters_and_unknown_ones_fail():
     assert est.config == dataclasses.replace(Open3dRansacConfig(), voxels_per_diameter=33.0)
     with pytest.raises(TypeError):
         Open3dRansacBaseline(no_such_parameter=1)
+
+
+def test_the_asift_icp_ablation_is_the_geometric_estimator_without_its_searches_and_checks():
+    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+
+    est = make_estimator("asift-icp")
+    assert isinstance(est, GeometricEstimator) and est.name == "asift-icp"
+    cfg = est.config
+    assert cfg.use_keypoints and cfg.use_affine_views and cfg.ransac_restarts > 0  # the matches stay
+    assert (cfg.use_support_plane, cfg.box_rest_yaw, cfg.box_face_keep, cfg.n_grid, cfg.try_flips) == (False, 0, 0, 0, False)
+    assert (cfg.use_hull, cfg.use_appearance) == (False, False)
+    assert make_estimator("geometric").name == "geometric" and make_estimator("geometric").config == GeometricConfig()
