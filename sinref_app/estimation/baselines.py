@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from sinref_app.estimation.interface import PoseEstimate, validate_query
 from sinref_app.geometry.camera import CameraIntrinsics, masked_point_cloud
 from sinref_app.geometry.transforms import make_T
 from sinref_app.io.reference import ReferenceRecord
+
+if TYPE_CHECKING:
+    from sinref_app.estimation.geometric import GeometricConfig
 
 
 class CentroidBaseline:
@@ -130,7 +134,7 @@ TUNED_O3D_RANSAC = Open3dRansacConfig(voxels_per_diameter=40.0, icp_distance=1.0
                                       ransac_confidence=0.99999)
 
 
-def asift_icp_config():
+def asift_icp_config() -> GeometricConfig:
     """:class:`sinref_app.estimation.geometric.GeometricConfig` of the ``asift-icp`` ablation."""
     from sinref_app.estimation.geometric import GeometricConfig
 

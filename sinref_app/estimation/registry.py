@@ -1,6 +1,6 @@
-"""Estimators by name: ``geometric`` (default), the baselines ``centroid``, ``o3d-ransac``,
-``o3d-ransac-tuned`` and ``asift-icp`` (see :mod:`sinref_app.estimation.baselines`), and the learned ``sinref`` / ``hybrid`` from :mod:`sinref_app.model`
-(imported lazily: torch loads only if used)."""
+"""Estimators by name: ``geometric`` (default); the baselines ``centroid``, ``o3d-ransac``,
+``o3d-ransac-tuned`` and ``asift-icp`` (see :mod:`sinref_app.estimation.baselines`); the learned
+``sinref`` / ``hybrid`` from :mod:`sinref_app.model` (imported lazily: torch loads only if used)."""
 
 from __future__ import annotations
 
