@@ -455,14 +455,11 @@ class GeometricBackend:
         """
         cfg = self.config
         tau = 1.5 * ref.voxel
-        s = score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=tau,
-                       color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points)
+        app = None
         if ref.texture is not None and q.rgb_blur is not None:
             app = check_appearance(T, ref.texture, q.rgb_blur, q.image.depth_m, q.image.mask, q.image.intrinsics, tau)
-            # a pose that shows much of the reference pays for a print that does not line up, and
-            # one whose print lines up gets the colour credit its shifted colours withheld
-            lift = scoring.color_factor(max(s.color, app.agreement)) / scoring.color_factor(s.color)
-            s = dataclasses.replace(s, score=s.score * app.factor * lift, appearance_ncc=app.ncc, appearance_pixels=app.pixels)
+        s = score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=tau,
+                       color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points, appearance=app)
         if cfg.keypoint_score_weight <= 0 or not cfg.use_keypoints:
             return s
         factor, k = self._keypoint_factor(ref, q, T[None], scoring.texture_trust(s.color))

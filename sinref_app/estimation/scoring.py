@@ -23,7 +23,9 @@ Colour agreement is measured on supported points in a chromaticity space that is
 lighting changes. The combined score
 ``support / (support + 3 violations + 2 hull_violations x n_ref / n_query) x (0.3 + 0.7 colour)
 x (1 - 0.6 min(residual, 1))`` (the last factor: supported points close to the measured surface)
-is in [0, 1]; a right pose scores high, a flipped or shifted one low, which lets callers reject
+is in [0, 1]; with a dense appearance check (:class:`sinref_app.estimation.appearance.AppearanceCheck`)
+it is multiplied by the check's factor and the colour term takes the better of the chromaticity
+agreement and the check's; a right pose scores high, a flipped or shifted one low, which lets callers reject
 bad estimates. Candidates are ranked by ``score x`` :func:`view_prior` (lifted by agreeing texture
 matches, :attr:`PoseScore.rank`). The fraction of query
 points a pose explains is deliberately not scored: it rewards poses that glue the reference onto
@@ -33,10 +35,14 @@ whatever surface the query shows.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sinref_app.geometry.camera import CameraIntrinsics
+
+if TYPE_CHECKING:
+    from sinref_app.estimation.appearance import AppearanceCheck
 
 
 def chromaticity(colors: np.ndarray) -> np.ndarray:
@@ -186,8 +192,13 @@ def score_pose(
     color_sigma: float = 0.06,
     hull: "ReferenceHull | None" = None,
     query_points_cam: np.ndarray | None = None,
+    appearance: AppearanceCheck | None = None,
 ) -> PoseScore:
     """Score ``T_obj2cam`` (see module docstring). ``tau``: depth tolerance in metres.
+
+    ``appearance``: the dense appearance check of the same pose, folded into the score: a pose
+    that shows much of the reference pays for a print that does not line up (its factor), and one
+    whose print lines up gets the colour credit its shifted colours withheld (its agreement).
 
     With ``hull`` and ``query_points_cam`` (the query's points, camera frame, metres) the check
     runs both ways: query points the pose puts outside the reference hull count as violations too
@@ -236,10 +247,14 @@ def score_pose(
     if hull is not None and query_points_cam is not None and len(query_points_cam):
         hull_v = int(hull_violations_batch(T_obj2cam[None], query_points_cam, hull, tau)[0])
         n_q = len(query_points_cam)
-    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * color_factor(color)
-                  * (1.0 - RESIDUAL_WEIGHT * min(residual, 1.0)))
+    color_term, app_factor, app_ncc, app_pixels = color_factor(color), 1.0, 0.0, 0
+    if appearance is not None:
+        color_term = color_factor(max(color, appearance.agreement))
+        app_factor, app_ncc, app_pixels = appearance.factor, appearance.ncc, appearance.pixels
+    score = float(_combine(support, violations, hull_v * len(P) / max(n_q, 1)) * color_term
+                  * (1.0 - RESIDUAL_WEIGHT * min(residual, 1.0)) * app_factor)
     return PoseScore(score, support, violations, expected, color, residual, len(P), hull_v, n_q,
-                     view_prior=view_prior(expected, len(P)))
+                     view_prior=view_prior(expected, len(P)), appearance_ncc=app_ncc, appearance_pixels=app_pixels)
 
 
 # Violations weigh more than a support: a wrong pose that glues the reference's surface onto a

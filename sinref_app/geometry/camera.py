@@ -142,16 +142,15 @@ def points_seen_in_frame(points_obj: np.ndarray, T_obj2cam: np.ndarray, depth_m:
     depth (metres, 0 = none). Returns ((N,) bool, (N,) u, (N,) v), the pixel columns and rows the
     points round to (clipped into the image, so they index it safely)."""
     P = points_obj @ T_obj2cam[:3, :3].T + T_obj2cam[:3, 3]
-    z = P[:, 2]
-    ahead = z > 1e-6
-    zs = np.where(ahead, z, 1.0)
+    uv = project_points(P, intrinsics)  # NaN behind the camera
+    ahead = np.isfinite(uv[:, 0])
+    u = np.round(np.where(ahead, uv[:, 0], -1.0)).astype(np.int64)
+    v = np.round(np.where(ahead, uv[:, 1], -1.0)).astype(np.int64)
     K = intrinsics
-    u = np.round(K.fx * P[:, 0] / zs + K.cx).astype(np.int64)
-    v = np.round(K.fy * P[:, 1] / zs + K.cy).astype(np.int64)
     inside = ahead & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
     uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
     z_obs = depth_m[vc, uc]
-    seen = inside & (np.asarray(mask)[vc, uc] > 0) & (z_obs > 0) & (np.abs(z_obs - z) < tol_m)
+    seen = inside & (np.asarray(mask)[vc, uc] > 0) & (z_obs > 0) & (np.abs(z_obs - P[:, 2]) < tol_m)
     return seen, uc, vc
 
 

@@ -204,3 +204,23 @@ def test_texture_matches_count_only_as_far_as_the_colours_agree():
     assert twin.rank == pytest.approx(0.4 * (0.4 + 0.6 * 0.5))
     grey = dataclasses.replace(agreeing, color=0.0)
     assert grey.rank == pytest.approx(0.4 * 0.4)
+
+
+def test_the_appearance_check_folds_into_the_score():
+    """A checked pose whose print does not correlate pays the check's floor factor; one whose print
+    correlates gets its agreement as colour credit where the chromaticity agreed less; an
+    unchecked check changes nothing but its recorded numbers."""
+    from sinref_app.estimation import appearance, scoring
+    from sinref_app.estimation.appearance import AppearanceCheck
+
+    P, N, T_gt, q = _box_scene()
+    colors = np.full((len(P), 3), 0.9)  # the query is grey: the chromaticity agreement is partial
+    plain = score_pose(T_gt, P, N, colors, q, tau=0.005)
+    assert 0.0 < plain.color < 1.0 and plain.score > 0
+    unchecked = score_pose(T_gt, P, N, colors, q, tau=0.005, appearance=AppearanceCheck(0.2, 20, 0.01, False))
+    assert unchecked.score == pytest.approx(plain.score) and unchecked.appearance_pixels == 20
+    mismatch = score_pose(T_gt, P, N, colors, q, tau=0.005, appearance=AppearanceCheck(-0.5, 900, 0.6, True))
+    assert mismatch.score == pytest.approx(plain.score * appearance.FLOOR)
+    lined_up = score_pose(T_gt, P, N, colors, q, tau=0.005, appearance=AppearanceCheck(0.9, 900, 0.6, True))
+    assert lined_up.score == pytest.approx(plain.score / scoring.color_factor(plain.color))  # full colour credit
+    assert lined_up.color == plain.color and lined_up.appearance_ncc == 0.9
