@@ -268,7 +268,7 @@ class GeometricBackend:
         hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, grow_mask(ref.mask, scoring.HULL_SILHOUETTE_MARGIN), ref.intrinsics,
                              np.asarray(ref.box_center_m, float), np.asarray(ref.box_size_m, float) / 2)
         state = _ReferenceState(
-            cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), self._flips(cloud.points),
+            cloud, kps, d, voxel, ref.T_obj2cam[:3, :3].copy(), cloud.points.mean(axis=0), self._flips(cloud.points, hull.box_center),
             hull if self.config.use_hull else None, hull.box_center, hull.box_half,
         )
         if self.config.use_support_plane:
@@ -281,11 +281,13 @@ class GeometricBackend:
         self._ref_state = state
         return state
 
-    def _flips(self, points_obj: np.ndarray) -> list[np.ndarray]:
-        """The round-2 turns (T_obj2obj) :attr:`GeometricConfig.flip_axes` asks for."""
+    def _flips(self, points_obj: np.ndarray, box_center_obj: np.ndarray) -> list[np.ndarray]:
+        """The round-2 turns (T_obj2obj) :attr:`GeometricConfig.flip_axes` asks for: about the
+        principal axes of ``points_obj`` and / or the annotated box's axes through
+        ``box_center_obj`` (object frame, metres)."""
         axes = self.config.flip_axes
         principal = _principal_flips(points_obj) if axes in ("principal", "both") else []
-        box = _box_flips(np.asarray(self.reference.box_center_m, float)) if axes in ("box", "both") else []
+        box = _box_flips(box_center_obj) if axes in ("box", "both") else []
         return principal + box
 
     # -- query ----------------------------------------------------------------------------

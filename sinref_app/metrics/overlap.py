@@ -16,18 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from sinref_app.geometry.camera import CameraIntrinsics, points_seen_in_frame
+from sinref_app.geometry.camera import points_seen_in_frame
 from sinref_app.geometry.pointcloud import farthest_point_sample_indices
 from sinref_app.io.bop import BopDataset
 
 LOW_OVERLAP = 0.2  # below this the query mostly shows surface the reference never saw
 N_SURFACE_POINTS = 1000
-
-
-def visible_points(points_obj: np.ndarray, T_obj2cam: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
-                   intrinsics: CameraIntrinsics, tol_m: float) -> np.ndarray:
-    """(N,) bool: which model points (object frame, metres) the frame sees (mask and depth agree)."""
-    return points_seen_in_frame(points_obj, T_obj2cam, depth_m, mask, intrinsics, tol_m)[0]
 
 
 def reference_overlaps(dataset: BopDataset, refs: dict[int, tuple[int, int]], targets, split: str = "test") -> dict[tuple[int, int, int], float]:
@@ -45,12 +39,12 @@ def reference_overlaps(dataset: BopDataset, refs: dict[int, tuple[int, int]], ta
             sid, rim = refs[oid]
             rsc = dataset.scene(sid, split)
             r_gi = next(k for k, g in enumerate(rsc.gt(rim)) if g.obj_id == oid)
-            seen = visible_points(pts, rsc.gt(rim)[r_gi].T_obj2cam, rsc.load_depth_m(rim), rsc.load_mask_visib(rim, r_gi),
-                                  rsc.camera(rim).intrinsics, tol)
+            seen, _, _ = points_seen_in_frame(pts, rsc.gt(rim)[r_gi].T_obj2cam, rsc.load_depth_m(rim),
+                                              rsc.load_mask_visib(rim, r_gi), rsc.camera(rim).intrinsics, tol)
             surface[oid] = (pts, seen, tol)
         pts, seen, tol = surface[oid]
-        vis = visible_points(pts, inst.T_obj2cam, scene.load_depth_m(im_id), scene.load_mask_visib(im_id, gi),
-                             scene.camera(im_id).intrinsics, tol)
+        vis, _, _ = points_seen_in_frame(pts, inst.T_obj2cam, scene.load_depth_m(im_id), scene.load_mask_visib(im_id, gi),
+                                         scene.camera(im_id).intrinsics, tol)
         n = int(np.count_nonzero(vis))
         out[(scene.scene_id, im_id, gi)] = float(np.count_nonzero(vis & seen) / n) if n else 0.0
     return out

@@ -7,6 +7,7 @@ from sinref_app.estimation.scoring import (
     ReferenceHull, hull_violations_batch, make_query_image, score_pose, score_poses_batch, view_prior,
 )
 from sinref_app.geometry import CameraIntrinsics, make_T, rotation_error_deg, rotvec_to_R
+from sinref_app.geometry.camera import masked_point_cloud
 from sinref_app.geometry.rotation_grid import super_fibonacci_rotations
 
 K = CameraIntrinsics(500.0, 500.0, 160.0, 120.0, 320, 240)
@@ -49,19 +50,12 @@ def _box_scene():
     return P, N, T_gt, q
 
 
-def _visible_points(q):
-    """Back-projected masked depth of a query image: camera frame, metres."""
-    v, u = np.nonzero(q.mask)
-    z = q.depth_m[v, u]
-    return np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
-
-
 def test_reference_hull_accepts_the_true_pose_and_rejects_shifted_and_rotated_ones():
     P, N, T_gt, q = _box_scene()
     half = np.abs(P).max(axis=0)
     # the reference is the same view: its depth, mask and pose; the query points are what it sees
     hull = ReferenceHull(T_gt, q.depth_m, q.mask, K, np.zeros(3), half)
-    Q = _visible_points(q)[::7]
+    Q = masked_point_cloud(q.depth_m, q.mask, K).points[::7]  # what the query sees: camera frame, metres
     shifted = T_gt.copy()
     shifted[2, 3] -= 0.03  # towards the camera: the points end up behind the box's far side
     rotated = T_gt @ make_T(rotvec_to_R([0, 0, np.pi / 2]), [0, 0, 0])  # 10 x 6 cm footprint turned
