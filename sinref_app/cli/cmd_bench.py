@@ -1,8 +1,9 @@
-"""``sinref bench pose|synth|model``: benchmarks that print numbers (not timed unit tests).
+"""``sinref bench pose|second-view|synth|model``: benchmarks that print numbers (not timed unit tests).
 
 ``bench pose`` runs several estimators over the same single-reference BOP set in one run and
 prints ADD(-S)-0.1d recall, AUC, BOP AR_MSSD/AR_MSPD and median time per pose for each, writes
-the full report as JSON and an accuracy-vs-threshold plot.
+the full report as JSON and an accuracy-vs-threshold plot. ``bench second-view`` measures what a
+second reference view per object would change (:mod:`sinref_app.estimation.predict_second_view`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sinref_app.errors import DatasetError, EstimationError
+from sinref_app.estimation.multi_reference import DEFAULT_SECOND_BELOW
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,6 +36,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     pp.add_argument("--overlays", type=int, default=1, help="pose overlay images per object and estimator (0 = none)")
     pp.add_argument("--no-vsd", action="store_true", help="skip AR_VSD (it renders the model twice per target)")
     pp.set_defaults(func=run_pose)
+    pv = bsub.add_parser("second-view", help="what a second reference view per object would change (one view / best of two / on demand)")
+    pv.add_argument("--dataset", required=True, help="BOP root, e.g. the output of `sinref synth --preset bench`")
+    pv.add_argument("--split", default="test")
+    pv.add_argument("--refs", default=None)
+    pv.add_argument("--estimator", default="geometric")
+    pv.add_argument("--weights", default=None, help="checkpoint for a learned estimator")
+    pv.add_argument("--second-below", type=float, default=DEFAULT_SECOND_BELOW,
+                    help=f"on demand: consult the second view only when the first pose ranks below this [{DEFAULT_SECOND_BELOW:g}, chosen on seeds 9 and 10]")
+    pv.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
+    pv.add_argument("--min-visib", type=float, default=0.1)
+    pv.add_argument("--out", default="bench_second_view", help="folder for the results CSVs and the report JSON")
+    pv.add_argument("--no-vsd", action="store_true", help="skip AR_VSD")
+    pv.set_defaults(func=run_second_view)
     ps = bsub.add_parser("synth", help="generate the bench preset; print frames/s and the set's statistics")
     ps.add_argument("--out", default="bench_synth", help="output folder (an existing one is kept as .bak)")
     ps.add_argument("--seed", type=int, default=2026, help="2026 is the standard benchmark set")
@@ -90,20 +105,75 @@ def run_pose(args: argparse.Namespace) -> int:
             _write_overlays(dataset, references, results, out / "overlays", name, args.overlays, args.split)
         print(format_table(report, f"\n== {name} =="))
     print("\n== summary (mean over objects; time = median per pose) ==")
-    low_hdr, high_hdr = f"ov<{LOW_OVERLAP:g}", f"ov>={LOW_OVERLAP:g}"
-    w = max([12, *map(len, reports)])  # the name column fits the longest estimator name
-    print(f"{'estimator':>{w}} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'AR_VSD%':>7} {'time_s':>7} {'targets':>7}"
-          f" {low_hdr:>8} {high_hdr:>8}")
-    for name, rep in reports.items():
-        m, b = rep["mean"], rep["by_overlap"]
-        print(f"{name:>{w}} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} {m['ar_vsd']:>7.1f} "
-              f"{m['median_time_s']:>7.3f} {m['targets']:>7} {b['low']['add_s_01d']:>8.1f} {b['high']['add_s_01d']:>8.1f}")
+    _print_summary(reports, "estimator")
     some = next(iter(reports.values()))["by_overlap"]
     print(f"(ov = reference overlap, the share of the query's visible surface the reference also saw; ADD(-S)-0.1d recall"
           f" pooled over {some['low']['targets']} targets below {LOW_OVERLAP:g} and {some['high']['targets']} at or above)")
     atomic_write_json(out / "report.json", {"dataset": str(dataset.root), "environment": _environment(), "reports": reports})
     _plot_curves(out, reports, names)
     print(f"\nreport: {out / 'report.json'}  plot: {out / 'add_curve.png'}", file=sys.stderr)
+    return 0
+
+
+def _print_summary(reports: dict, label: str) -> None:
+    """One line per report: mean ADD(-S)-0.1d, AUC, BOP recalls, median time, targets, recall by overlap."""
+    from sinref_app.metrics.overlap import LOW_OVERLAP
+
+    low_hdr, high_hdr = f"ov<{LOW_OVERLAP:g}", f"ov>={LOW_OVERLAP:g}"
+    w = max([12, *map(len, reports)])  # the name column fits the longest name
+    print(f"{label:>{w}} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'AR_MSPD%':>8} {'AR_VSD%':>7} {'time_s':>7} {'targets':>7}"
+          f" {low_hdr:>8} {high_hdr:>8}")
+    for name, rep in reports.items():
+        m, b = rep["mean"], rep["by_overlap"]
+        print(f"{name:>{w}} {m['add_s_01d']:>13.1f} {m['auc_add_s']:>6.1f} {m['ar_mssd']:>8.1f} {m['ar_mspd']:>8.1f} {m['ar_vsd']:>7.1f} "
+              f"{m['median_time_s']:>7.3f} {m['targets']:>7} {b['low']['add_s_01d']:>8.1f} {b['high']['add_s_01d']:>8.1f}")
+
+
+def run_second_view(args: argparse.Namespace) -> int:
+    from sinref_app.estimation.predict_second_view import PROTOCOLS, choose_second_views, predict_second_view
+    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.io.atomic import atomic_write_json
+    from sinref_app.io.bop import BopDataset
+    from sinref_app.io.results_csv import write_results
+    from sinref_app.metrics.evaluation import evaluate_results, iter_targets, load_refs
+    from sinref_app.metrics.overlap import reference_overlaps
+
+    dataset = BopDataset(args.dataset)
+    refs = load_refs(dataset, args.refs)
+    if not refs:
+        raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
+    estimator = make_estimator(args.estimator, args.weights)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    # overlap with the FIRST reference: the split says which queries the one-view protocol cannot see
+    overlaps = reference_overlaps(dataset, refs, iter_targets(dataset, args.split, set(refs), refs, args.min_visib), args.split)
+    second = choose_second_views(dataset, refs, overlaps, args.split)
+    for oid in sorted(refs):
+        if oid in second:
+            v = second[oid]
+            print(f"object {oid}: second view scene {v.scene_id} image {v.im_id} (overlap with the first {v.overlap:.2f})", file=sys.stderr)
+        else:
+            print(f"object {oid}: no clean second view, one reference only", file=sys.stderr)
+    results, stats = predict_second_view(dataset, estimator, refs, {k: v.frame for k, v in second.items()}, args.split,
+                                         args.min_visib, args.limit, args.second_below)
+    keys = {tuple(k) for k in stats.pop("target_keys")}
+    reports = {}
+    for protocol in PROTOCOLS:
+        write_results(out / f"results_{protocol.replace(' ', '_')}.csv", results[protocol])
+        reports[protocol] = evaluate_results(dataset, results[protocol], args.split, refs, set(refs), args.min_visib, keys,
+                                             overlaps, vsd=not args.no_vsd)
+    print(f"\n== {estimator.name}: one reference view vs two (mean over objects; time = median per query) ==")
+    _print_summary(reports, "protocol")
+    n = max(stats["targets"] - stats["bad_input"], 1)
+    print(f"(on demand ran the second view for {stats['second_view_runs']} of {n} queries ({100 * stats['second_view_runs'] / n:.0f} %),"
+          f" where the first pose ranked below {args.second_below:g}; {len(second)} of {len(refs)} objects have a second view;"
+          f" ov = overlap with the FIRST reference)")
+    atomic_write_json(out / "report.json", {"dataset": str(dataset.root), "environment": _environment(), "estimator": estimator.name,
+                                            "second_below": args.second_below,
+                                            "second_views": {str(k): {"scene_id": v.scene_id, "im_id": v.im_id, "overlap_with_first": v.overlap}
+                                                             for k, v in second.items()},
+                                            "predict_stats": stats, "reports": reports})
+    print(f"\nreport: {out / 'report.json'}", file=sys.stderr)
     return 0
 
 

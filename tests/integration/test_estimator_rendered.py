@@ -471,3 +471,77 @@ def test_the_tuned_open3d_baseline_recovers_the_reference_frame_as_query(rendere
         V = ds.load_model(oid).vertices[::10]
         err = add_or_adds(result.T_obj2cam, reference.T_obj2cam, V, ds.models_info[oid].is_symmetric)
         assert err < 0.02 * ds.models_info[oid].diameter, (oid, err)
+
+
+def test_second_views_show_what_the_first_reference_saw_least(rendered_set):
+    """Each object's second reference is a clean query frame (visible >= 85 %, enough depth) with
+    the least overlap with its first reference, never the first reference itself."""
+    from sinref_app.estimation.predict_second_view import MIN_DEPTH_PX, MIN_VISIB_FRACT, choose_second_views
+    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.metrics.overlap import reference_overlaps
+
+    ds, refs = rendered_set
+    targets = list(iter_targets(ds, "test", set(refs), refs, 0.0))
+    overlaps = reference_overlaps(ds, refs, targets, "test")
+    second = choose_second_views(ds, refs, overlaps)
+    assert second, "the rendered set has clean second views"
+    for scene, im_id, gi, inst in targets:
+        if inst.obj_id not in second:
+            continue
+        clean = (scene.gt_info(im_id)[gi]["visib_fract"] >= MIN_VISIB_FRACT
+                 and ((scene.load_depth_m(im_id) > 0) & scene.load_mask_visib(im_id, gi)).sum() >= MIN_DEPTH_PX)
+        if clean:
+            assert second[inst.obj_id].overlap <= overlaps[(scene.scene_id, im_id, gi)]
+    for oid, view in second.items():
+        assert view.frame != tuple(refs[oid])
+        assert view.overlap == overlaps[(view.scene_id, view.im_id, view.gt_index)]
+
+
+def test_estimate_with_references_returns_the_best_ranked_view(rendered_set):
+    """Against the cracker box's two reference views the combined estimate is the estimate of the
+    view whose pose ranks higher; on demand with a threshold below the first rank runs one view."""
+    from sinref_app.estimation.geometric import GeometricEstimator
+    from sinref_app.estimation.multi_reference import estimate_rank, estimate_with_references
+    from sinref_app.estimation.predict import build_references
+    from sinref_app.estimation.predict_second_view import choose_second_views
+    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.metrics.overlap import reference_overlaps
+
+    ds, refs = rendered_set
+    oid, first = _cracker_reference(ds, refs)
+    overlaps = reference_overlaps(ds, refs, iter_targets(ds, "test", {oid}, refs, 0.0), "test")
+    view = choose_second_views(ds, {oid: refs[oid]}, overlaps)[oid]
+    second = build_references(ds, {oid: view.frame}, "test")[oid]
+    est = GeometricEstimator()
+    scene, im_id, gi, _ = next(t for t in iter_targets(ds, "test", {oid}, refs, 0.5) if (t[0].scene_id, t[1]) != view.frame)
+    args = (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics, scene.load_mask_visib(im_id, gi))
+    singles = [est.estimate(r, *args) for r in (first, second)]
+    ranks = [estimate_rank(e) for e in singles]
+    both = estimate_with_references(est, [first, second], *args)
+    k = int(np.argmax(ranks))
+    assert both.details["reference_index"] == k and both.details["references_consulted"] == 2
+    np.testing.assert_allclose(both.T_obj2cam, singles[k].T_obj2cam)
+    one = estimate_with_references(est, [first, second], *args, second_below=ranks[0] - 1e-9)
+    assert one.details["references_consulted"] == 1 and one.details["reference_index"] == 0
+    np.testing.assert_allclose(one.T_obj2cam, singles[0].T_obj2cam)
+
+
+def test_second_view_bench_from_the_command_line(rendered_set, tmp_path):
+    """`sinref bench second-view` scores one view, best of two and on demand on the same queries
+    and records which frames served as second views."""
+    import json
+    import subprocess
+    import sys
+
+    ds, refs = rendered_set
+    proc = subprocess.run([sys.executable, "-m", "sinref_app", "bench", "second-view", "--dataset", str(ds.root), "--estimator", "centroid",
+                           "--limit", "2", "--no-vsd", "--out", str(tmp_path / "sv")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for protocol in ("one view", "best of two", "on demand"):
+        assert protocol in proc.stdout
+    report = json.loads((tmp_path / "sv" / "report.json").read_text())
+    assert set(report["reports"]) == {"one view", "best of two", "on demand"}
+    targets = {p: r["mean"]["targets"] for p, r in report["reports"].items()}
+    assert len(set(targets.values())) == 1 and targets["one view"] > 0  # the same queries for every protocol
+    for oid, v in report["second_views"].items():
+        assert (v["scene_id"], v["im_id"]) != tuple(refs[int(oid)])
