@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sinref_app.errors import DatasetError, EstimationError
+from sinref_app.errors import EstimationError
 from sinref_app.estimation.multi_reference import DEFAULT_SECOND_BELOW
 
 
@@ -74,15 +74,12 @@ def run_pose(args: argparse.Namespace) -> int:
     from sinref_app.estimation.predict import build_references, predict_dataset
     from sinref_app.estimation.registry import make_estimator
     from sinref_app.io.atomic import atomic_write_json
-    from sinref_app.io.bop import BopDataset
+    from sinref_app.cli.common import open_dataset_with_refs
     from sinref_app.io.results_csv import write_results
-    from sinref_app.metrics.evaluation import evaluate_results, format_table, iter_targets, load_refs
+    from sinref_app.metrics.evaluation import evaluate_results, format_table, iter_targets
     from sinref_app.metrics.overlap import LOW_OVERLAP, reference_overlaps
 
-    dataset = BopDataset(args.dataset)
-    refs = load_refs(dataset, args.refs)
-    if not refs:
-        raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
+    dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
@@ -133,15 +130,12 @@ def run_second_view(args: argparse.Namespace) -> int:
     from sinref_app.estimation.predict_second_view import PROTOCOLS, choose_second_views, predict_second_view
     from sinref_app.estimation.registry import make_estimator
     from sinref_app.io.atomic import atomic_write_json
-    from sinref_app.io.bop import BopDataset
+    from sinref_app.cli.common import open_dataset_with_refs
     from sinref_app.io.results_csv import write_results
-    from sinref_app.metrics.evaluation import evaluate_results, iter_targets, load_refs
+    from sinref_app.metrics.evaluation import evaluate_results, iter_targets
     from sinref_app.metrics.overlap import reference_overlaps
 
-    dataset = BopDataset(args.dataset)
-    refs = load_refs(dataset, args.refs)
-    if not refs:
-        raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
+    dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     estimator = make_estimator(args.estimator, args.weights)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -5,11 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from sinref_app.cli.common import open_dataset_with_refs
 from sinref_app.estimation.predict import predict_dataset
 from sinref_app.estimation.registry import DEFAULT_ESTIMATOR, available_estimators, make_estimator
-from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import write_results
-from sinref_app.metrics.evaluation import load_refs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,12 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sinref_app.errors import DatasetError
-
-    dataset = BopDataset(args.dataset)
-    refs = load_refs(dataset, args.refs)
-    if not refs:
-        raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
+    dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     estimator = make_estimator(args.estimator, args.weights)
     results, stats = predict_dataset(dataset, estimator, refs, args.split, args.masks, args.min_visib, args.limit)
     write_results(args.out, results)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -48,3 +47,17 @@ def print_json(obj) -> None:
 
 
 __all__ = ["load_camera_file", "print_json", "json"]
+
+
+def open_dataset_with_refs(root: str | Path, refs_path: str | Path | None):
+    """(BopDataset, {obj_id: (scene_id, im_id)}) for the single-reference commands; a dataset
+    without references (no --refs and no refs.json in ROOT) is a DatasetError."""
+    from sinref_app.errors import DatasetError
+    from sinref_app.io.bop import BopDataset
+    from sinref_app.metrics.evaluation import load_refs
+
+    dataset = BopDataset(root)
+    refs = load_refs(dataset, refs_path)
+    if not refs:
+        raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
+    return dataset, refs
