@@ -158,7 +158,9 @@ def run_second_view(args: argparse.Namespace) -> int:
                                              overlaps, vsd=not args.no_vsd)
     print(f"\n== {estimator.name}: one reference view vs two (mean over objects; time = median per query) ==")
     _print_summary(reports, "protocol")
-    n = max(stats["targets"] - stats["bad_input"], 1)
+    if stats.get("cancelled"):
+        print(f"(cancelled: scored on the {len(keys)} of {stats['targets']} queries tried)")
+    n = max(len(keys) - stats["bad_input"], 1)
     print(f"(on demand ran the second view for {stats['second_view_runs']} of {n} queries ({100 * stats['second_view_runs'] / n:.0f} %),"
           f" where the first pose ranked below {args.second_below:g}; {len(second)} of {len(refs)} objects have a second view;"
           f" ov = overlap with the FIRST reference)")

@@ -31,6 +31,20 @@ def build_references(dataset: BopDataset, refs: dict[int, tuple[int, int]], spli
     return out
 
 
+def limit_per_object_targets(targets: list, limit: int | None) -> list:
+    """The first ``limit`` targets (scene, im_id, gt_index, instance) of each object, in order (None = all)."""
+    if limit is None:
+        return targets
+    seen: dict[int, int] = {}
+    kept = []
+    for t in targets:
+        n = seen.get(t[3].obj_id, 0)
+        if n < limit:
+            kept.append(t)
+            seen[t[3].obj_id] = n + 1
+    return kept
+
+
 def predict_dataset(
     dataset: BopDataset,
     estimator: PoseEstimator,
@@ -52,16 +66,7 @@ def predict_dataset(
         raise DatasetError(f"mask source {masks!r} is not available yet; use --masks gt (instance segmentation is a separate issue)")
     if references is None:
         references = build_references(dataset, refs, split)
-    targets = list(iter_targets(dataset, split, set(references), refs, min_visib))
-    if limit_per_object is not None:
-        seen: dict[int, int] = {}
-        kept = []
-        for t in targets:
-            n = seen.get(t[3].obj_id, 0)
-            if n < limit_per_object:
-                kept.append(t)
-                seen[t[3].obj_id] = n + 1
-        targets = kept
+    targets = limit_per_object_targets(list(iter_targets(dataset, split, set(references), refs, min_visib)), limit_per_object)
     from tqdm import tqdm
 
     results: list[PoseResult] = []

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from sinref_app.errors import InputError
 from sinref_app.estimation.interface import PoseEstimate, PoseEstimator
 from sinref_app.estimation.multi_reference import DEFAULT_SECOND_BELOW, estimate_rank, pick_reference
-from sinref_app.estimation.predict import build_references
+from sinref_app.estimation.predict import build_references, limit_per_object_targets
 from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import PoseResult
 from sinref_app.metrics.evaluation import iter_targets
@@ -85,29 +85,23 @@ def predict_second_view(
     cancelled: Callable[[], bool] = lambda: False,
 ) -> tuple[dict[str, list[PoseResult]], dict]:
     """({protocol: results}, stats) over every target except both reference frames; stats hold
-    the targets tried (``target_keys``), failures by reason and how often the second view ran."""
+    the targets tried (``target_keys``; Ctrl-C or ``cancelled()`` stops early and keeps what was
+    done), failures by reason and how often the second view ran."""
     from tqdm import tqdm
 
     first = build_references(dataset, refs, split)
     second = build_references(dataset, second_refs, split)
-    targets = [t for t in iter_targets(dataset, split, set(refs), refs, min_visib)
-               if second_refs.get(t[3].obj_id) != (t[0].scene_id, t[1])]
-    if limit_per_object is not None:
-        seen: dict[int, int] = {}
-        kept = []
-        for t in targets:
-            if seen.get(t[3].obj_id, 0) < limit_per_object:
-                kept.append(t)
-                seen[t[3].obj_id] = seen.get(t[3].obj_id, 0) + 1
-        targets = kept
+    targets = limit_per_object_targets([t for t in iter_targets(dataset, split, set(refs), refs, min_visib)
+                                        if second_refs.get(t[3].obj_id) != (t[0].scene_id, t[1])], limit_per_object)
     results: dict[str, list[PoseResult]] = {p: [] for p in PROTOCOLS}
-    stats = {"targets": len(targets), "bad_input": 0, "second_view_runs": 0, "reasons": {},
-             "target_keys": [(t[0].scene_id, t[1], t[2]) for t in targets]}
+    # (scene_id, im_id, gt_index) of every target tried: a cancelled run is scored on what it tried
+    stats = {"targets": len(targets), "bad_input": 0, "second_view_runs": 0, "reasons": {}, "target_keys": []}
     frame: tuple[tuple[int, int], tuple] | None = None
     try:
         for scene, im_id, gi, inst in tqdm(targets, desc=f"second-view [{estimator.name}]", unit="query", disable=not progress):
             if cancelled():
                 break
+            stats["target_keys"].append((scene.scene_id, im_id, gi))
             if frame is None or frame[0] != (scene.scene_id, im_id):
                 frame = ((scene.scene_id, im_id), (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics))
             rgb, depth, K = frame[1]

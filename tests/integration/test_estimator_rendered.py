@@ -545,3 +545,18 @@ def test_second_view_bench_from_the_command_line(rendered_set, tmp_path):
     assert len(set(targets.values())) == 1 and targets["one view"] > 0  # the same queries for every protocol
     for oid, v in report["second_views"].items():
         assert (v["scene_id"], v["im_id"]) != tuple(refs[int(oid)])
+
+
+def test_a_cancelled_second_view_run_keeps_what_it_tried(rendered_set):
+    """Stopping the second-view run early keeps the queries done so far, and the targets it reports
+    are exactly those, so that the evaluation does not count the untried ones as failures."""
+    from sinref_app.estimation.predict_second_view import PROTOCOLS, predict_second_view
+
+    ds, refs = rendered_set
+    calls = iter(range(1000))
+    results, stats = predict_second_view(ds, make_estimator("centroid"), refs, {}, limit_per_object=3, progress=False,
+                                         cancelled=lambda: next(calls) >= 2)
+    assert stats["targets"] >= 3 and len(stats["target_keys"]) == 2
+    for protocol in PROTOCOLS:  # no second view: every protocol is the one-view estimate
+        assert [(r.scene_id, r.im_id) for r in results[protocol]] == [(r.scene_id, r.im_id) for r in results["one view"]]
+    assert stats["second_view_runs"] == 0
