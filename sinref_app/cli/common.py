@@ -46,9 +46,6 @@ def print_json(obj) -> None:
     sys.stdout.flush()
 
 
-__all__ = ["load_camera_file", "print_json", "json"]
-
-
 def open_dataset_with_refs(root: str | Path, refs_path: str | Path | None):
     """(BopDataset, {obj_id: (scene_id, im_id)}) for the single-reference commands; a dataset
     without references (no --refs and no refs.json in ROOT) is a DatasetError."""
@@ -61,3 +58,6 @@ def open_dataset_with_refs(root: str | Path, refs_path: str | Path | None):
     if not refs:
         raise DatasetError(f"no references: pass --refs or put refs.json in {dataset.root}")
     return dataset, refs
+
+
+__all__ = ["load_camera_file", "open_dataset_with_refs", "print_json"]
