@@ -93,7 +93,7 @@ def run_pose(args: argparse.Namespace) -> int:
         results, stats = predict_dataset(dataset, estimator, refs, args.split, "gt", args.min_visib, args.limit,
                                          references=references)
         write_results(out / f"results_{name}.csv", results)
-        keys = {tuple(k) for k in stats["target_keys"]} if args.limit is not None else None
+        keys = {tuple(k) for k in stats["target_keys"]}  # a limited or cancelled run is scored on what it tried
         report = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, keys, overlaps, vsd=not args.no_vsd)
         stats.pop("target_keys")
         report["predict_stats"] = stats

@@ -45,6 +45,49 @@ def limit_per_object_targets(targets: list, limit: int | None) -> list:
     return kept
 
 
+def add_reason(stats: dict, reason: str) -> None:
+    """Count one failure under its (first 80 characters of) reason in ``stats["reasons"]``."""
+    key = reason[:80]
+    stats["reasons"][key] = stats["reasons"].get(key, 0) + 1
+
+
+def for_each_target(
+    targets: list,
+    estimate_target: Callable[..., None],
+    desc: str,
+    progress: bool = True,
+    cancelled: Callable[[], bool] = lambda: False,
+    **counters: int,
+) -> dict:
+    """Call ``estimate_target(scene, im_id, instance, rgb, depth_m, intrinsics, mask, stats)`` for
+    every target (scene, im_id, gt_index, instance), loading each frame once (targets come frame by
+    frame) and showing progress. Bad input (:class:`InputError`, e.g. an unreadable mask) counts
+    under ``stats["bad_input"]`` and its reason; Ctrl-C or ``cancelled()`` stops early and keeps
+    what was done. Returns the stats: ``targets``, ``bad_input``, the caller's ``counters``,
+    ``reasons`` and ``target_keys``, the (scene_id, im_id, gt_index) of every target tried (a
+    limited or cancelled run is scored on what it tried)."""
+    from tqdm import tqdm
+
+    stats = {"targets": len(targets), "bad_input": 0, **counters, "reasons": {}, "target_keys": []}
+    frame: tuple[tuple[int, int], tuple] | None = None  # keep one frame in memory
+    try:
+        for scene, im_id, gi, inst in tqdm(targets, desc=desc, unit="query", disable=not progress):
+            if cancelled():
+                break
+            stats["target_keys"].append((scene.scene_id, im_id, gi))
+            if frame is None or frame[0] != (scene.scene_id, im_id):
+                frame = ((scene.scene_id, im_id), (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics))
+            rgb, depth, K = frame[1]
+            try:
+                estimate_target(scene, im_id, inst, rgb, depth, K, scene.load_mask_visib(im_id, gi), stats)
+            except InputError as e:
+                stats["bad_input"] += 1
+                add_reason(stats, str(e))
+    except KeyboardInterrupt:
+        stats["cancelled"] = True
+    return stats
+
+
 def predict_dataset(
     dataset: BopDataset,
     estimator: PoseEstimator,
@@ -57,7 +100,8 @@ def predict_dataset(
     cancelled: Callable[[], bool] = lambda: False,
     references: dict[int, ReferenceRecord] | None = None,
 ) -> tuple[list[PoseResult], dict]:
-    """Estimate every target; returns (results, stats) where stats counts failures by reason.
+    """Estimate every target; returns (results, stats) where stats counts failures by reason
+    (see :func:`for_each_target`; plus ``estimated`` and ``no_estimate``).
 
     ``references``: records already built by :func:`build_references` (a benchmark running several
     estimators builds them once).
@@ -67,37 +111,18 @@ def predict_dataset(
     if references is None:
         references = build_references(dataset, refs, split)
     targets = limit_per_object_targets(list(iter_targets(dataset, split, set(references), refs, min_visib)), limit_per_object)
-    from tqdm import tqdm
-
     results: list[PoseResult] = []
-    stats = {"targets": len(targets), "estimated": 0, "no_estimate": 0, "bad_input": 0, "reasons": {},
-             # (scene_id, im_id, gt_index) of every target tried, so that a limited run is scored on what it tried
-             "target_keys": [(t[0].scene_id, t[1], t[2]) for t in targets]}
-    frame_cache: dict[tuple[int, int], tuple] = {}
-    try:
-        for scene, im_id, gi, inst in tqdm(targets, desc=f"predict [{estimator.name}]", unit="pose", disable=not progress):
-            if cancelled():
-                break
-            key = (scene.scene_id, im_id)
-            if key not in frame_cache:
-                frame_cache.clear()  # targets are grouped by frame: keep one frame in memory
-                frame_cache[key] = (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics)
-            rgb, depth, K = frame_cache[key]
-            try:
-                mask = scene.load_mask_visib(im_id, gi)
-                t0 = time.perf_counter()
-                est = estimator.estimate(references[inst.obj_id], rgb, depth, K, mask)
-                dt = time.perf_counter() - t0
-            except InputError as e:
-                stats["bad_input"] += 1
-                stats["reasons"][str(e)[:80]] = stats["reasons"].get(str(e)[:80], 0) + 1
-                continue
-            if not est.ok:
-                stats["no_estimate"] += 1
-                stats["reasons"][est.reason[:80]] = stats["reasons"].get(est.reason[:80], 0) + 1
-                continue
-            stats["estimated"] += 1
-            results.append(PoseResult(scene.scene_id, im_id, inst.obj_id, float(est.score), np.asarray(est.T_obj2cam), dt))
-    except KeyboardInterrupt:
-        stats["cancelled"] = True
+
+    def estimate_target(scene, im_id, inst, rgb, depth, K, mask, stats):
+        t0 = time.perf_counter()
+        est = estimator.estimate(references[inst.obj_id], rgb, depth, K, mask)
+        dt = time.perf_counter() - t0
+        if not est.ok:
+            stats["no_estimate"] += 1
+            add_reason(stats, est.reason)
+            return
+        stats["estimated"] += 1
+        results.append(PoseResult(scene.scene_id, im_id, inst.obj_id, float(est.score), np.asarray(est.T_obj2cam), dt))
+
+    stats = for_each_target(targets, estimate_target, f"predict [{estimator.name}]", progress, cancelled, estimated=0, no_estimate=0)
     return results, stats

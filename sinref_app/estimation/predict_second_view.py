@@ -20,10 +20,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sinref_app.errors import InputError
 from sinref_app.estimation.interface import PoseEstimate, PoseEstimator
 from sinref_app.estimation.multi_reference import DEFAULT_SECOND_BELOW, estimate_rank, pick_reference
-from sinref_app.estimation.predict import build_references, limit_per_object_targets
+from sinref_app.estimation.predict import add_reason, build_references, for_each_target, limit_per_object_targets
 from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import PoseResult
 from sinref_app.metrics.evaluation import iter_targets
@@ -84,52 +83,33 @@ def predict_second_view(
     progress: bool = True,
     cancelled: Callable[[], bool] = lambda: False,
 ) -> tuple[dict[str, list[PoseResult]], dict]:
-    """({protocol: results}, stats) over every target except both reference frames; stats hold
-    the targets tried (``target_keys``; Ctrl-C or ``cancelled()`` stops early and keeps what was
-    done), failures by reason and how often the second view ran."""
-    from tqdm import tqdm
-
+    """({protocol: results}, stats) over every target except both reference frames; stats as
+    :func:`sinref_app.estimation.predict.for_each_target` returns them, plus ``second_view_runs``,
+    how often the second view ran."""
     first = build_references(dataset, refs, split)
     second = build_references(dataset, second_refs, split)
     targets = limit_per_object_targets([t for t in iter_targets(dataset, split, set(refs), refs, min_visib)
                                         if second_refs.get(t[3].obj_id) != (t[0].scene_id, t[1])], limit_per_object)
     results: dict[str, list[PoseResult]] = {p: [] for p in PROTOCOLS}
-    # (scene_id, im_id, gt_index) of every target tried: a cancelled run is scored on what it tried
-    stats = {"targets": len(targets), "bad_input": 0, "second_view_runs": 0, "reasons": {}, "target_keys": []}
-    frame: tuple[tuple[int, int], tuple] | None = None
-    try:
-        for scene, im_id, gi, inst in tqdm(targets, desc=f"second-view [{estimator.name}]", unit="query", disable=not progress):
-            if cancelled():
-                break
-            stats["target_keys"].append((scene.scene_id, im_id, gi))
-            if frame is None or frame[0] != (scene.scene_id, im_id):
-                frame = ((scene.scene_id, im_id), (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics))
-            rgb, depth, K = frame[1]
-            views = [first[inst.obj_id]] + ([second[inst.obj_id]] if inst.obj_id in second else [])
-            try:
-                mask = scene.load_mask_visib(im_id, gi)
-                runs: list[tuple[PoseEstimate, float]] = []
-                for reference in views:
-                    t0 = time.perf_counter()
-                    est = estimator.estimate(reference, rgb, depth, K, mask)
-                    runs.append((est, time.perf_counter() - t0))
-            except InputError as e:
-                stats["bad_input"] += 1
-                stats["reasons"][str(e)[:80]] = stats["reasons"].get(str(e)[:80], 0) + 1
-                continue
-            ranks = [estimate_rank(e) for e, _ in runs]
-            both, _ = pick_reference(ranks)
-            demand, consulted = pick_reference(ranks, second_below)
-            stats["second_view_runs"] += int(consulted > 1)
-            for protocol, k, seconds in (("one view", 0, runs[0][1]),
-                                         ("best of two", both, sum(s for _, s in runs)),
-                                         ("on demand", demand, sum(s for _, s in runs[:consulted]))):
-                est = runs[k][0]
-                if est.ok:
-                    results[protocol].append(PoseResult(scene.scene_id, im_id, inst.obj_id, float(est.score), est.T_obj2cam, seconds))
-                else:
-                    why = f"{protocol}: {est.reason[:80]}"
-                    stats["reasons"][why] = stats["reasons"].get(why, 0) + 1
-    except KeyboardInterrupt:
-        stats["cancelled"] = True
+
+    def estimate_target(scene, im_id, inst, rgb, depth, K, mask, stats):
+        runs: list[tuple[PoseEstimate, float]] = []
+        for reference in [first[inst.obj_id]] + ([second[inst.obj_id]] if inst.obj_id in second else []):
+            t0 = time.perf_counter()
+            est = estimator.estimate(reference, rgb, depth, K, mask)
+            runs.append((est, time.perf_counter() - t0))
+        ranks = [estimate_rank(e) for e, _ in runs]
+        both, _ = pick_reference(ranks)
+        demand, consulted = pick_reference(ranks, second_below)
+        stats["second_view_runs"] += int(consulted > 1)
+        for protocol, k, seconds in (("one view", 0, runs[0][1]),
+                                     ("best of two", both, sum(s for _, s in runs)),
+                                     ("on demand", demand, sum(s for _, s in runs[:consulted]))):
+            est = runs[k][0]
+            if est.ok:
+                results[protocol].append(PoseResult(scene.scene_id, im_id, inst.obj_id, float(est.score), est.T_obj2cam, seconds))
+            else:
+                add_reason(stats, f"{protocol}: {est.reason}")
+
+    stats = for_each_target(targets, estimate_target, f"second-view [{estimator.name}]", progress, cancelled, second_view_runs=0)
     return results, stats

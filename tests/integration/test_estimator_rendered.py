@@ -560,3 +560,13 @@ def test_a_cancelled_second_view_run_keeps_what_it_tried(rendered_set):
     for protocol in PROTOCOLS:  # no second view: every protocol is the one-view estimate
         assert [(r.scene_id, r.im_id) for r in results[protocol]] == [(r.scene_id, r.im_id) for r in results["one view"]]
     assert stats["second_view_runs"] == 0
+
+
+def test_a_cancelled_prediction_reports_only_the_targets_it_tried(rendered_set):
+    """predict_dataset shares the target loop: stopped after two targets it reports those two, so
+    a cancelled benchmark is not scored as failing the rest."""
+    ds, refs = rendered_set
+    calls = iter(range(1000))
+    results, stats = predict_dataset(ds, make_estimator("centroid"), refs, "test", progress=False, cancelled=lambda: next(calls) >= 2)
+    assert stats["targets"] > 2 and len(stats["target_keys"]) == 2
+    assert stats["estimated"] + stats["no_estimate"] + stats["bad_input"] == 2 and len(results) == stats["estimated"]
