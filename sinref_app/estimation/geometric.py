@@ -93,7 +93,8 @@ class GeometricConfig:
     # (the box's twins, which keep its footprint), "principal" about the reference cloud's principal
     # axes through its centroid (a partial view's centroid is off the object's centre), "both".
     # Tuning sets (seeds 7 / 8): principal 75.0 / 75.0 %, box 75.6 / 75.3, both 76.1 / 75.6 at +12 % time;
-    # with the appearance colour credit box 76.4 / 77.8, both 77.2 / 78.1 at +6 % (the bench's time is near its limit)
+    # with the appearance colour credit box 76.4 / 77.8, both 77.2 / 78.1 at +6 %; on the fresh full
+    # sets (seeds 9 / 10, 707 / 696 queries) box 68.8 / 67.9, both 68.5 / 68.2: no gain, so box stays
     flip_axes: str = "box"
     n_flip_seeds: int = 2
     n_refine: int = 5
