@@ -37,7 +37,7 @@ def estimate_rank(estimate: PoseEstimate) -> float:
     estimator reports its :class:`PoseScore` (``details["score"]``), else the score; -inf for "no estimate"."""
     if not estimate.ok:
         return float("-inf")
-    fields = estimate.details.get("score") if isinstance(estimate.details, dict) else None
+    fields = estimate.details.get("score")  # PoseEstimate.details is always a dict
     if isinstance(fields, dict):
         try:
             return float(PoseScore(**fields).rank)
