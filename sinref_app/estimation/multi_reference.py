@@ -46,13 +46,19 @@ def estimate_rank(estimate: PoseEstimate) -> float:
     return float(estimate.score)
 
 
+def consults_further(first_rank: float, second_below: float | None) -> bool:
+    """Whether the further references are consulted after the first one's pose ranked
+    ``first_rank`` (the on-demand rule; ``second_below`` None = always)."""
+    return second_below is None or not first_rank >= second_below  # a NaN rank consults too
+
+
 def pick_reference(ranks: Sequence[float], second_below: float | None = None) -> tuple[int, int]:
     """(index of the chosen estimate, number of references consulted) for the ranks of the
     estimates against references 0, 1, ... in order. ``second_below``: only the first is consulted
     if its rank is at least this (None = all are). Ties go to the earlier reference."""
     if not len(ranks):
         raise ValueError("no estimates to pick from")
-    n = 1 if second_below is not None and ranks[0] >= second_below else len(ranks)
+    n = len(ranks) if consults_further(ranks[0], second_below) else 1
     best = max(range(n), key=lambda i: (ranks[i], -i))
     return best, n
 
@@ -76,7 +82,7 @@ def estimate_with_references(
     ranks: list[float] = []
     total = 0.0
     for k, reference in enumerate(references):
-        if k == 1 and second_below is not None and ranks[0] >= second_below:
+        if k == 1 and not consults_further(ranks[0], second_below):
             break
         t0 = time.perf_counter()
         est = estimator.estimate(reference, query_rgb, query_depth_m, intrinsics, query_mask)
