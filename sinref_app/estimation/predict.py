@@ -61,8 +61,8 @@ def for_each_target(
 ) -> dict:
     """Call ``estimate_target(scene, im_id, instance, rgb, depth_m, intrinsics, mask, stats)`` for
     every target (scene, im_id, gt_index, instance), loading each frame once (targets come frame by
-    frame) and showing progress. Bad input (:class:`InputError`, e.g. an unreadable mask) counts
-    under ``stats["bad_input"]`` and its reason; Ctrl-C or ``cancelled()`` stops early and keeps
+    frame) and showing progress. Bad input (:class:`InputError`, e.g. an unreadable mask or frame
+    image) counts under ``stats["bad_input"]`` and its reason, and the run goes on; Ctrl-C or ``cancelled()`` stops early and keeps
     what was done. Returns the stats: ``targets``, ``bad_input``, the caller's ``counters``,
     ``reasons`` and ``target_keys``, the (scene_id, im_id, gt_index) of every target tried (a
     limited or cancelled run is scored on what it tried)."""
@@ -75,10 +75,11 @@ def for_each_target(
             if cancelled():
                 break
             stats["target_keys"].append((scene.scene_id, im_id, gi))
-            if frame is None or frame[0] != (scene.scene_id, im_id):
-                frame = ((scene.scene_id, im_id), (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics))
-            rgb, depth, K = frame[1]
             try:
+                # inside the try: one unreadable frame costs its own targets, not the whole run
+                if frame is None or frame[0] != (scene.scene_id, im_id):
+                    frame = ((scene.scene_id, im_id), (scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics))
+                rgb, depth, K = frame[1]
                 estimate_target(scene, im_id, inst, rgb, depth, K, scene.load_mask_visib(im_id, gi), stats)
             except InputError as e:
                 stats["bad_input"] += 1

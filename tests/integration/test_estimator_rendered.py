@@ -570,3 +570,26 @@ def test_a_cancelled_prediction_reports_only_the_targets_it_tried(rendered_set):
     results, stats = predict_dataset(ds, make_estimator("centroid"), refs, "test", progress=False, cancelled=lambda: next(calls) >= 2)
     assert stats["targets"] > 2 and len(stats["target_keys"]) == 2
     assert stats["estimated"] + stats["no_estimate"] + stats["bad_input"] == 2 and len(results) == stats["estimated"]
+
+
+def test_an_unreadable_frame_image_costs_only_its_own_targets(rendered_set, tmp_path):
+    """A corrupt rgb file in one query frame counts that frame's targets as bad input, with the
+    decoding failure as the reason, and every other target is still estimated."""
+    import shutil
+
+    from sinref_app.metrics.evaluation import iter_targets
+
+    ds, refs = rendered_set
+    root = tmp_path / "copy"
+    shutil.copytree(ds.root, root)
+    copy = BopDataset(root)
+    ref_frames = {tuple(v) for v in refs.values()}
+    targets = list(iter_targets(copy, "test", set(refs), refs, 0.1))
+    scene, im_id = next((t[0], t[1]) for t in targets if (t[0].scene_id, t[1]) not in ref_frames)
+    scene.rgb_path(im_id).write_bytes(b"not a png")
+    in_frame = sum(1 for t in targets if (t[0].scene_id, t[1]) == (scene.scene_id, im_id))
+    results, stats = predict_dataset(copy, make_estimator("centroid"), refs, "test", progress=False)
+    assert stats["bad_input"] == in_frame >= 1
+    assert [n for r, n in stats["reasons"].items() if r.startswith("cannot decode image file")] == [in_frame]
+    assert stats["estimated"] + stats["no_estimate"] == len(targets) - in_frame and len(results) == stats["estimated"]
+    assert (scene.scene_id, im_id) not in {(r.scene_id, r.im_id) for r in results}
