@@ -30,6 +30,7 @@ def reference_overlaps(dataset: BopDataset, refs: dict[int, tuple[int, int]], ta
     A query that sees none of the model gets 0."""
     surface: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
     out: dict[tuple[int, int, int], float] = {}
+    frame: tuple[tuple[int, int], np.ndarray] | None = None  # targets come frame by frame: read each depth once
     for scene, im_id, gi, inst in targets:
         oid = inst.obj_id
         if oid not in surface:
@@ -43,7 +44,9 @@ def reference_overlaps(dataset: BopDataset, refs: dict[int, tuple[int, int]], ta
                                               rsc.load_mask_visib(rim, r_gi), rsc.camera(rim).intrinsics, tol)
             surface[oid] = (pts, seen, tol)
         pts, seen, tol = surface[oid]
-        vis, _, _ = points_seen_in_frame(pts, inst.T_obj2cam, scene.load_depth_m(im_id), scene.load_mask_visib(im_id, gi),
+        if frame is None or frame[0] != (scene.scene_id, im_id):
+            frame = ((scene.scene_id, im_id), scene.load_depth_m(im_id))
+        vis, _, _ = points_seen_in_frame(pts, inst.T_obj2cam, frame[1], scene.load_mask_visib(im_id, gi),
                                          scene.camera(im_id).intrinsics, tol)
         n = int(np.count_nonzero(vis))
         out[(scene.scene_id, im_id, gi)] = float(np.count_nonzero(vis & seen) / n) if n else 0.0

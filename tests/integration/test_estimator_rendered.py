@@ -112,6 +112,28 @@ def test_reference_overlap_is_one_for_the_reference_view_and_splits_the_recall(r
     assert split["low"]["targets"] + split["high"]["targets"] == len(targets)
 
 
+def test_reference_overlaps_read_each_query_frame_depth_once(rendered_set, monkeypatch):
+    """Targets come frame by frame: a frame showing several objects is read once, not per object
+    (plus one read of each object's reference frame), and the overlaps are those of separate calls."""
+    from sinref_app.io.bop import BopScene
+    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.metrics.overlap import reference_overlaps
+
+    ds, refs = rendered_set
+    targets = list(iter_targets(ds, "test", set(refs), refs, 0.1))
+    frames = {(t[0].scene_id, t[1]) for t in targets}
+    assert len(frames) < len(targets), "the rendered set has frames with several objects"
+    one_by_one = {}
+    for t in targets:
+        one_by_one.update(reference_overlaps(ds, refs, [t]))
+    reads = []
+    load = BopScene.load_depth_m
+    monkeypatch.setattr(BopScene, "load_depth_m", lambda self, im_id: reads.append((self.scene_id, im_id)) or load(self, im_id))
+    overlaps = reference_overlaps(ds, refs, targets)
+    assert len(reads) == len(frames) + len(refs)
+    assert overlaps == one_by_one
+
+
 def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     """The cracker box's print: at the true pose many SIFT matches land on each other, at the
     pose turned 180 degrees about a box axis (same box, other print or upside down) few do."""
