@@ -9,6 +9,7 @@ second reference view per object would change (:mod:`sinref_app.estimation.predi
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import platform
 import sys
@@ -58,6 +59,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     pm = bsub.add_parser("model", help="parameter counts and per-object inference time of the learned configurations")
     pm.add_argument("--configs", default="cpu-small,paper")
     pm.set_defaults(func=run_model)
+    for name in EXTRA_BENCH_MODULES:
+        try:
+            module = importlib.import_module(f"sinref_app.cli.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"sinref_app.cli.{name}":  # a benchmark under construction in parallel work
+                continue
+            raise
+        module.register_bench(bsub)
+
+
+#: benchmarks that live in their own module (``sinref_app.cli.<name>`` defining ``register_bench(bsub)``)
+EXTRA_BENCH_MODULES = ("bench_annotate", "bench_perception", "bench_grasp", "bench_app")
 
 
 def _environment() -> dict:

@@ -26,6 +26,8 @@ COMMAND_MODULES = (
     "calib",
     "device",
     "demo",
+    "annotate",
+    "grasp_all",
 )
 
 EXIT_USAGE = 2
