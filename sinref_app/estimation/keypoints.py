@@ -128,6 +128,71 @@ def _affine_view(gray: np.ndarray, mask: np.ndarray, tilt: float, angle_deg: flo
     return img, msk, cv2.invertAffineTransform(A)
 
 
+def _approx_sq_dists(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(d2, bound): squared L2 distances between the rows of ``A`` (n, d) and ``B`` (m, d) through
+    one float64 matrix product (fast), and a bound on its rounding error that holds whatever
+    order or FMA use a BLAS picks.
+
+    The expansion |a|^2 + |b|^2 - 2 a.b cancels for near-equal descriptors, so ``d2`` alone must
+    not decide which neighbour is nearer: :func:`nearest_neighbours` only uses it to shortlist
+    and re-ranks the shortlist exactly. Bound (Higham, Accuracy and Stability, sec. 3.1): every
+    dot product of length d, in any summation order, errs by at most gamma_d * sum|a_i b_i| <=
+    gamma_d (|a|^2 + |b|^2) / 2, with gamma_d = d eps / (1 - d eps); with the two norms and the
+    final sums this gives (2 gamma_{d+2} + 4 eps) (|a|^2 + |b|^2), doubled here for safety.
+    """
+    A = np.asarray(A, np.float64)
+    B = np.asarray(B, np.float64)
+    na, nb = (A * A).sum(1), (B * B).sum(1)
+    d2 = na[:, None] + nb[None, :] - 2.0 * (A @ B.T)
+    eps = np.finfo(np.float64).eps
+    n = A.shape[1] + 2
+    gamma = n * eps / (1.0 - n * eps)
+    bound = 2.0 * (2.0 * gamma + 4.0 * eps) * (na[:, None] + nb[None, :])
+    return d2, bound
+
+
+def _exact_sq_dists(A: np.ndarray, B: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """(n, K) squared distances between row i of ``A`` and rows ``cand[i]`` of ``B``, subtracting
+    first in float64 (no cancellation: each term is a square of a difference)."""
+    out = np.empty(cand.shape, np.float64)
+    step = max(1, int(4_000_000 // max(cand.shape[1] * A.shape[1], 1)))  # ~32 MB of differences at a time
+    for i in range(0, len(A), step):
+        diff = np.asarray(A[i:i + step, None, :], np.float64) - np.asarray(B[cand[i:i + step]], np.float64)
+        out[i:i + step] = np.einsum("nkd,nkd->nk", diff, diff, optimize=False)
+    return out
+
+
+def nearest_neighbours(A: np.ndarray, B: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(idx, d2), both (n, k): the ``k`` rows of ``B`` nearest to each row of ``A`` (squared L2),
+    nearest first, ties broken by the lower index of ``B``.
+
+    The same on every CPU and BLAS: a float64 matrix product shortlists every row of ``B`` that
+    can be among the k nearest given its rounding-error bound (:func:`_approx_sq_dists`), and
+    the shortlist is ranked on distances computed by subtracting first. The shortlist is the
+    true k nearest plus the few that come within the bound of them, so this costs little more
+    than the matrix product.
+    """
+    A = np.asarray(A)
+    B = np.asarray(B)
+    if k < 1 or k > len(B):
+        raise ValueError(f"k={k} neighbours asked of {len(B)} rows")
+    if len(A) == 0:
+        return np.zeros((0, k), np.int64), np.zeros((0, k))
+    d2, bound = _approx_sq_dists(A, B)
+    lo, hi = d2 - bound, d2 + bound  # the true distance lies in [lo, hi]
+    # t: the k-th smallest upper bound; every true k-nearest row has lo <= its distance <= t
+    t = np.partition(hi, k - 1, axis=1)[:, k - 1]
+    short = lo <= t[:, None]
+    width = int(short.sum(1).max())
+    # the shortlisted columns, padded to a common width with the nearest-by-lo columns
+    cand = np.argsort(np.where(short, lo, np.inf), axis=1, kind="stable")[:, :width]
+    valid = np.take_along_axis(short, cand, axis=1)
+    exact = np.where(valid, _exact_sq_dists(A, B, cand), np.inf)
+    # rank by exact distance, then by column index (lexsort: last key first)
+    order = np.lexsort((cand, exact), axis=1)[:, :k]
+    return np.take_along_axis(cand, order, axis=1).astype(np.int64), np.take_along_axis(exact, order, axis=1)
+
+
 def match_keypoints(ref: Keypoints3D, query: Keypoints3D, ratio: float = 0.85, min_separation_m: float = 0.0) -> np.ndarray:
     """(M, 2) index pairs (ref, query): each query descriptor's nearest reference descriptor,
     kept when it passes Lowe's ratio test.
@@ -135,17 +200,16 @@ def match_keypoints(ref: Keypoints3D, query: Keypoints3D, ratio: float = 0.85, m
     The second-best neighbour in the ratio test is the nearest one whose 3-D point lies more
     than ``min_separation_m`` from the best one's: with simulated affine views the reference
     holds several descriptors of the same physical point, which must not veto each other.
+    Distances are exact up to float64 rounding of differences (:func:`nearest_neighbours`), so
+    the matches do not depend on the CPU or the BLAS (an earlier float32 expansion
+    |a|^2 + |b|^2 - 2 a.b let rounding pick between near-duplicate descriptors).
     """
     n_ref = len(ref.points)
     if n_ref < 2 or len(query.points) < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    A, B = np.asarray(query.descriptors, np.float32), np.asarray(ref.descriptors, np.float32)
-    # squared L2 distances through one matrix product (BLAS; a brute-force matcher in Python is slower)
-    d2 = np.maximum((A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * (A @ B.T), 0.0)
     k = 2 if min_separation_m <= 0 else min(8, n_ref)
-    nn = np.argpartition(d2, k - 1, axis=1)[:, :k]
-    nn = np.take_along_axis(nn, np.argsort(np.take_along_axis(d2, nn, axis=1), axis=1), axis=1)  # (n_q, k) nearest first
-    dist = np.sqrt(np.take_along_axis(d2, nn, axis=1))
+    nn, d2 = nearest_neighbours(query.descriptors, ref.descriptors, k)  # (n_q, k) nearest first
+    dist = np.sqrt(d2)
     best = nn[:, 0]
     # the first neighbour far enough (in 3-D) from the best one; the k-th if none is
     far = np.linalg.norm(ref.points[nn[:, 1:]] - ref.points[best][:, None], axis=2) > min_separation_m
