@@ -39,7 +39,7 @@ class GeometricStructureEmbedding(nn.Module):
     def forward(self, pts: torch.Tensor) -> torch.Tensor:
         """(B, M, 3) -> (B, M+1, M+1, C) with a zero row/column 0 for the background token."""
         B, M, _ = pts.shape
-        d = torch.cdist(pts, pts)  # (B, M, M)
+        d = torch.cdist(pts, pts, compute_mode="donot_use_mm_for_euclid_dist")  # (B, M, M); subtract first: the mm expansion cancels for near points
         emb = self.proj_d(sinusoidal(d / self.sigma_d, self.dim))
         k = min(self.angle_k, M - 1)
         if k > 0:

@@ -27,7 +27,7 @@ def correspondence_labels(q_pts: torch.Tensor, r_pts: torch.Tensor, R_gt: torch.
                           thres: float) -> tuple[torch.Tensor, torch.Tensor]:
     """q_pts (B, N1, 3) camera, r_pts (B, N2, 3) object, radius units -> labels (B, N1), (B, N2)."""
     g = (q_pts - t_gt.unsqueeze(1)) @ R_gt  # R^T (p - t) for row vectors
-    D = torch.cdist(g, r_pts)
+    D = torch.cdist(g, r_pts, compute_mode="donot_use_mm_for_euclid_dist")  # subtract first: labels near thres must not hinge on cancellation
     d1, i1 = D.min(dim=2)
     d2, i2 = D.min(dim=1)
     return torch.where(d1 <= thres, i1 + 1, 0), torch.where(d2 <= thres, i2 + 1, 0)

@@ -38,7 +38,7 @@ def morton_order(points: torch.Tensor, bits: int = 10) -> torch.Tensor:
 
 def knn_indices(points: torch.Tensor, k: int) -> torch.Tensor:
     """(B, N, 3) -> (B, N, k) indices of the k nearest neighbours (the point itself first)."""
-    d = torch.cdist(points, points)
+    d = torch.cdist(points, points, compute_mode="donot_use_mm_for_euclid_dist")  # subtract first: no cancellation decides the kNN
     return d.topk(min(k, points.shape[1]), dim=-1, largest=False).indices
 
 
