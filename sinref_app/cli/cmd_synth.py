@@ -5,6 +5,11 @@ Examples::
     sinref synth --preset bench --out data/bench              # the standard benchmark set (seed 2026)
     sinref synth --objects ycb lm pybullet --out data/train --scenes 200 --seed 1 --split train
     sinref synth --objects my_part.ply --out data/mine --scenes 20 --seed 3 --split test
+    sinref synth --objects ../shared/data/objects/ycb --out data/ycb --scenes 5   # a folder of object subfolders
+
+A mesh folder may be flat (``*.obj``/``*.ply``), hold one subfolder per object (``<name>/textured.obj``,
+``<name>/*.obj|*.ply``) or be a BOP models folder (``models/obj_*.ply``, millimetres); the command says
+what it found and in which units it reads each mesh (``--mesh-units`` to set them).
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ def register(subparsers) -> None:
     p.add_argument("--objects", nargs="+", default=None,
                    help="ycb, lm, pybullet, all, ycb:<name>, lm:<id>, or mesh files/folders (.obj/.ply)"
                         " [default: ycb lm pybullet; bench: ycb lm]")
+    p.add_argument("--mesh-units", choices=("auto", "m", "mm"), default="auto",
+                   help="units of user meshes [auto: mm when the bounding box is over 5 units; BOP models are mm]")
     p.add_argument("--out", required=True, type=Path, help="dataset root folder")
     p.add_argument("--scenes", type=int, default=10, help="number of scenes (ignored by --preset bench)")
     p.add_argument("--frames", type=int, default=8, help="frames per scene")
@@ -41,7 +48,7 @@ def run(args) -> int:
     bench = args.preset == "bench"
     tokens = args.objects or (["ycb", "lm"] if bench else ["ycb", "lm", "pybullet"])
     cfg = SynthConfig(
-        out=args.out, objects=tuple(resolve_objects(tokens)), scenes=args.scenes,
+        out=args.out, objects=tuple(resolve_objects(tokens, units=args.mesh_units, log=print)), scenes=args.scenes,
         seed=args.seed if args.seed is not None else (2026 if bench else 0),
         split=args.split or ("test" if bench else "train"), preset=args.preset, frames=args.frames,
         image_scale=args.image_scale, workers=args.workers or default_workers(), board=not args.no_board,

@@ -10,8 +10,10 @@ Sources
   (millimetres, BOP LM frame) with per-vertex colours; symmetries from their ``models_info.json``.
 - ``pybullet``: a few textured or coloured meshes shipped with ``pybullet_data`` (duck, jenga block,
   mug, lego brick, teddy, procedural ``random_urdfs``), used as training objects and distractors.
-- user meshes: any ``.obj`` (with ``.mtl``/texture) or ``.ply`` path; units guessed (mm if the
-  bounding box is larger than 5 units).
+- user meshes: any ``.obj`` (with ``.mtl``/texture) or ``.ply`` path, or a folder of them as users
+  keep them (:func:`find_meshes`: flat, ``<name>/textured.obj``, ``<name>/*.obj|*.ply``, BOP
+  ``models/obj_*.ply``); units given (``m``/``mm``) or guessed (mm if the bounding box is larger
+  than 5 units; BOP models are mm), and said.
 
 BOP obj_id mapping (fixed, documented, written to ``ROOT/objects.json``)
 ---------------------------------------------------------------------------
@@ -170,26 +172,141 @@ def pybullet_specs() -> list[ObjectSpec]:
     return out
 
 
-def user_spec(path: Path, obj_id: int) -> ObjectSpec:
+MESH_SUFFIXES = (".obj", ".ply")
+# convex decompositions and collision proxies that sit next to a visual mesh: never the object
+_NOT_VISUAL = ("vhacd", "collision", "_col.", "_col_", "convex")
+MESH_UNITS = ("auto", "m", "mm")
+
+
+def _unit_scale(path: Path, units: str) -> tuple[float, str]:
+    """(scale to metres, how it was decided) for a user mesh in ``units`` ("auto", "m" or "mm")."""
+    if units == "m":
+        return 1.0, "metres (as told)"
+    if units == "mm":
+        return 1e-3, "millimetres (as told)"
+    if units != "auto":
+        raise SimulationError(f"mesh units must be one of {', '.join(MESH_UNITS)}, not {units!r}")
+    V, _, _, _, _ = _read_mesh_raw(path)
+    size = float((V.max(0) - V.min(0)).max())
+    if not np.isfinite(size) or size <= 0:
+        raise CorruptFileError(f"mesh {path} has no extent (bounding box {size!r})")
+    if size > 5.0:  # a 5 m object is certainly in mm
+        return 1e-3, f"millimetres (guessed: largest side {size:.4g} > 5 units)"
+    return 1.0, f"metres (guessed: largest side {size:.4g} <= 5 units)"
+
+
+def user_spec(path: Path, obj_id: int, *, name: str | None = None, units: str = "auto") -> ObjectSpec:
+    """A user mesh as an object: ``units`` "auto" (mm when the bounding box is over 5 units), "m" or "mm"."""
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(f"object mesh not found: {path}")
-    V, _, _, _, _ = _read_mesh_raw(path)
-    ext = V.max(0) - V.min(0)
-    scale = 1e-3 if float(ext.max()) > 5.0 else 1.0  # a 5 m object is certainly in mm
-    return ObjectSpec(path.stem, obj_id, path, "user", scale=(scale,) * 3)
+    scale, _ = _unit_scale(path, units)
+    name = name or path.stem
+    return ObjectSpec(name, obj_id, path, "user", scale=(scale,) * 3, mass_kg=YCB_MASS_KG.get(name))
 
 
-def resolve_objects(tokens: list[str] | tuple[str, ...], data_root: Path | None = None) -> list[ObjectSpec]:
+@dataclass(frozen=True)
+class FoundMesh:
+    """One object found in a mesh folder: its name, mesh file and the layout it was found in."""
+
+    name: str
+    path: Path
+    layout: str  # "flat" | "subfolder" | "bop"
+    units: str  # "auto" or "mm" (BOP models are millimetres by definition)
+
+
+def _is_visual_mesh(p: Path) -> bool:
+    n = p.name.lower()
+    return p.is_file() and p.suffix.lower() in MESH_SUFFIXES and not n.startswith(".") \
+        and not any(k in n for k in _NOT_VISUAL)
+
+
+def _meshes_in(d: Path) -> list[Path]:
+    try:
+        return sorted((p for p in d.iterdir() if _is_visual_mesh(p)), key=lambda p: p.name)
+    except OSError:
+        return []
+
+
+def _bop_models(d: Path) -> list[Path]:
+    """BOP model files (``obj_XXXXXX.ply``) of ``d`` or ``d/models``."""
+    for m in (d / "models", d):
+        files = sorted(m.glob("obj_*.ply")) if m.is_dir() else []
+        if files:
+            return files
+    return []
+
+
+def _object_mesh(d: Path) -> Path | None:
+    """The visual mesh of an object subfolder: ``textured.obj`` (YCB), else one in
+    ``google_16k/`` (the YCB download's layout), else the first ``.obj`` then ``.ply`` in it."""
+    for cand in (d / "textured.obj", d / "google_16k" / "textured.obj"):
+        if cand.is_file():
+            return cand
+    files = _meshes_in(d)
+    if not files and (d / "google_16k").is_dir():
+        files = _meshes_in(d / "google_16k")
+    files.sort(key=lambda p: (p.suffix.lower() != ".obj", p.name))
+    return files[0] if files else None
+
+
+def find_meshes(folder: Path, *, _depth: int = 0) -> tuple[list[FoundMesh], list[str]]:
+    """(objects, notes): the meshes of a folder as users keep them, and what was skipped.
+
+    Layouts read (together when a folder mixes them): a BOP models folder (``models/obj_*.ply``
+    or ``obj_*.ply``, millimetres), a flat folder of ``.obj``/``.ply`` files (one object each),
+    and a folder of object subfolders (``<name>/textured.obj``, ``<name>/google_16k/textured.obj``,
+    ``<name>/*.obj|*.ply``, or ``<name>/models/obj_*.ply`` for a BOP dataset in a subfolder).
+    A subfolder holding no mesh itself is read as a collection of its own (two levels deep), so
+    ``objects/`` with ``ycb/<name>/`` and ``lm/models/`` inside finds both. Collision proxies
+    (``*vhacd*``, ``*collision*``) are not objects.
+    """
+    folder = Path(folder)
+    notes: list[str] = []
+    bop = _bop_models(folder)
+    if bop:
+        return [FoundMesh(p.stem, p, "bop", "mm") for p in bop], notes
+    found = [FoundMesh(p.stem, p, "flat", "auto") for p in _meshes_in(folder)]
+    try:
+        subs = sorted((d for d in folder.iterdir() if d.is_dir() and not d.name.startswith(".")), key=lambda d: d.name)
+    except OSError as e:
+        raise CorruptFileError(f"cannot list mesh folder {folder}: {e}") from e
+    for d in subs:
+        sub_bop = _bop_models(d)
+        if sub_bop:
+            found += [FoundMesh(f"{d.name}_{p.stem}", p, "bop", "mm") for p in sub_bop]
+            continue
+        mesh = _object_mesh(d)
+        if mesh is None and _depth < 2:  # a collection of collections (e.g. objects/{ycb,lm})
+            inner, inner_notes = find_meshes(d, _depth=_depth + 1)
+            found += inner
+            notes += [f"{d.name}/{n}" for n in inner_notes]
+            if not inner:
+                notes.append(f"{d.name}/: no .obj/.ply mesh, skipped")
+            continue
+        if mesh is None:
+            notes.append(f"{d.name}/: no .obj/.ply mesh, skipped")
+            continue
+        found.append(FoundMesh(d.name, mesh, "subfolder", "auto"))
+    return found, notes
+
+
+def resolve_objects(tokens: list[str] | tuple[str, ...], data_root: Path | None = None, *,
+                    units: str = "auto", log=None) -> list[ObjectSpec]:
     """Object specs from command-line tokens.
 
     ``ycb`` / ``lm`` / ``pybullet`` / ``all`` (= ycb + lm) select catalogues; ``ycb:<text>`` or
     ``lm:<text>`` pick members whose name contains the text (or LM id); anything else is a mesh file
-    or a folder of meshes (``.obj``/``.ply``), given ids 101.. in order.
+    or a mesh folder in any layout :func:`find_meshes` reads, given ids 101.. in order. ``units``
+    applies to user meshes ("auto": mm when the bounding box is over 5 units; BOP models are
+    always mm). ``log(str)``, when given, is told what each folder held and the units chosen.
     """
+    if units not in MESH_UNITS:
+        raise SimulationError(f"mesh units must be one of {', '.join(MESH_UNITS)}, not {units!r}")
     out: list[ObjectSpec] = []
     seen: set[int] = set()
     next_user = USER_FIRST_ID
+    say = log or (lambda _msg: None)
 
     def add(specs: list[ObjectSpec]) -> None:
         for s in specs:
@@ -211,11 +328,30 @@ def resolve_objects(tokens: list[str] | tuple[str, ...], data_root: Path | None 
             add(specs)
         else:
             p = Path(tok)
-            files = sorted(list(p.glob("*.obj")) + list(p.glob("*.ply"))) if p.is_dir() else [p]
-            if p.is_dir() and not files:
-                raise MissingFileError(f"no .obj/.ply meshes in {p}")
-            for f in files:
-                add([user_spec(f, next_user)])
+            if p.is_dir():
+                found, notes = find_meshes(p)
+                if not found:
+                    raise MissingFileError(
+                        f"no meshes in {p}: expected .obj/.ply files, object subfolders (<name>/textured.obj or"
+                        f" <name>/*.obj|*.ply) or BOP models (models/obj_*.ply)"
+                        + (f" ({'; '.join(notes)})" if notes else ""))
+                layouts = sorted({f.layout for f in found})
+                say(f"{p}: {len(found)} object(s) ({', '.join(layouts)} layout): " + ", ".join(f.name for f in found))
+                for n in notes:
+                    say(f"  {n}")
+            elif p.is_file():
+                found = [FoundMesh(p.stem, p, "file", "auto")]
+            else:
+                raise MissingFileError(f"object mesh or folder not found: {p} (or an unknown catalogue name;"
+                                       f" catalogues: ycb, lm, pybullet, all)")
+            for f in found:
+                if f.units == "mm" and units == "auto":
+                    scale, how = 1e-3, "millimetres (BOP models)"
+                else:
+                    scale, how = _unit_scale(f.path, units)
+                say(f"  {f.name}: {f.path} in {how}")
+                add([ObjectSpec(f.name, next_user, f.path, "user", scale=(scale,) * 3,
+                                mass_kg=YCB_MASS_KG.get(f.name))])
                 next_user += 1
     if not out:
         raise SimulationError("no objects selected")
