@@ -1,0 +1,344 @@
+"""Class-agnostic instance proposals from one RGB-D frame (no CAD model, no ground truth).
+
+Pipeline, all in the query camera frame (metres) and pixel grid:
+
+1. **Support plane**: a deterministic RANSAC plane through a subsample of the valid depth
+   (:func:`sinref_app.estimation.support_plane._ransac_plane`, refit by SVD); the dominant plane of
+   a table-top scene is the table. Its normal is turned towards the camera.
+2. **Object pixels**: valid depth at least ``min_height_m`` above the plane and at most
+   ``max_height_m`` (points "far beyond the table": the gripper's fingers close to the lens, the
+   room behind) and not closer to the camera than ``min_range_m``; pixels whose foot on the plane
+   lies far outside the table's inliers (the floor beside the table, other furniture) are dropped.
+3. **Clustering**: connected components of the object pixels in the image after cutting the
+   pixel grid where neighbouring depths jump (a depth edge: one object in front of another) or
+   where the surface folds inwards (a concave crease: two objects touching side by side), the
+   jump threshold scaled with the pixel footprint at that depth.
+4. **Clean-up**: cut pixels are given back to the adjacent component, holes closed (missing depth
+   on dark or shiny print), components below ``min_points`` valid points dropped.
+
+Colour is used where depth alone cannot tell two touching objects apart: a component larger than
+any onboarded object (``colour_split_above_m``) whose pixels fall into two well separated colour
+groups that are also spatially separate is split (:func:`_split_by_colour`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sinref_app.errors import InvalidDepthError
+from sinref_app.estimation.support_plane import Plane, _plane_towards_camera, _ransac_plane
+from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid
+
+
+@dataclass(frozen=True)
+class InstanceProposal:
+    """One class-agnostic object candidate.
+
+    ``mask``: bool (H, W); ``bbox``: (x, y, w, h) in pixels; ``n_points``: pixels with valid depth
+    in the mask; ``centroid_cam``: mean of those points in the camera frame (metres);
+    ``extent_m``: robust (2-98 %) extents of the points along their principal axes, largest first
+    (metres); ``score``: in [0, 1], how complete the proposal looks (1 = well inside the image and
+    resting on the support plane).
+    """
+
+    mask: np.ndarray
+    bbox: tuple[int, int, int, int]
+    n_points: int
+    centroid_cam: np.ndarray
+    extent_m: np.ndarray
+    score: float
+
+
+@dataclass(frozen=True)
+class ProposalConfig:
+    """Thresholds of :func:`propose_instances` (metres unless said otherwise)."""
+
+    min_height_m: float = 0.006  # above the table: depth noise of an L515 at 0.5-1.2 m is ~1-3 mm
+    max_height_m: float = 0.40  # taller than any graspable part: gripper, arm, room
+    min_range_m: float = 0.10  # closer to the lens: the robot's own fingers
+    plane_dist_m: float = 0.006  # RANSAC inlier distance for the table
+    table_margin_m: float = 0.05  # how far outside the table's inlier hull an object may stand
+    jump_px: float = 6.0  # a depth edge: a jump larger than this many pixel footprints ...
+    jump_min_m: float = 0.006  # ... and at least this much
+    crease_deg: float = 40.0  # a concave fold sharper than this between neighbours cuts
+    min_points_frac: float = 2.5e-4  # smallest proposal, as a fraction of the image's pixels
+    min_points_abs: int = 40
+    #: components larger than this (largest robust extent, metres) are split by colour; None = never.
+    #: A single object in two colours (a bottle and its cap) must not be cut, so :func:`find_objects`
+    #: sets it from the largest onboarded object only.
+    colour_split_above_m: float | None = None
+    max_proposals: int = 30
+
+
+def _object_pixels(depth: np.ndarray, xyz: np.ndarray, plane: Plane, cfg: ProposalConfig, table_inliers: np.ndarray) -> np.ndarray:
+    """Bool (H, W): valid depth above the table, below ``max_height_m``, over the table."""
+    valid = depth > 0
+    h = xyz @ plane.normal - plane.offset
+    m = valid & (h > cfg.min_height_m) & (h < cfg.max_height_m) & (depth > cfg.min_range_m)
+    if not np.any(m) or len(table_inliers) < 50:
+        return m
+    # the table's extent: inlier feet in 2-D plane coordinates, a bounding box of robust percentiles
+    n = plane.normal
+    a = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    ta = table_inliers @ a
+    tb = table_inliers @ b
+    lo_a, hi_a = np.percentile(ta, [0.5, 99.5])
+    lo_b, hi_b = np.percentile(tb, [0.5, 99.5])
+    pa = xyz @ a
+    pb = xyz @ b
+    mg = cfg.table_margin_m
+    over = (pa > lo_a - mg) & (pa < hi_a + mg) & (pb > lo_b - mg) & (pb < hi_b + mg)
+    return m & over
+
+
+def fit_table_plane(depth: np.ndarray, xyz: np.ndarray, cfg: ProposalConfig) -> tuple[Plane, np.ndarray]:
+    """The dominant plane of the frame (normal towards the camera) and a subsample of its inliers."""
+    v, u = np.nonzero(depth > 0)
+    if len(u) < 200:
+        raise InvalidDepthError(f"query depth has only {len(u)} valid pixels; too few to find the table")
+    sel = np.linspace(0, len(u) - 1, min(len(u), 6000)).astype(int)
+    P = xyz[v[sel], u[sel]]
+    n, off, frac = _ransac_plane(P, cfg.plane_dist_m, np.random.default_rng(0), n_hypotheses=400)
+    plane = _plane_towards_camera(n, off, frac)
+    inl = P[np.abs(P @ plane.normal - plane.offset) < cfg.plane_dist_m]
+    return plane, inl
+
+
+def _cut_edges(depth: np.ndarray, xyz: np.ndarray, fx: float, cfg: ProposalConfig) -> np.ndarray:
+    """Bool (H, W): pixels on a depth edge or a concave crease towards a 4-neighbour."""
+    H, W = depth.shape
+    cut = np.zeros((H, W), bool)
+    thr = np.maximum(cfg.jump_min_m, cfg.jump_px * depth / fx)  # pixel footprint at that depth
+    for axis in (0, 1):
+        d0 = depth
+        d1 = np.roll(depth, -1, axis=axis)
+        jump = (np.abs(d1 - d0) > thr) & (d0 > 0) & (d1 > 0)
+        if axis == 0:
+            jump[-1, :] = False
+        else:
+            jump[:, -1] = False
+        cut |= jump
+        cut |= np.roll(jump, 1, axis=axis)
+    # concave creases: normals from central differences; a fold where neighbouring normals turn
+    # towards each other (surface bends away from the camera in the middle: a valley)
+    N = _normals(xyz, depth)
+    cos_t = np.cos(np.radians(cfg.crease_deg))
+    for axis in (0, 1):
+        s = 2
+        Na = np.roll(N, s, axis=axis)
+        Nb = np.roll(N, -s, axis=axis)
+        Pa = np.roll(xyz, s, axis=axis)
+        Pb = np.roll(xyz, -s, axis=axis)
+        bend = np.einsum("hwc,hwc->hw", Na, Nb) < cos_t
+        # concave: the normal at a turns towards b (n_a . (p_b - p_a) > 0)
+        concave = np.einsum("hwc,hwc->hw", Na, Pb - Pa) > 0.0
+        concave &= np.einsum("hwc,hwc->hw", Nb, Pa - Pb) > 0.0
+        ok = (np.roll(depth, s, axis=axis) > 0) & (np.roll(depth, -s, axis=axis) > 0)
+        crease = bend & concave & ok
+        if axis == 0:
+            crease[:s, :] = crease[-s:, :] = False
+        else:
+            crease[:, :s] = crease[:, -s:] = False
+        cut |= crease
+    return cut
+
+
+def _normals(xyz: np.ndarray, depth: np.ndarray, step: int = 2) -> np.ndarray:
+    """(H, W, 3) unit normals towards the camera from central differences (zero where undefined)."""
+    dx = np.roll(xyz, -step, axis=1) - np.roll(xyz, step, axis=1)
+    dy = np.roll(xyz, -step, axis=0) - np.roll(xyz, step, axis=0)
+    n = np.cross(dx, dy)
+    norm = np.linalg.norm(n, axis=2, keepdims=True)
+    n = np.where(norm > 1e-12, n / np.maximum(norm, 1e-12), 0.0)
+    flip = np.einsum("hwc,hwc->hw", n, xyz) > 0  # towards the camera at the origin
+    n[flip] *= -1
+    return n
+
+
+def _extent(P: np.ndarray) -> np.ndarray:
+    """Robust extents (2-98 %) along the principal axes, largest first (metres)."""
+    if len(P) < 3:
+        return np.zeros(3)
+    Q = P[np.linspace(0, len(P) - 1, min(len(P), 3000)).astype(int)]
+    c = Q - np.median(Q, axis=0)
+    _, _, Vt = np.linalg.svd(c, full_matrices=False)
+    s = c @ Vt.T
+    lo, hi = np.percentile(s, [2.0, 98.0], axis=0)
+    return np.sort(hi - lo)[::-1]
+
+
+def _fill_holes(mask: np.ndarray) -> np.ndarray:
+    """Close small gaps and fill enclosed holes of a bool mask."""
+    import cv2
+
+    m = mask.astype(np.uint8)
+    m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    ys, xs = np.nonzero(m)
+    if len(xs) == 0:
+        return m > 0
+    x0, x1, y0, y1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+    crop = np.pad(m[y0:y1, x0:x1], 1)
+    flood = crop.copy()
+    ff = np.zeros((crop.shape[0] + 2, crop.shape[1] + 2), np.uint8)
+    cv2.floodFill(flood, ff, (0, 0), 1)
+    holes = (flood == 0)
+    crop = crop | holes.astype(np.uint8)
+    out = np.zeros_like(m)
+    out[y0:y1, x0:x1] = crop[1:-1, 1:-1]
+    return out > 0
+
+
+def _split_by_colour(mask: np.ndarray, rgb: np.ndarray, min_px: int) -> list[np.ndarray]:
+    """Split a component into two if its pixels form two clearly different colour groups that are
+    also spatially separate (two touching objects at the same height); else return it whole.
+
+    Chromaticity (r, g normalised by intensity) is used, so a shadow or a highlight on one object
+    is not a second object. The split must leave two spatially coherent halves (each mostly one
+    connected piece), otherwise a printed label is not cut out of its box.
+    """
+    import cv2
+
+    ys, xs = np.nonzero(mask)
+    if len(xs) < 4 * min_px:
+        return [mask]
+    c = rgb[ys, xs].astype(np.float64) + 1.0
+    chrom = c[:, :2] / c.sum(axis=1, keepdims=True)
+    chrom = np.column_stack([chrom, 0.35 * c.sum(axis=1) / 765.0])
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1e-4)
+    cv2.setRNGSeed(0)
+    _, labels, centres = cv2.kmeans(chrom.astype(np.float32), 2, None, crit, 2, cv2.KMEANS_PP_CENTERS)
+    labels = labels.ravel()
+    sep = np.linalg.norm(centres[0] - centres[1])
+    spread = np.sqrt(np.mean(np.sum((chrom - centres[labels]) ** 2, axis=1)))
+    if sep < 0.08 or sep < 2.5 * spread:
+        return [mask]
+    parts = []
+    for k in (0, 1):
+        m = np.zeros_like(mask, dtype=np.uint8)
+        m[ys[labels == k], xs[labels == k]] = 1
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=4)
+        if n < 2:
+            return [mask]
+        big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        area = stats[big, cv2.CC_STAT_AREA]
+        if area < min_px or area < 0.8 * (labels == k).sum():
+            return [mask]  # scattered colour (a print), not an object
+        parts.append(lab == big)
+    # give each pixel of the original mask to the nearer part
+    import cv2 as _cv2
+
+    d0 = _cv2.distanceTransform((~parts[0]).astype(np.uint8), _cv2.DIST_L2, 3)
+    d1 = _cv2.distanceTransform((~parts[1]).astype(np.uint8), _cv2.DIST_L2, 3)
+    a = mask & (d0 <= d1)
+    b = mask & (d1 < d0)
+    return [a, b]
+
+
+def propose_instances(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    *,
+    config: ProposalConfig | None = None,
+    plane: Plane | None = None,
+) -> list[InstanceProposal]:
+    """Object candidates in one RGB-D frame, most complete first (see the module docstring).
+
+    ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) metres (0 = no measurement); ``plane``: a known
+    support plane in the camera frame (else fitted). Raises :class:`InvalidDepthError` for depth
+    without valid pixels and :class:`IntrinsicsError` for images that do not fit the intrinsics.
+    """
+    import cv2
+
+    cfg = config or ProposalConfig()
+    intrinsics.check_image(rgb, "query rgb")
+    intrinsics.check_image(depth_m, "query depth")
+    depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    depth[depth < 0] = 0.0
+    check_depth_valid(depth, "query depth")
+    H, W = depth.shape
+    v, u = np.indices(depth.shape, dtype=np.float64)
+    xyz = np.stack([(u - intrinsics.cx) * depth / intrinsics.fx, (v - intrinsics.cy) * depth / intrinsics.fy, depth], axis=-1)
+    if plane is None:
+        plane, inliers = fit_table_plane(depth, xyz, cfg)
+    else:
+        flat = xyz[depth > 0]
+        inliers = flat[np.abs(flat @ plane.normal - plane.offset) < cfg.plane_dist_m][::7]
+    obj = _object_pixels(depth, xyz, plane, cfg, inliers)
+    if not np.any(obj):
+        return []
+    cut = _cut_edges(depth, xyz, intrinsics.fx, cfg)
+    core = (obj & ~cut).astype(np.uint8)
+    n_lab, lab = cv2.connectedComponents(core, connectivity=4)
+    min_px = max(cfg.min_points_abs, int(cfg.min_points_frac * H * W))
+    # cut pixels (and object pixels in tiny pieces) join the adjacent component with the closest depth
+    counts = np.bincount(lab.ravel(), minlength=n_lab)
+    small = counts < max(8, min_px // 8)
+    small[0] = True
+    lab[small[lab]] = 0
+    lab = _grow_labels(lab, obj, depth)
+    proposals: list[InstanceProposal] = []
+    img_border = np.zeros((H, W), bool)
+    img_border[:2, :] = img_border[-2:, :] = img_border[:, :2] = img_border[:, -2:] = True
+    masks: list[np.ndarray] = []
+    for k in range(1, lab.max() + 1):
+        m = lab == k
+        if m.sum() < min_px:
+            continue
+        big = cfg.colour_split_above_m is not None and _extent(xyz[m & (depth > 0)])[0] > cfg.colour_split_above_m
+        masks += _split_by_colour(m, rgb, min_px) if big else [m]
+    for m in masks:
+        m = _fill_holes(m)
+        valid = m & (depth > 0)
+        n = int(valid.sum())
+        if n < min_px:
+            continue
+        P = xyz[valid]
+        ys, xs = np.nonzero(m)
+        bbox = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
+        edge_share = float((m & img_border).sum()) / max(1.0, np.sqrt(m.sum()))
+        score = float(np.clip(1.0 - 0.5 * edge_share, 0.0, 1.0))
+        proposals.append(InstanceProposal(m, bbox, n, P.mean(axis=0), _extent(P), score))
+    proposals.sort(key=lambda p: (-p.score, -p.n_points))
+    return proposals[: cfg.max_proposals]
+
+
+def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, iterations: int = 6) -> np.ndarray:
+    """Give unlabelled object pixels the label of a labelled 8-neighbour with the closest depth,
+    a few rings at a time (the pixels removed as edges, small fragments)."""
+    lab = lab.copy()
+    H, W = lab.shape
+    for _ in range(iterations):
+        todo = obj & (lab == 0)
+        if not np.any(todo):
+            break
+        best_lab = np.zeros_like(lab)
+        best_dz = np.full((H, W), np.inf)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                if dy == 0 and dx == 0:
+                    continue
+                nl = np.roll(np.roll(lab, dy, axis=0), dx, axis=1)
+                nd = np.roll(np.roll(depth, dy, axis=0), dx, axis=1)
+                dz = np.abs(nd - depth)
+                better = todo & (nl > 0) & (dz < best_dz)
+                best_lab[better] = nl[better]
+                best_dz[better] = dz[better]
+        got = todo & (best_lab > 0)
+        if not np.any(got):
+            break
+        lab[got] = best_lab[got]
+    return lab
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two bool masks (0 when both are empty)."""
+    a = np.asarray(a, bool)
+    b = np.asarray(b, bool)
+    u = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / u) if u else 0.0
