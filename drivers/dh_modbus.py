@@ -7,9 +7,17 @@ Several English DH manuals name 0x0102 as the speed register; DH's own driver us
 connect the speed register is written and read back (``verify_speed_register``).
 
 Transports: a serial port (RS-485 adapter: ``/dev/ttyUSB0``, 115200 8N1) or any pyserial URL
-(``socket://host:port``), or RTU frames over raw TCP (a transparent serial-to-Ethernet
-converter) via ``ModbusTcpClient(framer=RTU)``. pymodbus reconnects a dropped TCP link on the next
-request; after a failed request the client is closed and reopened on the next call.
+(``socket://host:port``), or TCP in one of the two ways a gripper sits on Ethernet
+(``DhModbusGripper.tcp(framing=...)``, URL ``dh-modbus-tcp://HOST:PORT?framing=tcp|rtu``):
+
+- ``tcp`` (default): Modbus TCP, MBAP framing (7-byte header, no CRC) — what an RS-485-to-Ethernet
+  gateway speaks in its usual "Modbus TCP to RTU" mode, and any Modbus TCP server; port 502 usually.
+- ``rtu``: RTU frames (with CRC) over raw TCP — a transparent serial server ("TCP server" /
+  "raw socket" mode of the converter), often on port 4001 or 8899.
+
+A peer that answers nothing in one framing is often speaking the other: the "no reply" error says
+which ``framing=`` to try. pymodbus reconnects a dropped TCP link on the next request; after a
+failed request the client is closed and reopened on the next call.
 """
 
 from __future__ import annotations
@@ -32,9 +40,12 @@ INIT_FULL = 0xA5
 
 PGI_140_80_STROKE_MM = 80.0
 
+#: framings of ``DhModbusGripper.tcp``: URL value -> what it is
+TCP_FRAMINGS = {"tcp": "Modbus TCP (MBAP)", "rtu": "RTU over raw TCP"}
+
 
 class DhModbusGripper:
-    """A DH gripper on a Modbus-RTU line. Fractions: position 0 closed … 1 open (= 0…1000 ‰).
+    """A DH gripper on a Modbus line (RTU serial, RTU over TCP, or Modbus TCP). Fractions: position 0 closed … 1 open (= 0…1000 ‰).
 
     Parameters
     ----------
@@ -75,16 +86,25 @@ class DhModbusGripper:
         return g
 
     @classmethod
-    def tcp(cls, host: str, port: int, device_id: int = 1, timeout_s: float = 0.5, **kw) -> "DhModbusGripper":
-        """RTU frames over raw TCP (transparent serial server), not Modbus-TCP (MBAP) framing."""
+    def tcp(cls, host: str, port: int, device_id: int = 1, timeout_s: float = 0.5, *, framing: str = "tcp",
+            **kw) -> "DhModbusGripper":
+        """A gripper behind TCP: ``framing="tcp"`` Modbus TCP (MBAP: a gateway or any Modbus TCP
+        server), ``"rtu"`` RTU frames over raw TCP (a transparent serial server)."""
         from pymodbus import FramerType
         from pymodbus.client import ModbusTcpClient
 
+        if framing not in TCP_FRAMINGS:
+            raise ValueError(f"framing must be one of {', '.join(TCP_FRAMINGS)}, not {framing!r}")
         g = cls.__new__(cls)
         g._rx = []
-        client = ModbusTcpClient(host, port=int(port), framer=FramerType.RTU, timeout=timeout_s, retries=1,
-                                 trace_packet=g._trace)
-        cls.__init__(g, client, device_id, describe=f"DH gripper via RTU-over-TCP {host}:{port} (id {device_id})", **kw)
+        other = "rtu" if framing == "tcp" else "tcp"
+        peer = "a transparent serial server (RTU frames over raw TCP)" if other == "rtu" else \
+            "a Modbus TCP gateway or server (MBAP framing)"
+        g._no_reply_hint = f"; if {host}:{port} is {peer}, add ?framing={other} to the URL"
+        client = ModbusTcpClient(host, port=int(port), framer=FramerType.SOCKET if framing == "tcp" else FramerType.RTU,
+                                 timeout=timeout_s, retries=1, trace_packet=g._trace)
+        cls.__init__(g, client, device_id, describe=f"DH gripper via {TCP_FRAMINGS[framing]} {host}:{port} (id {device_id})",
+                     **kw)
         return g
 
     # ------------------------------------------------------------------ transport
@@ -126,15 +146,21 @@ class DhModbusGripper:
             except ModbusException as e:
                 got = b"".join(self._rx)
                 self._client.close()
+                hint = getattr(self, "_no_reply_hint", "")
                 if got:
                     raise ProtocolError(
                         f"{self.describe}: malformed or truncated reply to {what} ({got.hex(' ')}); check baud"
-                        " rate, parity and slave id, and for a second master on the line"
+                        f" rate, parity and slave id, and for a second master on the line{hint}"
                     ) from e
                 raise DeviceTimeoutError(
-                    f"{self.describe}: no reply to {what}; check power, wiring (A/B), baud rate and slave id"
+                    f"{self.describe}: no reply to {what}; check power, wiring (A/B), baud rate and slave id{hint}"
                 ) from e
             if result.isError():
+                code = getattr(result, "exception_code", None)
+                if code in (0x0A, 0x0B):  # gateway path unavailable / target device failed to respond
+                    raise DeviceTimeoutError(
+                        f"{self.describe}: the Modbus gateway reports no answer from id {self.device_id} to {what}"
+                        " (exception 0x%02X); check the gateway's serial settings (115200 8N1), the wiring and the id" % code)
                 raise ProtocolError(f"{self.describe}: device refused {what}: {result}; is this the right register map?")
             return result
 

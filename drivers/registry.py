@@ -10,7 +10,8 @@ URL                                                    backend
 ``ur://HOST``                                          Universal Robots via ur-rtde, extra ``[ur]``
 ``dh-modbus:///dev/ttyUSB0?baud=115200&id=1``          DH gripper, Modbus-RTU on a serial port
 ``dh-modbus://socket://HOST:PORT?id=1``                … on any pyserial URL
-``dh-modbus-tcp://HOST:PORT?id=1``                     … RTU frames over raw TCP (serial server)
+``dh-modbus-tcp://HOST:PORT?id=1``                     … Modbus TCP (MBAP; a gateway / TCP server)
+``dh-modbus-tcp://HOST:PORT?id=1&framing=rtu``         … RTU frames over raw TCP (serial server)
 ``dh-can://can0?id=1&interface=socketcan&bitrate=…``   DH gripper, legacy CAN frames (python-can)
 =====================================================  ======================================
 
@@ -168,9 +169,15 @@ def open_gripper(url: str):
     if u.scheme == "dh-modbus-tcp":
         from sinref_app.drivers.dh_modbus import DhModbusGripper
 
+        from sinref_app.drivers.dh_modbus import TCP_FRAMINGS
+
         host, port = u.host_port()
+        framing = u.query.get("framing", "tcp").lower()
+        if framing not in TCP_FRAMINGS:
+            raise DeviceUrlError(f"{url}: framing={framing!r} is not one of "
+                                 + ", ".join(f"{k} ({v})" for k, v in TCP_FRAMINGS.items()))
         return DhModbusGripper.tcp(host, port, device_id=u.get_int("id", 1), timeout_s=u.get_float("timeout", 0.5),
-                                   verify_speed_register=verify)
+                                   framing=framing, verify_speed_register=verify)
     if u.scheme == "dh-can":
         from sinref_app.drivers.dh_can import DhCanGripper
 

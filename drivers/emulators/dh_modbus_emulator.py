@@ -1,4 +1,5 @@
-"""A DH PGI-140-80 emulator: a real pymodbus server on 127.0.0.1 (port 0) with RTU framing over TCP.
+"""A DH PGI-140-80 emulator: a real pymodbus server on 127.0.0.1 (port 0), RTU framing over TCP
+(a transparent serial server; default) or Modbus TCP MBAP framing (``framing="tcp"``, a gateway).
 
 The register map (0x0100-0x0104, 0x0200-0x0202, 0x0300-0x0305; everything else answers
 "illegal address") follows ``hardware-facts.md`` §1.1. Finger motion is simulated over time:
@@ -7,7 +8,8 @@ with :meth:`place_object` stops closing fingers ("object caught"); :meth:`drop_o
 caught object fall ("object dropped"). Commands are ignored until the gripper is initialised, as
 on the device. Fault injection: ``silent`` (no replies), ``corrupt`` = "truncated" | "bad_crc".
 
-Connect with ``dh-modbus-tcp://127.0.0.1:PORT`` or ``dh-modbus://socket://127.0.0.1:PORT``.
+Connect with :attr:`DhModbusEmulator.url` (``dh-modbus-tcp://127.0.0.1:PORT?...&framing=rtu|tcp``)
+or, for RTU framing, :attr:`serial_url` (``dh-modbus://socket://127.0.0.1:PORT``).
 """
 
 from __future__ import annotations
@@ -35,8 +37,12 @@ class _State:
 
 class DhModbusEmulator:
     def __init__(self, device_id: int = 1, *, full_stroke_s: float = 0.4, init_s: float = 0.1,
-                 host: str = "127.0.0.1", port: int = 0, speed_register: int = 0x0104) -> None:
-        """``speed_register=0x0102`` emulates the variant map some manuals describe (0x0104 then holds 0)."""
+                 host: str = "127.0.0.1", port: int = 0, speed_register: int = 0x0104, framing: str = "rtu") -> None:
+        """``speed_register=0x0102`` emulates the variant map some manuals describe (0x0104 then holds 0);
+        ``framing`` "rtu" (RTU frames over raw TCP) or "tcp" (Modbus TCP, MBAP)."""
+        if framing not in ("rtu", "tcp"):
+            raise ValueError(f"framing must be 'rtu' or 'tcp', not {framing!r}")
+        self.framing = framing
         self.device_id = device_id
         self.speed_register = speed_register
         self.full_stroke_s = full_stroke_s
@@ -86,10 +92,12 @@ class DhModbusEmulator:
 
     @property
     def url(self) -> str:
-        return f"dh-modbus-tcp://{self.host}:{self.port}?id={self.device_id}"
+        return f"dh-modbus-tcp://{self.host}:{self.port}?id={self.device_id}&framing={self.framing}"
 
     @property
     def serial_url(self) -> str:
+        if self.framing != "rtu":
+            raise ValueError("a serial URL needs the RTU framing")
         return f"dh-modbus://socket://{self.host}:{self.port}?baud=115200&id={self.device_id}"
 
     def _run(self) -> None:
@@ -111,7 +119,7 @@ class DhModbusEmulator:
                 ],
                 action=self._action,
             )
-            self._server = ModbusTcpServer(dev, framer=FramerType.RTU, address=(self.host, self.port),
+            self._server = ModbusTcpServer(dev, framer=FramerType.RTU if self.framing == "rtu" else FramerType.SOCKET, address=(self.host, self.port),
                                            trace_packet=self._trace)
             await self._server.serve_forever(background=True)
             self.port = self._server.transport.sockets[0].getsockname()[1]

@@ -42,7 +42,7 @@ def test_fraction_mapping_refuses_out_of_range():
 
 def test_modbus_frames_match_the_manual():
     with DhModbusEmulator(full_stroke_s=0.2, init_s=0.02) as emu:
-        g = DhModbusGripper.tcp("127.0.0.1", emu.port, timeout_s=0.3)
+        g = DhModbusGripper.tcp("127.0.0.1", emu.port, timeout_s=0.3, framing="rtu")  # RTU frames, as the manual shows
         try:
             assert emu.writes[:1] and emu.writes[0][0] == 0x0104  # speed register write-and-read-back on connect
             emu.rx_frames.clear()
@@ -59,7 +59,7 @@ def test_modbus_frames_match_the_manual():
 
 
 def test_speed_register_read_back_detects_a_different_map():
-    with DhModbusEmulator(speed_register=0x0102) as emu:
+    with DhModbusEmulator(speed_register=0x0102, framing="tcp") as emu:
         with pytest.raises(ProtocolError, match="0x0104 read back 0"):
             DhModbusGripper.tcp("127.0.0.1", emu.port, timeout_s=0.3)
         g = DhModbusGripper.tcp("127.0.0.1", emu.port, timeout_s=0.3, verify_speed_register=False)
