@@ -1,0 +1,336 @@
+"""Scene set-up for the simulated cell: the session's scene hooks and the grasp trials' scenes.
+
+Everything here may use pybullet and the simulator's ground truth: it is the *scene* (what a
+person does at the cell: put parts down, add a bin) and the *scoring* of trials, never a product
+flow. The app layer (:mod:`sinref_app.app`) reaches it only through :class:`SimCellHooks`.
+
+Frames: world = robot base (z up, table top at z = 0); metres.
+
+- :class:`SimCellHooks`: per-cell facts the flows need on ``sim://`` (camera mount, TCP, finger
+  axis, IK reachability, views, the bin) plus the scene actions (re-arrange, trial scenes).
+- :func:`graspable_pool` / :func:`distractor_pool`: objects whose annotated box fits the 80 mm
+  stroke one way (with a margin for the finger pads), and the rest as distractors.
+- :func:`setup_trial`: 2-3 graspable objects (planar or non-planar placements, from
+  :func:`sinref_app.sim.randomiser.sample_layout`) and 0-2 distractors, seeded, settled by physics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sinref_app.errors import SimulationError
+from sinref_app.geometry.transforms import invert_T, look_at, make_T
+
+#: bin on the table, on the robot's left (+y), away from the board (which lies at y < 0)
+BIN_CENTRE = np.array([0.40, 0.42, 0.0])
+BIN_INNER = (0.22, 0.20)  # inner size x, y (m)
+BIN_WALL_H = 0.06
+BIN_WALL_T = 0.01
+#: where trial scenes are laid out (the objects' centres within ``TRIAL_RADIUS`` of it)
+TRIAL_CENTRE = np.array([0.52, 0.0, 0.0])
+TRIAL_RADIUS = 0.13
+
+#: graspable objects (box fits the PGI-140-80's 80 mm stroke one way, <= 70 mm for the pads)
+GRASPABLE = ("ycb:004", "ycb:005", "ycb:006", "ycb:010", "lm:6", "lm:11", "pybullet:duck", "pybullet:jenga")
+#: distractors (not onboarded): too wide for the stroke, or never taught
+DISTRACTORS = ("ycb:002", "ycb:003", "ycb:008", "lm:1", "lm:12", "pybullet:random_000", "pybullet:random_008")
+
+
+def _Rz(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class SimCellHooks:
+    """Scene hooks of the simulated cell behind a ``sim://`` URL (see module docstring)."""
+
+    def __init__(self, url: str) -> None:
+        from sinref_app.drivers import sim
+
+        self.url = url
+        self.cell = sim.get_cell(url)
+        self.robot = sim.open_robot(url)
+        self.camera = sim.open_camera(url)
+        self.bin_id: int | None = None
+        self.assets: dict = {}
+        self._trial_bodies: list[int] = []
+        self._ensure_bin()
+
+    # -- facts -------------------------------------------------------------------------------
+    def T_cam2flange_mount(self) -> np.ndarray:
+        from sinref_app.drivers.sim.cell import T_CAM2FLANGE
+
+        return T_CAM2FLANGE.copy()
+
+    def T_tcp2flange(self) -> np.ndarray:
+        return self.cell.T_tcp2flange.copy()
+
+    def finger_axis_tcp(self) -> np.ndarray:
+        """Unit direction between the fingertips in the TCP frame."""
+        from sinref_app.drivers.sim.cell import FINGER_JOINTS, TCP_LINK
+
+        with self.cell.lock:
+            T_tcp = self.cell.link_pose(TCP_LINK)
+            a = invert_T(T_tcp) @ self.cell.link_pose(FINGER_JOINTS[0])
+            b = invert_T(T_tcp) @ self.cell.link_pose(FINGER_JOINTS[1])
+        v = a[:3, 3] - b[:3, 3]
+        return v / np.linalg.norm(v)
+
+    def default_limits(self):
+        from sinref_app.drivers.safety import Box, SafetyLimits
+
+        return SafetyLimits(workspace=Box((0.15, -0.55, 0.004), (0.9, 0.6, 0.8), "cell"),
+                            tool_points=((0.0, 0.0, 0.0), tuple(self.cell.T_tcp2flange[:3, 3])))
+
+    def reachable(self, T_flange2base: np.ndarray) -> bool:
+        """The arm's IK reaches this flange pose (solved on the robot's kinematic twin, nothing moves)."""
+        from sinref_app.drivers.sim.robot import SHOULDER_Z
+
+        T = np.asarray(T_flange2base, float)
+        if np.linalg.norm(T[:3, 3] - [0.0, 0.0, SHOULDER_Z]) > self.cell.effective_reach_m:
+            return False
+        return self.robot._ik.solve(T, self.cell.joints()) is not None
+
+    def view_pose(self, target, azim_deg: float, elev_deg: float, dist: float, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+        """Flange pose whose wrist camera looks at ``target`` from (azimuth, elevation, distance)."""
+        a, e = np.radians(azim_deg), np.radians(elev_deg)
+        eye = np.asarray(target, float) + dist * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        return look_at(eye, target, up=up) @ invert_T(self.T_cam2flange_mount())
+
+    def find_view(self) -> np.ndarray:
+        """The find view: the camera 0.5 m from the trial area, steep, from the robot's side."""
+        return self.view_pose(TRIAL_CENTRE, 150.0, 75.0, 0.5)
+
+    def bin_drop(self) -> np.ndarray:
+        """TCP position above the bin where a part is released (m, base frame)."""
+        return BIN_CENTRE + [0.0, 0.0, 0.20]
+
+    # -- scene -------------------------------------------------------------------------------
+    def _ensure_bin(self) -> None:
+        import pybullet as p
+
+        with self.cell.lock:
+            if getattr(self.cell, "_bin_id", None) is not None:
+                self.bin_id = self.cell._bin_id
+                return
+            c = self.cell.client
+            ix, iy = BIN_INNER[0] / 2, BIN_INNER[1] / 2
+            t, h = BIN_WALL_T / 2, BIN_WALL_H / 2
+            parts = [((ix + 2 * t, iy + 2 * t, t), (0, 0, t)),  # floor
+                     ((t, iy + 2 * t, h), (ix + t, 0, h)), ((t, iy + 2 * t, h), (-ix - t, 0, h)),
+                     ((ix, t, h), (0, iy + t, h)), ((ix, t, h), (0, -iy - t, h))]
+            cs = [p.createCollisionShape(p.GEOM_BOX, halfExtents=he, physicsClientId=c) for he, _ in parts]
+            vs = [p.createVisualShape(p.GEOM_BOX, halfExtents=he, rgbaColor=[0.2, 0.35, 0.6, 1], physicsClientId=c)
+                  for he, _ in parts]
+            b = p.createMultiBody(0.0, -1, -1, basePosition=BIN_CENTRE.tolist(),
+                                  linkMasses=[0.0] * 5, linkCollisionShapeIndices=cs, linkVisualShapeIndices=vs,
+                                  linkPositions=[o for _, o in parts], linkOrientations=[[0, 0, 0, 1]] * 5,
+                                  linkInertialFramePositions=[[0, 0, 0]] * 5,
+                                  linkInertialFrameOrientations=[[0, 0, 0, 1]] * 5,
+                                  linkParentIndices=[0] * 5, linkJointTypes=[p.JOINT_FIXED] * 5,
+                                  linkJointAxis=[[0, 0, 1]] * 5, physicsClientId=c)
+            self.cell._bin_id = b
+            self.bin_id = b
+
+    def in_bin(self, name: str) -> bool:
+        """Ground truth (scoring): the object's centre lies inside the bin."""
+        T = self.cell.object_pose(name)
+        d = T[:3, 3] - BIN_CENTRE
+        return bool(abs(d[0]) < BIN_INNER[0] / 2 + 0.01 and abs(d[1]) < BIN_INNER[1] / 2 + 0.01 and -0.02 < d[2] < 0.25)
+
+    def truth_visible_mask(self, name: str) -> np.ndarray | None:
+        """Ground truth (scoring): the object's visible mask in the camera's last frame."""
+        t = self.camera.last_truth
+        if t is None or name not in self.cell.objects:
+            return None
+        return t.seg == self.cell.objects[name]
+
+    def rearrange(self, names: list[str], seed: int) -> None:
+        """Put the objects down again elsewhere on the table, turned about the vertical, on the
+        same face (as parts arriving on a tray); scene set-up, not part of a grasp."""
+        import pybullet as p
+
+        from sinref_app.sim.scene import pose_from_T
+
+        cell = self.cell
+        rng = np.random.default_rng([seed, 2])
+        placed: list[np.ndarray] = []
+        with cell.lock:
+            for name in names:
+                T = cell.object_pose(name)
+                for _ in range(200):  # keep 12 cm between object centres
+                    xy = TRIAL_CENTRE[:2] + rng.uniform(-0.12, 0.12, 2)
+                    if all(np.linalg.norm(xy - q) > 0.12 for q in placed):
+                        break
+                placed.append(xy)
+                T_new = make_T(_Rz(rng.uniform(-np.pi, np.pi)) @ T[:3, :3], [xy[0], xy[1], T[2, 3] + 0.005])
+                pos, q = pose_from_T(T_new)
+                body = cell.objects[name]
+                p.resetBasePositionAndOrientation(body, pos, q, physicsClientId=cell.client)
+                p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cell.client)
+        cell.step(480)
+
+    def settle(self, steps: int = 120) -> None:
+        """Let physics run (a released part falls into the bin)."""
+        self.cell.step(steps)
+
+    def asset(self, name: str):
+        """The object asset behind a cell object (loaded on first use)."""
+        from sinref_app.sim.objects import load_asset, resolve_objects
+
+        if name not in self.assets:
+            for spec in resolve_objects(list(self.cell.config.objects) or ["ycb:009"]):
+                if spec.name == name:
+                    self.assets[name] = load_asset(spec)
+            if name not in self.assets:
+                raise SimulationError(f"no asset known for {name!r}")
+        return self.assets[name]
+
+    def board_centre(self) -> np.ndarray:
+        """Centre of the board on the table (base frame, m)."""
+        from sinref_app.drivers.sim.staging import board_centre_world
+
+        return board_centre_world(self.cell) * [1.0, 1.0, 0.0]
+
+    def stage_on_board(self, name: str, yaw: float = 0.0):
+        """Stand the object on the board for teaching (the annotator's staging); returns a token for
+        :meth:`restore` (where it stood before)."""
+        from sinref_app.drivers.sim import staging
+
+        T0 = self.cell.object_pose(name)
+        staging.place_on_board(self.cell, name, yaw, asset=self.asset(name))
+        return (name, T0)
+
+    def restore(self, token) -> None:
+        """Undo :meth:`stage_on_board`."""
+        from sinref_app.drivers.sim import staging
+
+        staging.restore(self.cell, token[0], token[1])
+
+    def sim_operator(self, name: str):
+        """The simulated operator for annotating ``name`` (H1's, when present; None otherwise)."""
+        try:
+            from sinref_app.annotation import sim_operator
+        except ImportError:  # the annotator's simulated operator is not installed in this build
+            return None
+        make = getattr(sim_operator, "for_sim_cell", None)
+        return make(self.cell, name) if make is not None else None
+
+    def reference_from_truth(self, name: str, frame):
+        """STAND-IN until the annotator lands: a reference record from the simulator's ground truth."""
+        from sinref_app.io.reference import ReferenceRecord
+
+        truth = self.camera.last_truth
+        a = self.asset(name)
+        mask = truth.seg == self.cell.objects[name]
+        if mask.sum() < 50:
+            raise SimulationError(f"{name} is not visible in the teach view")
+        return ReferenceRecord(name=name, rgb=frame.rgb, depth_m=frame.depth_m, mask=mask, intrinsics=frame.intrinsics,
+                               T_obj2cam=invert_T(truth.T_cam2world) @ self.cell.object_pose(name),
+                               box_size_m=a.bbox_size, box_center_m=a.bbox_min + a.bbox_size / 2,
+                               notes="taught in the simulated cell (ground-truth stand-in)")
+
+    def clear_objects(self) -> None:
+        """Remove every object and prop a trial added (and the cell's own objects)."""
+        import pybullet as p
+
+        with self.cell.lock:
+            for b in list(self.cell.objects.values()) + self._trial_bodies:
+                try:
+                    p.removeBody(b, physicsClientId=self.cell.client)
+                except Exception:  # already removed
+                    pass
+            self.cell.objects.clear()
+            self._trial_bodies = []
+
+    def park_robot(self) -> None:
+        """Teleport the arm home with open fingers (between trials only, never during a task)."""
+        from sinref_app.drivers.sim.cell import HOME_JOINTS
+
+        self.cell.reset_robot(HOME_JOINTS)
+        self.robot.reset_alarms()
+        self.cell.step(24)
+
+
+# -- trials ------------------------------------------------------------------------------------
+
+
+@dataclass
+class TrialObject:
+    name: str
+    kind: str  # placement kind requested ("planar", "tilted", ...)
+    role: str  # "target" | "distractor"
+
+
+@dataclass
+class TrialScene:
+    index: int
+    placement: str  # "planar" | "non-planar"
+    objects: list[TrialObject] = field(default_factory=list)
+
+    @property
+    def targets(self) -> list[str]:
+        return [o.name for o in self.objects if o.role == "target"]
+
+
+def graspable_pool():
+    """Assets of :data:`GRASPABLE` (each onboarded once per trial set)."""
+    from sinref_app.sim.objects import load_asset, resolve_objects
+
+    return [load_asset(s) for s in resolve_objects(list(GRASPABLE))]
+
+
+def distractor_pool():
+    from sinref_app.sim.objects import load_asset, resolve_objects
+
+    return [load_asset(s) for s in resolve_objects(list(DISTRACTORS))]
+
+
+def setup_trial(hooks: SimCellHooks, index: int, seed: int, placement: str, targets, distractors,
+                *, n_targets: tuple[int, int] = (2, 3), n_distractors: tuple[int, int] = (0, 2)) -> TrialScene:
+    """Lay out one trial scene in the cell (previous trial objects removed, arm parked home).
+
+    ``placement``: ``"planar"`` (every target resting on a face) or ``"non-planar"`` (every target
+    tilted on a wedge, leaning on a block or on a block, from :mod:`sinref_app.sim.randomiser`);
+    distractors always planar. Reproducible from ``(seed, index)``.
+    """
+    import pybullet as p
+
+    from sinref_app.sim.randomiser import LayoutConfig, sample_layout
+    from sinref_app.sim.scene import add_prop
+
+    if placement not in ("planar", "non-planar"):
+        raise SimulationError(f"placement must be planar or non-planar, got {placement!r}")
+    rng = np.random.default_rng([seed, index, 28])
+    k = int(rng.integers(n_targets[0], n_targets[1] + 1))
+    chosen = [targets[i] for i in rng.choice(len(targets), size=min(k, len(targets)), replace=False)]
+    nd = int(rng.integers(n_distractors[0], n_distractors[1] + 1))
+    dis = [distractors[i] for i in rng.choice(len(distractors), size=min(nd, len(distractors)), replace=False)]
+    cfg = LayoutConfig(radius_m=TRIAL_RADIUS, clutter=0.2, nonplanar_fraction=1.0 if placement == "non-planar" else 0.0)
+    placements, props = sample_layout(rng, chosen, dis, cfg, centre=TRIAL_CENTRE)
+    hooks.clear_objects()
+    hooks.park_robot()
+    scene = TrialScene(index, placement)
+    cell = hooks.cell
+    with cell.lock:
+        for pr in props:
+            hooks._trial_bodies.append(add_prop(cell.client, pr))
+        for pl in placements:
+            hooks.cell.add_asset(pl.asset, pl.T_init, name=pl.asset.name)
+            hooks.assets[pl.asset.name] = pl.asset
+            scene.objects.append(TrialObject(pl.asset.name, pl.kind, pl.role))
+    cell.step(480)  # settle
+    # anything that fell off the table or into another part is left as it lies: that is the scene
+    for o in scene.objects:
+        T = cell.object_pose(o.name)
+        if T[2, 3] < -0.05:
+            with cell.lock:
+                p.removeBody(cell.objects.pop(o.name), physicsClientId=cell.client)
+            o.role = "fell"
+    return scene
+
+
+__all__ = ["BIN_CENTRE", "DISTRACTORS", "GRASPABLE", "SimCellHooks", "TrialObject", "TrialScene",
+           "distractor_pool", "graspable_pool", "setup_trial"]

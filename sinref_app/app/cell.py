@@ -1,0 +1,228 @@
+"""A connected robot cell: camera, robot (behind the safety layer), gripper and their calibrations.
+
+:class:`CellSession` is what every flow (teach, find, grasp all), the window and the command line
+hold. It opens the devices by URL through :mod:`sinref_app.drivers.registry`, wraps the robot in
+:class:`~sinref_app.drivers.safety.SafeRobot` and carries the transforms the chain needs:
+
+- ``T_cam2flange``: from a hand-eye calibration file (``kind = hand_eye``, eye-in-hand), or on
+  ``sim://`` the simulated camera mount (a stand-in, listed in :attr:`CellSession.stand_ins`);
+- ``T_tcp2flange``: from a TCP calibration file (``T_flange2tool`` inverted), or the sim hand's TCP.
+
+On ``sim://`` the session also holds :attr:`CellSession.sim`, the simulated cell's scene hooks
+(:class:`sinref_app.drivers.sim.trials.SimCellHooks`: views, bin, IK reachability, staging). The
+app layer never touches pybullet itself; scene set-up lives in the sim driver.
+
+Threads: :meth:`CellSession.stop` may be called from any thread (the window's STOP button): it
+latches a fault in the safety layer first (every later move is refused) and then halts the robot
+and the gripper, so a flow running on a worker thread stops at its current motion.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sinref_app.errors import SafetyViolation, SinrefError
+from sinref_app.geometry.transforms import check_T, invert_T
+
+log = logging.getLogger(__name__)
+
+#: motion speeds used by the flows (m/s): below the safety layer's reduced-speed cap (0.25 m/s)
+TRAVEL_SPEED = 0.2
+APPROACH_SPEED = 0.1
+ACCEL = 1.0
+
+
+@dataclass
+class CellSession:
+    """An open cell (see module docstring). Build it with :meth:`open`."""
+
+    camera: object
+    robot: object  # the SafeRobot
+    gripper: object
+    T_cam2flange: np.ndarray
+    T_tcp2flange: np.ndarray
+    urls: dict[str, str]
+    stand_ins: list[str] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    #: simulated-cell scene hooks (views, bin, reachability, staging) or None at a real cell
+    sim: object | None = None
+    #: flange pose for the find view (None: capture from wherever the robot is)
+    find_view: np.ndarray | None = None
+    #: TCP position (base frame, m) above which a picked part is released (None: no bin configured)
+    bin_drop: np.ndarray | None = None
+    #: unit vector between the fingertips in the TCP frame (what the fingers close along)
+    finger_axis_tcp: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+    #: the gripper's full stroke (m); the DH PGI-140-80 opens 80 mm
+    stroke_m: float = 0.080
+    stopped: threading.Event = field(default_factory=threading.Event)
+    stop_reason: str = ""
+    _raw_robot: object | None = None
+    _on_event: Callable[[str], None] | None = None
+
+    # ------------------------------------------------------------------ opening
+    @classmethod
+    def open(cls, camera_url: str = "sim://", robot_url: str = "sim://", gripper_url: str = "sim://", *,
+             limits=None, confirm: Callable | None = None, on_event: Callable[[str], None] | None = None,
+             assume_yes: bool = False, handeye: str | Path | None = None, tcp: str | Path | None = None,
+             bin_drop=None, find_view=None) -> "CellSession":
+        """Open the three devices and the safety layer.
+
+        ``limits``: :class:`~sinref_app.drivers.safety.SafetyLimits` (default on ``sim://``: the sim
+        cell's workspace; required at a real robot). ``confirm(MotionRequest) -> bool`` asks the
+        operator before every motion; without it motion needs ``assume_yes=True``. ``handeye`` /
+        ``tcp``: calibration files (:mod:`sinref_app.calibration.store`). ``bin_drop``: TCP
+        position (x, y, z in m, base frame) over the bin. ``find_view``: 4x4 flange pose of the find view.
+        """
+        from sinref_app.drivers import registry
+        from sinref_app.drivers.safety import SafeRobot
+
+        stand_ins: list[str] = []
+        events: list[str] = []
+        sim_hooks = None
+        if robot_url.startswith("sim://"):
+            if not camera_url.startswith("sim://") or camera_url != robot_url:
+                # the wrist camera must be the simulated arm's camera
+                if camera_url.startswith("sim://"):
+                    raise SafetyViolation(f"the simulated camera {camera_url!r} must belong to the simulated robot {robot_url!r}")
+            from sinref_app.drivers.sim.trials import SimCellHooks
+
+            sim_hooks = SimCellHooks(robot_url)
+        camera = registry.open_camera(camera_url)
+        raw_robot = registry.open_robot(robot_url)
+        gripper = registry.open_gripper(gripper_url)
+        if limits is None:
+            if sim_hooks is None:
+                raise SafetyViolation("a real robot needs safety limits (workspace box); none were given")
+            limits = sim_hooks.default_limits()
+
+        def event(msg: str) -> None:
+            events.append(msg)
+            if on_event is not None:
+                on_event(msg)
+
+        safe = SafeRobot(raw_robot, limits, confirm=confirm, assume_yes=assume_yes, on_event=event)
+        # calibrations
+        if handeye is not None:
+            from sinref_app.calibration.store import load_calibration
+
+            rec = load_calibration(handeye, "hand_eye")
+            if "T_cam2flange" not in rec["result"]:
+                raise SafetyViolation(f"{handeye}: is an eye-to-hand calibration; the grasp flows need eye-in-hand T_cam2flange")
+            T_cam2flange = check_T(rec["result"]["T_cam2flange"], atol=1e-4)
+        elif sim_hooks is not None:
+            T_cam2flange = sim_hooks.T_cam2flange_mount()
+            stand_ins.append("T_cam2flange = the simulated camera mount (no hand-eye file given; "
+                             "`sinref calib hand-eye` recovers it at a real cell)")
+        else:
+            raise SafetyViolation("a real cell needs a hand-eye calibration file (--handeye) for T_cam2flange")
+        if tcp is not None:
+            from sinref_app.calibration.store import load_calibration
+
+            rec = load_calibration(tcp, "tcp")
+            T_tcp2flange = invert_T(check_T(rec["result"]["T_flange2tool"], atol=1e-4))
+        elif sim_hooks is not None:
+            T_tcp2flange = sim_hooks.T_tcp2flange()
+        else:
+            raise SafetyViolation("a real cell needs a TCP calibration file (--tcp) for T_tcp2flange")
+        session = cls(camera=camera, robot=safe, gripper=gripper, T_cam2flange=T_cam2flange,
+                      T_tcp2flange=T_tcp2flange, urls={"camera": camera_url, "robot": robot_url, "gripper": gripper_url},
+                      stand_ins=stand_ins, events=events, sim=sim_hooks, _raw_robot=raw_robot, _on_event=on_event)
+        if sim_hooks is not None:
+            session.finger_axis_tcp = sim_hooks.finger_axis_tcp()
+            session.find_view = sim_hooks.find_view()
+            session.bin_drop = sim_hooks.bin_drop()
+        if find_view is not None:
+            session.find_view = check_T(find_view, atol=1e-4)
+        if bin_drop is not None:
+            b = np.asarray(bin_drop, float).reshape(3)
+            session.bin_drop = b
+        camera.start()
+        gripper.initialize()
+        return session
+
+    # ------------------------------------------------------------------ state
+    def T_flange2base(self) -> np.ndarray:
+        return self.robot.T_flange2base()
+
+    def capture(self):
+        """One RGB-D frame (:class:`~sinref_app.drivers.interfaces.RGBDFrame`) from the camera."""
+        return self.camera.get_frame()
+
+    def capture_posed(self):
+        """``(frame, T_flange2base)``: a frame and the flange pose it was taken from."""
+        T = self.robot.T_flange2base()
+        return self.camera.get_frame(), T
+
+    def reachable(self, T_flange2base: np.ndarray) -> bool:
+        """Whether the arm can reach this flange pose (sim: the arm's IK; real: inside the workspace)."""
+        if self.sim is not None:
+            return bool(self.sim.reachable(T_flange2base))
+        try:
+            self.robot._points_inside(self.robot._tool_points(np.asarray(T_flange2base, float)), "target")
+            return True
+        except SinrefError:
+            return False
+
+    # ------------------------------------------------------------------ motion helpers used by the flows
+    def check_stopped(self) -> None:
+        """Raise :class:`SafetyViolation` if STOP was pressed (the flows call it between steps)."""
+        if self.stopped.is_set():
+            raise SafetyViolation(f"stopped by the operator: {self.stop_reason or 'STOP'}")
+
+    def move(self, T_flange2base: np.ndarray, speed: float = TRAVEL_SPEED) -> None:
+        """One straight-line flange move through the safety layer (refused after STOP)."""
+        self.check_stopped()
+        self.robot.move_linear(T_flange2base, speed, ACCEL)
+        self.check_stopped()
+
+    # ------------------------------------------------------------------ stop / acknowledge / close
+    def stop(self, reason: str = "STOP pressed") -> None:
+        """Halt robot and gripper through the safety layer; safe from any thread, never raises."""
+        self.stop_reason = reason
+        self.stopped.set()
+        safe = self.robot
+        if safe.fault is None:
+            safe.fault = f"operator stop: {reason}"  # latch first: the flow's next move is refused
+        try:
+            safe.stop()
+        except Exception as e:  # the link may be down; the hardware E-stop remains
+            safe._report(f"robot stop FAILED ({e}) after: {reason} — use the hardware E-stop")
+        try:
+            st = self.gripper.status()
+            self.gripper.move_to(float(np.clip(st.position, 0.0, 1.0)), 0.3, 0.5, wait=False)  # hold where it is
+        except Exception as e:
+            log.warning("gripper hold after STOP failed: %s", e)
+
+    def acknowledge(self) -> None:
+        """The operator has inspected the cell: clear STOP and latched faults, allow motion again."""
+        self.stopped.clear()
+        self.stop_reason = ""
+        try:
+            self.robot.reset_alarms()
+        except SinrefError as e:
+            log.warning("reset alarms failed: %s", e)
+        self.robot.acknowledge_fault()
+
+    def close(self) -> None:
+        """Stop the camera and release the devices (the simulated cell stays for other sessions)."""
+        from sinref_app.drivers import registry
+
+        for dev in (self.camera,):
+            try:
+                dev.stop()
+            except Exception as e:
+                log.warning("camera stop failed: %s", e)
+        for dev in (self._raw_robot, self.gripper):
+            try:
+                registry.disconnect(dev)
+            except Exception as e:
+                log.warning("disconnect failed: %s", e)
+
+
+__all__ = ["ACCEL", "APPROACH_SPEED", "CellSession", "TRAVEL_SPEED"]

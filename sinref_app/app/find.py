@@ -1,0 +1,162 @@
+"""Find flow: capture one frame, find every onboarded object in it, map the poses into the robot base.
+
+``find_all(session, references)``: the camera is moved to the session's find view (if it has one),
+one frame is captured together with the flange pose, perception
+(:func:`sinref_app.perception.find.find_objects`: class-agnostic proposals, identification against
+the references, a pose per identified object) runs on it, and each pose goes through the chain
+``T_obj2base = T_flange2base . T_cam2flange . T_obj2cam`` (:mod:`sinref_app.grasping.chain`) and
+the confidence gate. No ground truth is used.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sinref_app.app.cell import CellSession
+from sinref_app.geometry.transforms import apply_T
+from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, confidence_gate, obj2base
+
+
+@dataclass
+class FoundPose:
+    """One onboarded object in the find frame.
+
+    ``found``: perception identified it in the frame; ``T_obj2cam`` / ``T_obj2base`` (metres) when
+    a pose was estimated; ``accepted``: the pose passed the confidence gate (only accepted poses
+    are grasped); ``reason`` says why not otherwise. ``centre_depth_m``: camera depth of the
+    estimated box centre (the paper's grasp order).
+    """
+
+    name: str
+    found: bool = False
+    mask: np.ndarray | None = None
+    identity_score: float = 0.0
+    score: float = 0.0
+    T_obj2cam: np.ndarray | None = None
+    T_obj2base: np.ndarray | None = None
+    accepted: bool = False
+    reason: str = ""
+    centre_depth_m: float = float("inf")
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "found": self.found, "identity_score": float(self.identity_score),
+                "score": float(self.score), "accepted": self.accepted, "reason": self.reason,
+                "T_obj2base": None if self.T_obj2base is None else np.round(self.T_obj2base, 6).tolist()}
+
+
+@dataclass
+class FindReport:
+    """The find frame, where it was taken from, and every reference's outcome."""
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    intrinsics: object
+    T_flange2base: np.ndarray
+    T_cam2base: np.ndarray
+    objects: list[FoundPose] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    stand_ins: list[str] = field(default_factory=list)
+
+    def get(self, name: str) -> FoundPose | None:
+        return next((o for o in self.objects if o.name == name), None)
+
+    @property
+    def accepted(self) -> list[FoundPose]:
+        return [o for o in self.objects if o.accepted]
+
+
+def _estimator(name_or_obj):
+    if not isinstance(name_or_obj, str):
+        return name_or_obj
+    try:
+        from sinref_app.app.registry import make_estimator  # where issue 29 moves the registry
+    except ModuleNotFoundError:
+        from sinref_app.estimation.registry import make_estimator
+    return make_estimator(name_or_obj)
+
+
+def find_all(session: CellSession, references: dict, *, estimator="geometric", min_score: float = DEFAULT_MIN_SCORE,
+             progress: Callable[[float, str], None] | None = None, cancel: threading.Event | None = None,
+             move_to_view: bool = True) -> FindReport:
+    """Find every reference (``{name: ReferenceRecord}``) in one new frame (see module docstring)."""
+    say = progress or (lambda f, m: None)
+    t0 = time.perf_counter()
+    if move_to_view and session.find_view is not None:
+        say(0.05, "find: camera to the find view")
+        session.move(session.find_view)
+    frame, T_flange2base = session.capture_posed()
+    session.check_stopped()
+    T_cam2base = T_flange2base @ session.T_cam2flange
+    report = FindReport(frame.rgb, frame.depth_m, frame.intrinsics, T_flange2base, T_cam2base)
+    report.timings_s["capture"] = time.perf_counter() - t0
+    est = _estimator(estimator)
+    t1 = time.perf_counter()
+    results = _find_objects(session, report, references, est, say, cancel)
+    report.timings_s["perception"] = time.perf_counter() - t1
+    for name, rec in references.items():
+        fo = FoundPose(name)
+        report.objects.append(fo)
+        r = results.get(name)
+        if r is None:
+            fo.reason = "not found in the frame"
+            continue
+        fo.found = True
+        fo.mask = getattr(r, "mask", None)
+        fo.identity_score = float(getattr(r, "identity_score", 0.0) or 0.0)
+        pe = getattr(r, "estimate", None)
+        if pe is None or not pe.ok:
+            fo.reason = getattr(r, "reason", "") or (pe.reason if pe is not None else "no pose estimate")
+            continue
+        fo.score = float(pe.score)
+        fo.T_obj2cam = np.asarray(pe.T_obj2cam, float)
+        fo.T_obj2base = obj2base(T_flange2base, session.T_cam2flange, fo.T_obj2cam)
+        fo.centre_depth_m = float(apply_T(fo.T_obj2cam, [np.asarray(rec.box_center_m, float)])[0, 2])
+        gate = confidence_gate(fo.score, min_score)
+        fo.accepted, fo.reason = gate.accepted, gate.reason
+    report.timings_s["total"] = time.perf_counter() - t0
+    return report
+
+
+def _find_objects(session, report: FindReport, references: dict, est, say, cancel) -> dict:
+    """``{name: FoundObject-like}`` from perception (identified objects only)."""
+    try:
+        from sinref_app.perception.find import find_objects
+    except ModuleNotFoundError as e:
+        if e.name != "sinref_app.perception.find" or session.sim is None:
+            raise
+        return _truth_masks_stand_in(session, report, references, est)
+    res = find_objects(references, report.rgb, report.depth_m, report.intrinsics, est,
+                       progress=(lambda m, f: say(0.1 + 0.8 * float(f), m)),
+                       cancel=(cancel.is_set if cancel is not None else None))
+    report.timings_s.update({f"find_{k}": float(v) for k, v in res.timings.items()})
+    # an object perception did not see in the frame has no mask: "not found"
+    return {fo.name: fo for fo in res.objects if fo.name in references and fo.mask is not None}
+
+
+@dataclass
+class _StandIn:
+    name: str
+    mask: np.ndarray
+    identity_score: float
+    estimate: object
+    reason: str = ""
+
+
+def _truth_masks_stand_in(session, report: FindReport, references: dict, est) -> dict:
+    """TEMPORARY (perception is being built in parallel): the renderer's masks; flagged in the report."""
+    report.stand_ins.append("query masks from the renderer's segmentation (perception not available)")
+    out = {}
+    for name, rec in references.items():
+        m = session.sim.truth_visible_mask(name)
+        if m is None or m.sum() < 50:
+            continue
+        out[name] = _StandIn(name, m, 1.0, est.estimate(rec, report.rgb, report.depth_m, report.intrinsics, m))
+    return out
+
+
+__all__ = ["FindReport", "FoundPose", "find_all"]

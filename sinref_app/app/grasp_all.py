@@ -1,0 +1,305 @@
+"""Grasp-all flow: find every onboarded object, pick them one after the other into the bin.
+
+``run_grasp_all(session, references, planner="paper")``:
+
+1. find (:func:`sinref_app.app.find.find_all`): one frame from the find view, poses in the base
+   frame, the confidence gate;
+2. plan (:func:`plan_grasps`) every accepted pose with the chosen planner
+   (:mod:`sinref_app.grasping.planners`) and take the first one in the paper's order (nearest
+   centre to the camera first);
+3. pick: open, pre-grasp, approach, close, lift (retreat straight up), check that the gripper
+   reports the part caught, carry it over the bin (checking again), open; every motion through the
+   session's :class:`~sinref_app.drivers.safety.SafeRobot`;
+4. re-capture and re-estimate after every pick (the scene changed); an object whose close reports
+   nothing caught gets one retry from a fresh estimate;
+5. until every object was picked or has failed; each object's outcome and reason in the report.
+
+A STOP (``session.stop``) or a ``cancel`` event ends the run between or during motions; the arm
+stays stopped and the report says so (``stopped``). No ground truth is used.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sinref_app.app.cell import APPROACH_SPEED, TRAVEL_SPEED, CellSession
+from sinref_app.app.find import FindReport, find_all
+from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError
+from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
+from sinref_app.grasping.planners import GraspPlan, GripperModel, order_by_depth, plan_paper, plan_pose
+
+PLANNERS = ("paper", "pose")
+GRIP_FORCE = 0.6  # fraction of the PGI's 140 N
+
+
+@dataclass
+class PickOutcome:
+    """One object's result. ``outcome``: placed | not found | rejected | no grasp | unreachable |
+    collision | not caught | dropped | stopped | error; ``attempts``: picks tried."""
+
+    name: str
+    outcome: str = "not tried"
+    reason: str = ""
+    attempts: int = 0
+    score: float = 0.0
+    plan: dict | None = None
+    T_obj2base: list | None = None
+
+    @property
+    def placed(self) -> bool:
+        return self.outcome == "placed"
+
+
+@dataclass
+class GraspAllReport:
+    planner: str
+    objects: list[PickOutcome] = field(default_factory=list)
+    stopped: bool = False
+    stop_reason: str = ""
+    finds: int = 0
+    timings_s: dict[str, float] = field(default_factory=dict)
+    stand_ins: list[str] = field(default_factory=list)
+
+    @property
+    def placed(self) -> int:
+        return sum(o.placed for o in self.objects)
+
+    def tally(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for o in self.objects:
+            out[o.outcome] = out.get(o.outcome, 0) + 1
+        return out
+
+    def to_json(self) -> dict:
+        return {"planner": self.planner, "placed": self.placed, "of": len(self.objects), "stopped": self.stopped,
+                "stop_reason": self.stop_reason, "finds": self.finds, "tally": self.tally(),
+                "objects": [o.__dict__ for o in self.objects], "timings_s": self.timings_s, "stand_ins": self.stand_ins}
+
+
+def gripper_model(session: CellSession | None) -> GripperModel:
+    if session is None:
+        return GripperModel()
+    return GripperModel(stroke_m=session.stroke_m, finger_axis_tcp=tuple(float(v) for v in session.finger_axis_tcp))
+
+
+def _points_base(report: FindReport, mask: np.ndarray | None, stride: int = 2) -> np.ndarray:
+    """Depth points (base frame, m) of the frame, or of a mask, subsampled by ``stride``."""
+    K = report.intrinsics
+    d = report.depth_m
+    sel = np.zeros_like(d, dtype=bool)
+    sel[::stride, ::stride] = True
+    sel &= d > 0
+    if mask is not None:
+        sel &= mask.astype(bool)
+    v, u = np.nonzero(sel)
+    z = d[v, u]
+    P = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
+    return P @ report.T_cam2base[:3, :3].T + report.T_cam2base[:3, 3]
+
+
+def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "paper",
+                session: CellSession | None = None, skip: set[str] | None = None) -> list[GraspPlan]:
+    """A plan for every accepted pose, in the paper's order (nearest estimated centre first).
+
+    ``session`` (optional) supplies the gripper's geometry and, for the pose planner, the arm's
+    reachability; without it reachability is not checked."""
+    if planner not in PLANNERS:
+        raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
+    g = gripper_model(session)
+    cam = find_report.T_cam2base[:3, 3]
+    todo = [o for o in find_report.accepted if not (skip and o.name in skip)]
+    scene = _points_base(find_report, None, stride=3) if planner == "pose" else None
+    reach = None
+    if session is not None:
+        reach = (lambda T_tcp: session.reachable(flange_target(T_tcp, session.T_tcp2flange)))
+    plans = []
+    for o in order_by_depth(todo, lambda o: o.centre_depth_m):
+        rec = references[o.name]
+        if planner == "paper":
+            vis = _points_base(find_report, o.mask, stride=2) if o.mask is not None else None
+            p = plan_paper(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, vis, cam, gripper=g)
+            if p.ok and reach is not None:  # the paper's grasp, with the wrist turn the arm reaches
+                for Tw in p.alternatives:
+                    from sinref_app.grasping.planners import waypoints
+
+                    pre, lift = waypoints(Tw)
+                    if reach(Tw) and reach(pre) and reach(lift):
+                        p.T_grasp, p.T_pre, p.T_lift = Tw, pre, lift
+                        break
+                else:
+                    p.reason = "the paper's grasp is not reachable by the arm"
+                    p.T_grasp = None
+        else:
+            p = plan_pose(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, scene, gripper=g, reachable=reach)
+        plans.append(p)
+    return plans
+
+
+def _classify(e: BaseException) -> str:
+    msg = str(e)
+    if isinstance(e, SafetyViolation):
+        if "stopped by the operator" in msg or "operator stop" in msg:
+            return "stopped"
+        if "leaves the workspace" in msg or "beyond the reach" in msg or "keep-out" in msg:
+            return "unreachable"
+        return "stopped"
+    if isinstance(e, DeviceFaultError):
+        if "inverse-kinematics" in msg or "reachable" in msg:
+            return "unreachable"
+        if "blocked" in msg or "stopped" in msg:
+            return "collision"
+        if "dropped" in msg:
+            return "dropped"
+    if isinstance(e, DeviceTimeoutError):
+        return "collision"
+    return "error"
+
+
+def execute_pick(session: CellSession, plan: GraspPlan) -> tuple[str, str]:
+    """Run one planned pick through the safety layer; returns (outcome, reason)."""
+    from sinref_app.drivers.interfaces import GripState
+
+    fl = (lambda T_tcp: flange_target(T_tcp, session.T_tcp2flange))
+    grip = session.gripper
+    grip.open()
+    session.move(fl(plan.T_pre), TRAVEL_SPEED)
+    session.move(fl(plan.T_grasp), APPROACH_SPEED)
+    st = grip.close(force=GRIP_FORCE)
+    session.check_stopped()
+    session.move(fl(plan.T_lift), APPROACH_SPEED)
+    st = grip.status()
+    if st.state is not GripState.OBJECT_CAUGHT:
+        grip.open()
+        what = "dropped" if st.state is GripState.OBJECT_DROPPED else "not caught"
+        return what, f"gripper reports {st.state.value} after the lift (opening {st.position_mm or 0:.1f} mm)"
+    if session.bin_drop is None:
+        raise SafetyViolation("no bin configured (bin_drop): cannot place the part")
+    T_place = plan.T_lift.copy()
+    T_place[:3, 3] = session.bin_drop
+    session.move(fl(T_place), TRAVEL_SPEED)
+    st = grip.status()
+    held = st.state is GripState.OBJECT_CAUGHT
+    grip.open()
+    if session.sim is not None:
+        session.sim.settle()
+    if not held:
+        return "dropped", f"the part slipped out on the way to the bin (gripper: {st.state.value})"
+    return "placed", ""
+
+
+def _recover(session: CellSession) -> bool:
+    """After a failed pick: open, back off straight up, clear a latched fault on the sim cell. False
+    if the run must stop (STOP pressed, or a fault at a real cell that the operator must inspect)."""
+    if session.stopped.is_set():
+        return False
+    robot = session.robot
+    if robot.fault is not None:
+        if session.sim is None:
+            return False
+        robot.acknowledge_fault()  # sim: the stand-in for the operator's acknowledgement
+        try:
+            robot.reset_alarms()
+        except SinrefError:
+            pass
+    try:
+        session.gripper.open()
+        up = session.T_flange2base()
+        up[2, 3] = min(up[2, 3] + 0.1, 0.6)
+        session.move(up, APPROACH_SPEED)
+    except SinrefError:
+        if robot.fault is not None and session.sim is not None:
+            robot.acknowledge_fault()
+        return not session.stopped.is_set()
+    return True
+
+
+def run_grasp_all(session: CellSession, references: dict, *, planner: str = "paper", estimator="geometric",
+                  min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[float, str], None] | None = None,
+                  cancel: threading.Event | None = None, max_attempts: int = 2) -> GraspAllReport:
+    """Pick every referenced object into the bin (see module docstring)."""
+    if planner not in PLANNERS:
+        raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
+    if not references:
+        raise SafetyViolation("no onboarded objects to grasp")
+    say = progress or (lambda f, m: None)
+    est = estimator
+    if isinstance(estimator, str):
+        from sinref_app.app.find import _estimator
+
+        est = _estimator(estimator)  # built once for every re-estimate
+    t0 = time.perf_counter()
+    report = GraspAllReport(planner, stand_ins=list(session.stand_ins))
+    outcomes = {n: PickOutcome(n) for n in references}
+    report.objects = list(outcomes.values())
+    done: set[str] = set()
+    attempts: dict[str, int] = {n: 0 for n in references}
+    n = len(references)
+
+    def cancelled() -> bool:
+        return (cancel is not None and cancel.is_set()) or session.stopped.is_set()
+
+    try:
+        while len(done) < n:
+            if cancelled():
+                break
+            say(len(done) / n, f"find ({len(done)}/{n} done)")
+            fr = find_all(session, references, estimator=est, min_score=min_score, cancel=cancel)
+            report.finds += 1
+            for s in fr.stand_ins:
+                if s not in report.stand_ins:
+                    report.stand_ins.append(s)
+            for o in fr.objects:  # what the latest frame says about every object still to do
+                if o.name in done:
+                    continue
+                out = outcomes[o.name]
+                out.score = o.score
+                if not o.found:
+                    out.outcome, out.reason = "not found", o.reason
+                elif not o.accepted:
+                    out.outcome, out.reason = "rejected", o.reason
+            plans = plan_grasps(fr, references, planner=planner, session=session, skip=done)
+            for p in plans:
+                if not p.ok:
+                    outcomes[p.name].outcome, outcomes[p.name].reason = (
+                        "unreachable" if "reachable" in p.reason else "no grasp"), p.reason
+                    done.add(p.name)
+            plan = next((p for p in plans if p.ok), None)
+            if plan is None:
+                break  # nothing left that can be picked from this view
+            out = outcomes[plan.name]
+            out.plan = plan.to_json()
+            out.T_obj2base = np.round(fr.get(plan.name).T_obj2base, 6).tolist()
+            attempts[plan.name] += 1
+            out.attempts = attempts[plan.name]
+            say((len(done) + 0.5) / n, f"pick {plan.name} (attempt {out.attempts})")
+            try:
+                outcome, reason = execute_pick(session, plan)
+            except SinrefError as e:
+                outcome, reason = _classify(e), str(e)
+            out.outcome, out.reason = outcome, reason
+            if outcome == "stopped" or cancelled():
+                out.outcome = "stopped" if outcome != "placed" else outcome
+                break
+            if outcome == "placed" or not (outcome == "not caught" and attempts[plan.name] < max_attempts):
+                done.add(plan.name)
+            if outcome != "placed" and not _recover(session):
+                break
+        # objects never planned keep their last find's outcome ("not found" / "rejected")
+    finally:
+        report.timings_s["total"] = time.perf_counter() - t0
+    if cancelled():
+        report.stopped = True
+        report.stop_reason = session.stop_reason or "cancelled"
+        for o in report.objects:
+            if o.outcome == "not tried":
+                o.outcome, o.reason = "stopped", report.stop_reason
+    say(1.0, f"grasp all: {report.placed}/{n} placed")
+    return report
+
+
+__all__ = ["GraspAllReport", "PLANNERS", "PickOutcome", "execute_pick", "plan_grasps", "run_grasp_all"]

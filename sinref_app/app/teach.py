@@ -1,0 +1,130 @@
+"""Teach flow: onboard one object from one annotated RGB-D view of it on the board.
+
+``teach_object(session, name, board=..., operator=..., out_dir=...)``:
+
+1. on ``sim://`` the object is put on the board (scene set-up by the sim driver, as a person would
+   at the cell); at a real cell the operator has put it there;
+2. the wrist camera is moved over the board through the safety layer (the first of a few oblique
+   views the arm can reach; at a real cell without views: the camera stays where it is);
+3. one frame is captured and handed to the annotator
+   (:func:`sinref_app.annotation.onboard.onboard_view`): the operator (the window's annotator
+   widget, or the simulated operator on ``sim://``) confirms or nudges the proposed box;
+4. the reference record is written atomically under ``out_dir/<name>``; on ``sim://`` the object is
+   put back where it was.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sinref_app.app.cell import CellSession
+from sinref_app.errors import DeviceFaultError, SafetyViolation, SinrefError
+
+#: teach views around the board centre (azimuth, elevation in degrees, distance in m), tried in order
+TEACH_VIEWS = ((180.0, 60.0, 0.40), (180.0, 50.0, 0.42), (165.0, 60.0, 0.38), (195.0, 60.0, 0.38), (180.0, 70.0, 0.40))
+
+
+@dataclass
+class TeachResult:
+    """What teaching one object produced: the record (None on failure) and where it was written."""
+
+    name: str
+    record: object | None = None
+    path: Path | None = None
+    presses: int = 0
+    reason: str = ""
+    stand_ins: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.record is not None
+
+
+def move_to_first_reachable(session: CellSession, poses: list[np.ndarray]) -> np.ndarray:
+    """Move to the first flange pose the arm reaches (checked before anything moves); returns it."""
+    last = "no candidate views"
+    for T in poses:
+        if not session.reachable(T):
+            last = f"pose at {np.round(T[:3, 3], 3).tolist()} is not reachable"
+            continue
+        try:
+            session.move(T)
+            return T
+        except DeviceFaultError as e:  # refused before motion (IK on the way) : try the next
+            last = str(e)
+            if session.robot.fault and not session.stopped.is_set():
+                session.robot.acknowledge_fault()
+    raise DeviceFaultError(f"none of the {len(poses)} views is reachable: {last}")
+
+
+def teach_object(session: CellSession, name: str, *, board=None, operator=None, out_dir: str | Path,
+                 progress: Callable[[float, str], None] | None = None) -> TeachResult:
+    """Onboard ``name`` (see module docstring). Raises :class:`SinrefError` subclasses on bad
+    input or a stop; an annotation the operator abandons comes back as a result with a reason."""
+    from sinref_app.io.reference import save_reference
+
+    say = progress or (lambda f, m: None)
+    out_dir = Path(out_dir)
+    result = TeachResult(name)
+    if board is None:
+        from sinref_app.app.calibration_flow import DEFAULT_BOARD
+        from sinref_app.calibration.boards import load_board
+
+        board = load_board(DEFAULT_BOARD)
+    sim = session.sim
+    staged = None
+    T_home = session.T_flange2base()
+    try:
+        if sim is not None:
+            say(0.1, f"teach {name}: put it on the board")
+            staged = sim.stage_on_board(name)
+            views = [sim.view_pose(sim.board_centre(), az, el, d, up=(-1.0, 0.0, 0.0)) for az, el, d in TEACH_VIEWS]
+            say(0.3, f"teach {name}: camera over the board")
+            move_to_first_reachable(session, views)
+        elif operator is None:
+            raise SafetyViolation("teaching at a real cell needs the operator's annotator (operator=...)")
+        frame = session.capture()
+        session.check_stopped()
+        say(0.6, f"teach {name}: annotate")
+        if operator is None and sim is not None:
+            operator = sim.sim_operator(name)
+        rec, presses, notes = _annotate(session, name, frame, board, operator, out_dir)
+        result.presses = presses
+        result.stand_ins.extend(notes)
+        if rec is None:
+            result.reason = "the annotation was abandoned"
+            return result
+        result.record = rec
+        result.path = save_reference(rec, out_dir / name)
+        say(0.9, f"teach {name}: saved")
+        if sim is not None:
+            session.move(T_home)
+    finally:
+        if staged is not None:
+            sim.restore(staged)
+    return result
+
+
+def _annotate(session, name, frame, board, operator, out_dir):
+    """Run the annotator on the frame; returns (record or None, presses, stand-in notes)."""
+    try:
+        from sinref_app.annotation.onboard import onboard_view
+    except ModuleNotFoundError as e:
+        if e.name != "sinref_app.annotation.onboard" or session.sim is None:
+            raise
+        # the annotator is being built in parallel: a record from one rendered view (issue 28 item 5)
+        rec = session.sim.reference_from_truth(name, frame)
+        return rec, 0, ["teach annotation from the simulator's ground truth (annotator not available)"]
+    try:
+        res = onboard_view(frame.rgb, frame.depth_m, frame.intrinsics, board, name=name, operator=operator,
+                           out=None)
+    except SinrefError:
+        raise
+    return getattr(res, "record", None), int(getattr(res, "presses", 0) or 0), []
+
+
+__all__ = ["TEACH_VIEWS", "TeachResult", "move_to_first_reachable", "teach_object"]

@@ -1,0 +1,1 @@
+"""Grasping: the transform chain with its confidence gate (``chain``) and the grasp planners (``planners``)."""

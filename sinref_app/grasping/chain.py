@@ -1,0 +1,65 @@
+"""The transform chain from a camera-frame pose estimate to robot targets, and the confidence gate.
+
+Conventions (``T_a2b`` maps points of frame a into frame b; metres):
+
+- ``T_obj2cam``: the estimator's pose of the object in the (eye-in-hand) camera frame;
+- ``T_cam2flange``: the hand-eye calibration (camera mounted on the flange);
+- ``T_flange2base``: the robot's reported flange pose at the moment of the capture;
+- ``T_tcp2flange``: the tool centre point (between the fingertips) in the flange frame.
+
+``T_obj2base = T_flange2base . T_cam2flange . T_obj2cam``. A grasp is planned as a TCP target
+``T_tcp2base``; the robot is commanded with the flange target ``T_flange2base = T_tcp2base .
+T_flange2tcp`` where ``T_flange2tcp = inv(T_tcp2flange)``. The paper's ``T_o2t`` (object in the
+tool frame at the grasp) is ``inv(T_tcp2base) . T_obj2base``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sinref_app.geometry.transforms import check_T, compose, invert_T
+
+#: default minimum estimator score for a pose to be grasped (the geometric estimator's fit score,
+#: in [0, 1]); below it the pose is rejected with a reason. Chosen from the sim grasp benchmark:
+#: correct poses there score 0.55-0.9, the wrong ones mostly below 0.45 (docs/grasping.md).
+DEFAULT_MIN_SCORE = 0.45
+
+
+def obj2base(T_flange2base: ArrayLike, T_cam2flange: ArrayLike, T_obj2cam: ArrayLike) -> NDArray[np.float64]:
+    """``T_obj2base = T_flange2base . T_cam2flange . T_obj2cam`` (each checked rigid)."""
+    return compose(check_T(T_flange2base, atol=1e-4), check_T(T_cam2flange, atol=1e-4), check_T(T_obj2cam, atol=1e-4))
+
+
+def flange_target(T_tcp2base: ArrayLike, T_tcp2flange: ArrayLike) -> NDArray[np.float64]:
+    """The flange pose that puts the TCP at ``T_tcp2base``: ``T_tcp2base . inv(T_tcp2flange)``."""
+    return compose(check_T(T_tcp2base, atol=1e-4), invert_T(check_T(T_tcp2flange, atol=1e-4)))
+
+
+def obj2tool(T_obj2base: ArrayLike, T_tcp2base: ArrayLike) -> NDArray[np.float64]:
+    """The paper's ``T_o2t``: the object's pose in the tool frame when the TCP is at ``T_tcp2base``."""
+    return compose(invert_T(check_T(T_tcp2base, atol=1e-4)), check_T(T_obj2base, atol=1e-4))
+
+
+@dataclass(frozen=True)
+class GateResult:
+    accepted: bool
+    reason: str = ""
+
+
+def confidence_gate(score: float, min_score: float = DEFAULT_MIN_SCORE, *, identity_score: float | None = None,
+                    min_identity: float = 0.0) -> GateResult:
+    """Accept a pose for grasping only if its fit score (and identification score, when given) is high
+    enough; otherwise say why. Non-finite scores are rejected."""
+    if not np.isfinite(score):
+        return GateResult(False, f"pose score is not finite ({score})")
+    if score < min_score:
+        return GateResult(False, f"pose score {score:.2f} is below the grasp threshold {min_score:.2f}")
+    if identity_score is not None and (not np.isfinite(identity_score) or identity_score < min_identity):
+        return GateResult(False, f"identification score {identity_score:.2f} is below {min_identity:.2f}")
+    return GateResult(True)
+
+
+__all__ = ["DEFAULT_MIN_SCORE", "GateResult", "confidence_gate", "flange_target", "obj2base", "obj2tool"]
