@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refs", default=None, help="refs.json mapping obj_id -> {scene_id, im_id} (default ROOT/refs.json)")
     p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, help=f"one of {', '.join(available_estimators())}")
     p.add_argument("--weights", default=None)
-    p.add_argument("--masks", default="gt", help="query masks: gt = BOP mask_visib")
+    p.add_argument("--masks", default="gt", help="query masks: gt = BOP mask_visib; auto = proposals + identification from the references "
+                   "(no ground truth); cnos:FILE = a CNOS-style detection JSON")
     p.add_argument("--min-visib", type=float, default=0.1, help="skip targets less visible than this fraction")
     p.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
     p.add_argument("--out", required=True, help="results CSV (BOP format)")

@@ -2,7 +2,7 @@
 
 ``refs`` maps each obj_id to the (scene_id, im_id) frame used as its single reference (its GT
 pose plays the annotation); every other frame showing the object is a query, using the GT
-visible mask (``masks="gt"``). Progress is shown with tqdm; Ctrl-C stops early and keeps the
+visible mask (``masks="gt"``; ``auto`` finds the masks without ground truth). Progress is shown with tqdm; Ctrl-C stops early and keeps the
 results so far.
 """
 
@@ -106,15 +106,26 @@ def predict_dataset(
 
     ``references``: records already built by :func:`build_references` (a benchmark running several
     estimators builds them once).
+    ``masks``: ``gt`` (BOP mask_visib), ``auto`` (proposals + identification against every
+    reference, :mod:`sinref_app.perception`, no ground truth) or ``cnos:FILE`` (CNOS-style
+    detection JSON); see :mod:`sinref_app.perception.mask_source`. A target whose object is not
+    found counts under ``no_estimate`` with the reason.
     """
-    if masks != "gt":
-        raise DatasetError(f"mask source {masks!r} is not available yet; use --masks gt (instance segmentation is a separate issue)")
+    from sinref_app.perception.mask_source import make_mask_source
+
     if references is None:
         references = build_references(dataset, refs, split)
+    mask_source = make_mask_source(masks, references)  # before the loop: a bad name or file fails at once
     targets = limit_per_object_targets(list(iter_targets(dataset, split, set(references), refs, min_visib)), limit_per_object)
     results: list[PoseResult] = []
 
     def estimate_target(scene, im_id, inst, rgb, depth, K, mask, stats):
+        if masks != "gt":
+            mask, why = mask_source(scene, im_id, inst.obj_id, rgb, depth, K, mask)
+            if mask is None:
+                stats["no_estimate"] += 1
+                add_reason(stats, why)
+                return
         t0 = time.perf_counter()
         est = estimator.estimate(references[inst.obj_id], rgb, depth, K, mask)
         dt = time.perf_counter() - t0

@@ -125,6 +125,7 @@ def find_objects(
     t1 = time.perf_counter()
     sigs = [cache.get(references[n]) for n in names]
     ids, S = identify(sigs, proposals, rgb, identify_config)
+    ids = [replace(i, name=n) for i, n in zip(ids, names)]  # the caller's keys, not the records' own names
     timings["identify"] = time.perf_counter() - t1
 
     t2 = time.perf_counter()

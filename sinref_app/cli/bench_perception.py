@@ -1,0 +1,144 @@
+"""``sinref bench perception``: proposals, identification and poses with found masks vs GT masks.
+
+One run, the same targets for every row:
+
+1. perception over the targets' frames (:func:`sinref_app.perception.benchmark.bench_frames`):
+   proposal recall (IoU >= 0.5), identification accuracy, mean mask IoU, false finds, time/frame;
+2. pose recall ADD(-S)-0.1d of the estimator with ``--masks gt`` and with ``--masks auto``;
+3. the real LM-O frame (``--real``, default the shared data's ``real/lmo_scene2_im3``): proposal
+   recall and IoU against its masks;
+4. with ``--anchor``, the keypoint + RANSAC + ICP anchor (``shared/bench/baseline_kp.py``) on the
+   same targets, its median time per pose beside the estimator's, and the time of one frame's
+   find (proposals + identification + poses) against one pose.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def register_bench(bsub) -> None:
+    p = bsub.add_parser("perception", help="proposal recall, identification, pose recall with found vs GT masks")
+    p.add_argument("--dataset", required=True, help="BOP root with refs.json, e.g. `sinref synth --preset bench` output")
+    p.add_argument("--split", default="test")
+    p.add_argument("--refs", default=None)
+    p.add_argument("--estimator", default="geometric")
+    p.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
+    p.add_argument("--min-visib", type=float, default=0.1)
+    p.add_argument("--no-pose", action="store_true", help="perception numbers only (no pose recall)")
+    p.add_argument("--real", default=None, help="real BOP scene folder to score proposals on (default: shared real/lmo_scene2_im3)")
+    p.add_argument("--anchor", action="store_true", help="also time shared/bench/baseline_kp.py on the same targets")
+    p.add_argument("--anchor-script", default=None, help="path of baseline_kp.py (default: shared/bench/baseline_kp.py)")
+    p.add_argument("--out", default="bench_perception", help="folder for the report JSON and results CSVs")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sinref_app.cli.common import open_dataset_with_refs
+    from sinref_app.estimation.predict import build_references, iter_targets, limit_per_object_targets, predict_dataset
+    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.io.atomic import atomic_write_json
+    from sinref_app.io.results_csv import write_results
+    from sinref_app.metrics.evaluation import evaluate_results
+    from sinref_app.paths import shared_data_root
+    from sinref_app.perception.benchmark import bench_frames, bench_real_frame, frames_of
+
+    dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    references = build_references(dataset, refs, args.split)
+    targets = limit_per_object_targets(list(iter_targets(dataset, args.split, set(references), refs, args.min_visib)), args.limit)
+    keys = [(s.scene_id, im, gi) for s, im, gi, _ in targets]
+    report: dict = {"dataset": str(dataset.root), "limit": args.limit, "targets": len(keys)}
+
+    print(f"perception over {len(frames_of(keys))} frames ({len(keys)} targets, {len(references)} onboarded objects)", file=sys.stderr)
+    perc = bench_frames(dataset, references, frames_of(keys), args.split, args.min_visib)
+    report["perception"] = perc
+    print("\n== perception (no ground truth used; scored against mask_visib) ==")
+    print(f"visible objects {perc['visible_objects']} in {perc['frames']} frames, {perc['proposals_per_frame']:.1f} proposals/frame")
+    print(f"proposal recall (IoU>=0.5)   {perc['proposal_recall']:.1f} %   mean best IoU {perc['mean_best_iou']:.3f}")
+    print(f"identification accuracy      {perc['identification_accuracy']:.1f} %   mean identified IoU {perc['mean_identified_iou']:.3f}")
+    print(f"false finds                  {perc['false_finds']} ({perc['false_finds_per_frame']:.2f} per frame)")
+    print(f"time per frame (median)      {perc['median_frame_s']:.3f} s (proposals {perc['median_proposals_s']:.3f}, identification {perc['median_identify_s']:.3f})")
+
+    real = Path(args.real) if args.real else shared_data_root() / "real" / "lmo_scene2_im3"
+    if real.is_dir():
+        r = bench_real_frame(real, args.min_visib)
+        report["real"] = {"folder": str(real), **r}
+        print(f"\n== real frame {real.name} ==")
+        print(f"proposal recall (IoU>=0.5) {r['proposal_recall']:.1f} %  mean best IoU {r['mean_best_iou']:.3f}  "
+              f"({len(r['objects'])} objects, {r['proposals'][0]} proposals, {r['median_s']:.3f} s)")
+        print("  " + "  ".join(f"obj {o['obj_id']} ({o['visib_fract']:.2f} visible): {o['best_iou']:.2f}" for o in r["objects"]))
+
+    if not args.no_pose:
+        estimator = make_estimator(args.estimator)
+        rows = {}
+        for masks in ("gt", "auto"):
+            results, stats = predict_dataset(dataset, estimator, refs, args.split, masks, args.min_visib, args.limit,
+                                             references=references)
+            write_results(out / f"results_{masks}.csv", results)
+            tk = {tuple(k) for k in stats.pop("target_keys")}
+            rep = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, tk, vsd=False)
+            rep["predict_stats"] = stats
+            rows[masks] = rep
+        report["poses"] = rows
+        print(f"\n== poses [{estimator.name}], same {len(keys)} targets ==")
+        print(f"{'masks':>6} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'estimated':>9} {'median s/pose':>13}")
+        for m, rep in rows.items():
+            mm = rep["mean"]
+            print(f"{m:>6} {mm['add_s_01d']:>13.1f} {mm['auc_add_s']:>6.1f} {mm['ar_mssd']:>8.1f} {mm['estimated']:>9} {mm['median_time_s']:>13.3f}")
+        d = rows["auto"]["mean"]["add_s_01d"] - rows["gt"]["mean"]["add_s_01d"]
+        print(f"auto - gt: {d:+.1f} points (target: within 5)")
+        reasons = rows["auto"]["predict_stats"]["reasons"]
+        if reasons:
+            print("auto masks, no estimate: " + "; ".join(f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:5]))
+        if args.anchor:
+            report["speed"] = _anchor_speed(args, dataset, targets, out, rows["gt"])
+    atomic_write_json(out / "report.json", report)
+    print(f"\nreport: {out / 'report.json'}", file=sys.stderr)
+    return 0
+
+
+def _anchor_speed(args, dataset, targets, out: Path, gt_report: dict) -> dict:
+    """Run baseline_kp.py on a view of the dataset that lists exactly these targets; compare medians."""
+    from sinref_app.io.results_csv import read_results
+    from sinref_app.paths import shared_data_root
+
+    script = Path(args.anchor_script) if args.anchor_script else shared_data_root().parent / "bench" / "baseline_kp.py"
+    view = out / "anchor_view"
+    view.mkdir(exist_ok=True)
+    for name in ("models", args.split, "refs.json"):
+        link = view / name
+        if not link.exists():
+            link.symlink_to((Path(dataset.root) / name).resolve())
+    counts: dict[tuple, int] = {}
+    for s, im, _, inst in targets:
+        counts[(s.scene_id, im, inst.obj_id)] = counts.get((s.scene_id, im, inst.obj_id), 0) + 1
+    (view / "test_targets_bop19.json").write_text(json.dumps(
+        [{"scene_id": s, "im_id": i, "obj_id": o, "inst_count": n} for (s, i, o), n in counts.items()]))
+    csv = out / "results_anchor_kp.csv"
+    print(f"\nanchor: {script} on the same {len(counts)} targets ...", file=sys.stderr)
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, str(script), "--data", str(view), "--out", str(csv), "--split", args.split],
+                          cwd=script.parent, capture_output=True, text=True)
+    if proc.returncode != 0:
+        print(f"anchor failed: {proc.stderr[-500:]}", file=sys.stderr)
+        return {"error": proc.stderr[-500:]}
+    anchor = read_results(csv)
+    a_med = float(np.median([r.time_s for r in anchor]))
+    g_med = gt_report["mean"]["median_time_s"]
+    from sinref_app.metrics.evaluation import evaluate_results
+
+    a_rep = evaluate_results(dataset, anchor, args.split, None, None, args.min_visib, None, vsd=False)
+    print(f"\n== speed, same targets ==\ngeometric {g_med:.3f} s/pose (ADD(-S)-0.1d {gt_report['mean']['add_s_01d']:.1f} %)  "
+          f"anchor baseline_kp {a_med:.3f} s/pose ({a_rep['mean']['add_s_01d']:.1f} %)  ratio {g_med / a_med:.2f}x (target <= 1.3x); "
+          f"anchor wall {time.perf_counter() - t0:.0f} s")
+    return {"geometric_median_s": g_med, "anchor_median_s": a_med, "ratio": g_med / a_med,
+            "anchor_add_s_01d": a_rep["mean"]["add_s_01d"], "anchor_stdout_tail": proc.stdout[-300:]}
