@@ -159,6 +159,11 @@ class Project:
         atomic_write_image(folder / "thumb.png", make_thumbnail(record.rgb, record.mask))
         return folder
 
+    def write_thumbnail(self, name: str) -> Path:
+        """(Re)write ``references/<name>/thumb.png`` from the stored record (after a flow saved it)."""
+        rec = self.load_object(name)
+        return atomic_write_image(self.references_dir / name / "thumb.png", make_thumbnail(rec.rgb, rec.mask))
+
     def import_object(self, source: str | os.PathLike, name: str | None = None) -> Path:
         """Import a reference record folder made elsewhere (validated on the way in)."""
         from sinref_app.io.reference import load_reference

@@ -1,0 +1,228 @@
+"""Objects section: the project's onboarded objects with thumbnails; teach/annotate, import, rename,
+delete, re-annotate.
+
+"Teach on board" runs :func:`sinref_app.app.teach.teach_object` on a worker (the object on the
+board, the camera over it through the safety layer, one frame, the annotator's proposal confirmed
+by the operator; on ``sim://`` the object is staged by the simulated cell). "Annotate frame" opens
+the annotator widget (``sinref_app.ui.annotator_widget``) on a captured frame when it is installed.
+"Import record" copies a reference record folder made elsewhere (validated).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from PySide6.QtCore import QSize, Qt
+from PySide6.QtGui import QIcon, QPixmap
+from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QInputDialog, QLabel, QListWidget, QListWidgetItem,
+                               QPushButton, QVBoxLayout, QWidget)
+
+from sinref_app.errors import SinrefError
+
+
+def annotator_available() -> bool:
+    try:
+        import sinref_app.ui.annotator_widget  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class ObjectsSection(QWidget):
+    """See module docstring. ``ask_name(title, default) -> str | None`` is injectable (tests)."""
+
+    title = "Objects"
+
+    def __init__(self, ctl, parent=None) -> None:
+        super().__init__(parent)
+        self.ctl = ctl
+        self.ask_name = self._ask_name_dialog
+        self.pick_folder = self._pick_folder_dialog
+        #: the operator function handed to the teach flow (None: accept the annotator's proposal as
+        #: is; tests and the demo pass the simulated operator)
+        self.teach_operator = None
+        self.list = QListWidget()
+        self.list.setViewMode(QListWidget.ViewMode.IconMode)
+        self.list.setIconSize(QSize(96, 96))
+        self.list.setResizeMode(QListWidget.ResizeMode.Adjust)
+        self.list.setSpacing(8)
+        self.list.currentItemChanged.connect(self._selected)
+        self.details = QLabel("open or create a project (Ctrl+O) to onboard objects")
+        self.details.setWordWrap(True)
+        self.details.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+
+        self.teach_btn = QPushButton("Teach on board (Ctrl+T)")
+        self.annotate_btn = QPushButton("Annotate frame (Ctrl+N)")
+        self.import_btn = QPushButton("Import record (Ctrl+I)")
+        self.rename_btn = QPushButton("Rename (F2)")
+        self.delete_btn = QPushButton("Delete")
+        self.reannotate_btn = QPushButton("Re-annotate")
+        self.teach_btn.clicked.connect(self.teach)
+        self.annotate_btn.clicked.connect(self.annotate)
+        self.import_btn.clicked.connect(self.import_record)
+        self.rename_btn.clicked.connect(self.rename)
+        self.delete_btn.clicked.connect(self.delete)
+        self.reannotate_btn.clicked.connect(self.reannotate)
+        if not annotator_available():
+            self.annotate_btn.setEnabled(False)
+            self.annotate_btn.setToolTip("the annotator widget is not installed in this build; use Teach or Import")
+        buttons = QVBoxLayout()
+        for b in (self.teach_btn, self.annotate_btn, self.import_btn, self.rename_btn, self.reannotate_btn,
+                  self.delete_btn):
+            buttons.addWidget(b)
+        buttons.addStretch(1)
+        buttons.addWidget(self.details)
+        lay = QHBoxLayout(self)
+        lay.addWidget(self.list, 1)
+        bw = QWidget()
+        bw.setLayout(buttons)
+        bw.setMaximumWidth(320)
+        lay.addWidget(bw)
+        ctl.project_changed.connect(lambda p: self.refresh())
+        self.refresh()
+
+    # ------------------------------------------------------------------ list
+    def names(self) -> list[str]:
+        return [self.list.item(i).data(Qt.ItemDataRole.UserRole) for i in range(self.list.count())]
+
+    def selected_name(self) -> str | None:
+        it = self.list.currentItem()
+        return None if it is None else it.data(Qt.ItemDataRole.UserRole)
+
+    def refresh(self) -> None:
+        keep = self.selected_name()
+        self.list.clear()
+        proj = self.ctl.project
+        for b in (self.teach_btn, self.import_btn, self.rename_btn, self.delete_btn, self.reannotate_btn):
+            b.setEnabled(proj is not None)
+        if proj is None:
+            return
+        for e in proj.objects():
+            it = QListWidgetItem(e.name)
+            it.setData(Qt.ItemDataRole.UserRole, e.name)
+            if e.thumbnail is not None:
+                it.setIcon(QIcon(QPixmap(str(e.thumbnail))))
+            size = " x ".join(f"{v * 1000:.0f}" for v in e.box_size_m)
+            it.setToolTip(f"{e.name}\nbox {size} mm\ncreated {e.created}")
+            self.list.addItem(it)
+            if e.name == keep:
+                self.list.setCurrentItem(it)
+        self.details.setText(f"{self.list.count()} objects in {proj.folder}")
+
+    def _selected(self, cur, prev) -> None:
+        if cur is None or self.ctl.project is None:
+            return
+        e = next((o for o in self.ctl.project.objects() if o.name == cur.data(Qt.ItemDataRole.UserRole)), None)
+        if e is not None:
+            size = " x ".join(f"{v * 1000:.0f}" for v in e.box_size_m)
+            self.details.setText(f"<b>{e.name}</b><br>box {size} mm<br>created {e.created}<br>{e.folder}")
+
+    # ------------------------------------------------------------------ dialogs (injectable)
+    def _ask_name_dialog(self, title: str, default: str = "") -> str | None:
+        text, ok = QInputDialog.getText(self, title, "Object name:", text=default)
+        return text.strip() if ok and text.strip() else None
+
+    def _pick_folder_dialog(self, title: str) -> str | None:
+        d = QFileDialog.getExistingDirectory(self, title)
+        return d or None
+
+    # ------------------------------------------------------------------ actions
+    def _project(self):
+        if self.ctl.project is None:
+            raise SinrefError("open or create a project first (Ctrl+O)")
+        return self.ctl.project
+
+    def _guard(self, fn, *a) -> None:
+        try:
+            fn(*a)
+        except SinrefError as e:
+            self.ctl.error(str(e))
+
+    def teach(self, name: str | None = None, *, replace: bool = False) -> None:
+        self._guard(self._teach, name, replace)
+
+    def _teach(self, name: str | None, replace: bool) -> None:
+        from sinref_app.app.project import check_object_name
+        from sinref_app.app.teach import teach_object
+
+        proj = self._project()
+        session = self.ctl.require_session()
+        if name is None:
+            default = ""
+            if getattr(session, "sim", None) is not None:  # offer the next simulated object not taught yet
+                cell_objects = list(getattr(session.sim, "object_names", lambda: [])())
+                default = next((n for n in cell_objects if n not in proj.object_names()), "")
+            name = self.ask_name("Teach an object", default)
+            if name is None:
+                return
+        check_object_name(name)
+        if name in proj.object_names() and not replace:
+            raise SinrefError(f"an object named {name!r} exists already; use Re-annotate")
+        operator = self.teach_operator
+
+        def job(state):
+            import tempfile
+
+            out = Path(tempfile.mkdtemp(prefix="teach_", dir=proj.folder))
+            return teach_object(session, name, operator=operator, out_dir=out, progress=state.progress)
+
+        def done(result) -> None:
+            if not getattr(result, "ok", False):
+                self.ctl.warn(f"teach {name}: {getattr(result, 'reason', 'no record')}")
+                return
+            proj.add_object(result.record, replace=replace)
+            self.ctl.info(f"taught {name} ({getattr(result, 'presses', 0)} key presses)")
+            self.refresh()
+
+        self.ctl.run_job(f"teach {name}", job, on_done=done)
+
+    def annotate(self) -> None:
+        self.ctl.warn("annotate: the annotator widget opens from here once installed; use Teach on board")
+
+    def import_record(self, folder: str | None = None) -> None:
+        self._guard(self._import, folder)
+
+    def _import(self, folder: str | None) -> None:
+        proj = self._project()
+        folder = folder or self.pick_folder("Import a reference record folder")
+        if not folder:
+            return
+        path = proj.import_object(folder)
+        self.ctl.info(f"imported {path.name} from {folder}")
+        self.refresh()
+
+    def rename(self, new: str | None = None) -> None:
+        self._guard(self._rename, new)
+
+    def _rename(self, new: str | None) -> None:
+        proj = self._project()
+        old = self.selected_name()
+        if old is None:
+            raise SinrefError("select an object to rename")
+        new = new or self.ask_name(f"Rename {old}", old)
+        if not new or new == old:
+            return
+        proj.rename_object(old, new)
+        self.ctl.info(f"renamed {old} -> {new}")
+        self.refresh()
+
+    def delete(self, confirm: bool = True) -> None:
+        self._guard(self._delete, confirm)
+
+    def _delete(self, confirm: bool) -> None:
+        proj = self._project()
+        name = self.selected_name()
+        if name is None:
+            raise SinrefError("select an object to delete")
+        if confirm and not self.ctl.asker("Delete object", f"Move {name!r} to the project's trash?"):
+            return
+        dest = proj.delete_object(name)
+        self.ctl.info(f"deleted {name} (kept in {dest})")
+        self.refresh()
+
+    def reannotate(self) -> None:
+        name = self.selected_name()
+        if name is None:
+            self.ctl.error("select an object to re-annotate")
+            return
+        self.teach(name, replace=True)

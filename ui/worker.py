@@ -1,0 +1,134 @@
+"""Long work off the GUI thread: a plain-Python job function taking a :class:`TaskState`.
+
+Pattern (Orange's ``TaskState`` / ``ConcurrentMixin``, see ``shared/STYLE.md``): the job is a plain
+function ``fn(state, *args)`` that reports with ``state.progress(fraction, message)`` and checks
+``state.cancel`` (a :class:`threading.Event`) between steps; it can be tested without a widget.
+:class:`JobRunner` runs one job at a time on a :class:`QThreadPool` and delivers progress, the result
+and errors as Qt signals, which Qt queues onto the GUI thread (a :class:`QObject` created there).
+
+Thread affinity: ``JobRunner`` and its signals live on the GUI thread; ``fn`` runs on a pool thread
+and must never touch a widget.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
+
+from sinref_app.errors import SinrefError
+
+
+@dataclass
+class TaskState:
+    """Handed to a job: progress reporting and the cancel flag."""
+
+    cancel: threading.Event = field(default_factory=threading.Event)
+    _emit: Callable[[float, str], None] | None = None
+    partial: Callable[[Any], None] | None = None
+
+    def progress(self, fraction: float, message: str = "") -> None:
+        if self._emit is not None:
+            self._emit(float(max(0.0, min(1.0, fraction))), str(message))
+
+    def set_partial_result(self, value: Any) -> None:
+        if self.partial is not None:
+            self.partial(value)
+
+    @property
+    def cancelled(self) -> bool:
+        return self.cancel.is_set()
+
+
+class _Signals(QObject):
+    progress = Signal(float, str)
+    partial = Signal(object)
+    done = Signal(object)
+    failed = Signal(str, bool)  # message, expected (a SinrefError) or a bug
+    finished = Signal()
+
+
+class _Runnable(QRunnable):
+    def __init__(self, fn: Callable, state: TaskState, signals: _Signals, args: tuple, kwargs: dict) -> None:
+        super().__init__()
+        self.setAutoDelete(True)
+        self.fn, self.state, self.signals, self.args, self.kwargs = fn, state, signals, args, kwargs
+
+    def run(self) -> None:
+        s = self.signals
+        try:
+            result = self.fn(self.state, *self.args, **self.kwargs)
+        except SinrefError as e:
+            s.failed.emit(str(e), True)
+        except Exception as e:  # a bug: keep the app alive, show the trace in the log
+            s.failed.emit(f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}", False)
+        else:
+            s.done.emit(result)
+        finally:
+            s.finished.emit()
+
+
+class JobRunner(QObject):
+    """Runs one named job at a time; ``busy`` while it runs.
+
+    Signals: ``started(name)``, ``progress(fraction, message)``, ``finished(name)``,
+    ``failed(name, message)``. Per-job callbacks ``on_done(result)`` / ``on_error(message)`` /
+    ``on_partial(value)`` run on the GUI thread.
+    """
+
+    started = Signal(str)
+    progress = Signal(float, str)
+    finished = Signal(str)
+    failed = Signal(str, str)
+
+    def __init__(self, parent: QObject | None = None, pool: QThreadPool | None = None) -> None:
+        super().__init__(parent)
+        self.pool = pool or QThreadPool.globalInstance()
+        self.name: str | None = None
+        self.state: TaskState | None = None
+        self._signals: _Signals | None = None
+
+    @property
+    def busy(self) -> bool:
+        return self.name is not None
+
+    def start(self, name: str, fn: Callable, *args: Any, on_done: Callable[[Any], None] | None = None,
+              on_error: Callable[[str], None] | None = None, on_partial: Callable[[Any], None] | None = None,
+              **kwargs: Any) -> TaskState:
+        """Start ``fn(state, *args, **kwargs)`` on the pool; refuses while another job runs."""
+        if self.busy:
+            raise RuntimeError(f"job {self.name!r} is still running")
+        sig = _Signals()  # created on the GUI thread: its slots run there
+        state = TaskState()
+        state._emit = sig.progress.emit
+        state.partial = sig.partial.emit
+        sig.progress.connect(self.progress)
+        if on_partial is not None:
+            sig.partial.connect(on_partial)
+        if on_done is not None:
+            sig.done.connect(on_done)
+
+        def failed(msg: str, expected: bool) -> None:
+            self.failed.emit(name, msg)
+            if on_error is not None:
+                on_error(msg)
+
+        sig.failed.connect(failed)
+        sig.finished.connect(self._finished)
+        self.name, self.state, self._signals = name, state, sig
+        self.started.emit(name)
+        self.pool.start(_Runnable(fn, state, sig, args, kwargs))
+        return state
+
+    def cancel(self) -> None:
+        if self.state is not None:
+            self.state.cancel.set()
+
+    def _finished(self) -> None:
+        name = self.name or ""
+        self.name, self.state, self._signals = None, None, None
+        self.finished.emit(name)
