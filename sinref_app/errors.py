@@ -12,7 +12,12 @@ Tree::
     │   ├── CorruptFileError
     │   ├── InvalidDepthError   depth all zero / NaN / wrong shape
     │   ├── InvalidMaskError    mask empty, too few points, wrong shape
-    │   └── IntrinsicsError     intrinsics that do not fit the image
+    │   ├── IntrinsicsError     intrinsics that do not fit the image
+    │   ├── OutputNotWritableError  an output folder/file cannot be written
+    │   └── AnnotationError     the annotator cannot go on (board, object, autosave)
+    │       ├── BoardNotVisibleError
+    │       ├── ObjectNotFoundError  nothing standing on or near the board
+    │       └── AutosaveMismatchError  an autosave of another frame exists
     ├── DatasetError          malformed BOP dataset / refs.json / results CSV
     ├── EstimationError       estimator could not run (unknown estimator, ...)
     ├── CalibrationError      calibration inputs or results refused
@@ -56,6 +61,26 @@ class InvalidMaskError(InputError):
 
 class IntrinsicsError(InputError):
     """Camera intrinsics are invalid or do not fit the image size."""
+
+
+class OutputNotWritableError(InputError):
+    """An output folder or file cannot be created or written (permissions, read-only disk)."""
+
+
+class AnnotationError(InputError):
+    """The annotator cannot propose or save a box for this frame."""
+
+
+class BoardNotVisibleError(AnnotationError):
+    """No (or too little of the) calibration board is visible in the annotated frame."""
+
+
+class ObjectNotFoundError(AnnotationError):
+    """No object stands on or near the board in the annotated frame's depth."""
+
+
+class AutosaveMismatchError(AnnotationError):
+    """An unfinished annotation of another frame is autosaved in the output folder (it is kept)."""
 
 
 class DatasetError(SinrefError):
