@@ -17,7 +17,18 @@ def available_estimators() -> tuple[str, ...]:
 
 
 def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None) -> PoseEstimator:
-    """Build an estimator by name; ``weights`` is a checkpoint path for the learned ones."""
+    """Build an estimator by name; ``weights`` is a checkpoint path for the learned ones.
+
+    Every estimator built here carries the plausibility gates
+    (:mod:`sinref_app.estimation.plausibility`): a query depth that cannot be metric depth is
+    refused, a pose behind the camera, away from the query's points or scoring 0 is "no estimate"."""
+    from sinref_app.estimation.plausibility import gate_estimator
+
+    # the centroid baseline does not score its poses (its 0.0 means "unscored"): geometric gates only
+    return gate_estimator(_build(name, weights), score_gate=name != "centroid")
+
+
+def _build(name: str, weights: str | None) -> PoseEstimator:
     if name == "geometric":
         from sinref_app.estimation.geometric import GeometricEstimator
 

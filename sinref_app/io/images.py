@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sinref_app.errors import CorruptFileError, InvalidMaskError, MissingFileError
+from sinref_app.errors import CorruptFileError, InvalidDepthError, InvalidMaskError, MissingFileError
 
 
 def _read(path: str | os.PathLike, flags: int) -> np.ndarray:
@@ -50,6 +50,14 @@ def read_depth_raw(path: str | os.PathLike) -> np.ndarray:
             d = d[..., 0]
         else:
             raise CorruptFileError(f"depth image {path} has {d.shape[2]} channels; expected a single-channel image")
+    if d.ndim != 2:
+        raise CorruptFileError(f"depth image {path} has shape {d.shape}; expected a single-channel (H, W) image")
+    if d.dtype in (np.uint8, np.int8, np.bool_) or not np.issubdtype(d.dtype, np.number) or np.iscomplexobj(d):
+        # 8 bits cannot hold metric depth at any useful scale (256 steps): this is a visualisation
+        raise InvalidDepthError(
+            f"depth image {path} is {d.dtype} ({'8-bit' if d.dtype.itemsize == 1 else 'not a real number'}); expected"
+            " metric depth: a 16-bit PNG in depth-scale units (e.g. millimetres), a float TIFF/EXR or a float/uint16 .npy"
+            " (an 8-bit PNG is usually a depth visualisation saved by mistake)")
     return d
 
 
