@@ -36,9 +36,13 @@ def _field(obj, *names, default=""):
 
 
 def tally_text(report) -> str:
+    """``"2 of 3 placed (placed 2, not caught 1)"`` from a :class:`~sinref_app.app.grasp_all.GraspAllReport`."""
     rows = pick_rows(report)
-    ok = sum(1 for r in rows if bool(_field(r, "ok", "success", "in_bin", default=False)))
-    return f"{ok} of {len(rows)} picked"
+    ok = sum(1 for r in rows if getattr(r, "placed", False))
+    tally = report.tally() if callable(getattr(report, "tally", None)) else {}
+    detail = ", ".join(f"{k} {v}" for k, v in sorted(tally.items()))
+    stop = f"; stopped: {report.stop_reason}" if getattr(report, "stopped", False) else ""
+    return f"{ok} of {len(rows)} placed ({detail}){stop}"
 
 
 class GraspSection(QWidget):
@@ -71,7 +75,7 @@ class GraspSection(QWidget):
         self.plan_table.setHorizontalHeaderLabels(["#", "object", "grasp"])
         self.plan_table.horizontalHeader().setSectionResizeMode(2, QHeaderView.ResizeMode.Stretch)
         self.result_table = QTableWidget(0, 4)
-        self.result_table.setHorizontalHeaderLabels(["object", "result", "class", "reason"])
+        self.result_table.setHorizontalHeaderLabels(["object", "result", "attempts", "reason"])
         self.result_table.horizontalHeader().setSectionResizeMode(3, QHeaderView.ResizeMode.Stretch)
         self.progress_list = QListWidget()
         right = QSplitter()
@@ -120,8 +124,7 @@ class GraspSection(QWidget):
         def job(state):
             rep = find_all(session, refs, progress=lambda f, m: state.progress(0.9 * f, m), cancel=state.cancel)
             state.progress(0.95, "planning grasps")
-            return rep, plan_grasps(rep, refs, planner=planner, session=session) if _takes_session(plan_grasps) \
-                else plan_grasps(rep, refs, planner=planner)
+            return rep, plan_grasps(rep, refs, planner=planner, session=session)
 
         def done(out) -> None:
             rep, plans = out
@@ -131,7 +134,7 @@ class GraspSection(QWidget):
             self.image.set_image(draw_grasp_plan(rep_img, plans))
             self.plan_table.setRowCount(len(plans))
             for k, p in enumerate(plans):
-                desc = _field(p, "description", "reason", "strategy", default="")
+                desc = (f"width {p.width_m * 1000:.0f} mm, score {p.score:.2f}" if p.ok else f"no grasp: {p.reason}")
                 for c, v in enumerate((str(k + 1), _field(p, "name", default="?"), str(desc))):
                     self.plan_table.setItem(k, c, QTableWidgetItem(v))
             self.ctl.info(f"plan: {len(plans)} grasps ({planner})")
@@ -174,18 +177,8 @@ class GraspSection(QWidget):
         rows = pick_rows(report)
         self.result_table.setRowCount(len(rows))
         for r, p in enumerate(rows):
-            vals = (_field(p, "name", default="?"), _field(p, "outcome", "result", "grasp", default=""),
-                    _field(p, "failure", "failure_class", "klass", default=""), _field(p, "reason", default=""))
+            vals = (p.name, p.outcome, p.attempts, p.reason)
             for c, v in enumerate(vals):
                 self.result_table.setItem(r, c, QTableWidgetItem(str(v)))
         self.tally.setText(tally_text(report))
         self.ctl.info(f"grasp all: {self.tally.text()}")
-
-
-def _takes_session(fn) -> bool:
-    import inspect
-
-    try:
-        return "session" in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False

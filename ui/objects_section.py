@@ -150,7 +150,7 @@ class ObjectsSection(QWidget):
         if name is None:
             default = ""
             if getattr(session, "sim", None) is not None:  # offer the next simulated object not taught yet
-                cell_objects = list(getattr(session.sim, "object_names", lambda: [])())
+                cell_objects = list(getattr(getattr(session.sim, "cell", None), "objects", {}))
                 default = next((n for n in cell_objects if n not in proj.object_names()), "")
             name = self.ask_name("Teach an object", default)
             if name is None:

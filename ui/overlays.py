@@ -86,7 +86,7 @@ def draw_grasp_plan(report, plans, T_cam2base: np.ndarray | None = None) -> np.n
 
 def grasp_pose_of(plan) -> np.ndarray | None:
     """The plan's grasp (TCP) pose in the base frame, whatever the planner calls it."""
-    for attr in ("T_tcp2base", "T_grasp2base", "T_tool2base", "grasp_T_tcp2base"):
+    for attr in ("T_grasp", "T_tcp2base", "T_grasp2base", "T_tool2base"):
         T = getattr(plan, attr, None)
         if T is not None:
             return np.asarray(T, float)

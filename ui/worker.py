@@ -77,7 +77,8 @@ class JobRunner(QObject):
 
     Signals: ``started(name)``, ``progress(fraction, message)``, ``finished(name)``,
     ``failed(name, message)``. Per-job callbacks ``on_done(result)`` / ``on_error(message)`` /
-    ``on_partial(value)`` run on the GUI thread.
+    ``on_partial(value)`` run on the GUI thread; ``on_done``/``on_error`` run after the runner is
+    free again (``busy`` False), so they may start the next job.
     """
 
     started = Signal(str)
@@ -109,16 +110,22 @@ class JobRunner(QObject):
         sig.progress.connect(self.progress)
         if on_partial is not None:
             sig.partial.connect(on_partial)
-        if on_done is not None:
-            sig.done.connect(on_done)
+        outcome: dict = {}
+        sig.done.connect(lambda result: outcome.update(result=result))
+        sig.failed.connect(lambda msg, expected: outcome.update(error=msg))
 
-        def failed(msg: str, expected: bool) -> None:
-            self.failed.emit(name, msg)
-            if on_error is not None:
-                on_error(msg)
+        def finished() -> None:
+            # the runner is free again BEFORE the callbacks run, so a callback may start the next job
+            self.name, self.state, self._signals = None, None, None
+            self.finished.emit(name)
+            if "error" in outcome:
+                self.failed.emit(name, outcome["error"])
+                if on_error is not None:
+                    on_error(outcome["error"])
+            elif on_done is not None:
+                on_done(outcome.get("result"))
 
-        sig.failed.connect(failed)
-        sig.finished.connect(self._finished)
+        sig.finished.connect(finished)
         self.name, self.state, self._signals = name, state, sig
         self.started.emit(name)
         self.pool.start(_Runnable(fn, state, sig, args, kwargs))
@@ -127,8 +134,3 @@ class JobRunner(QObject):
     def cancel(self) -> None:
         if self.state is not None:
             self.state.cancel.set()
-
-    def _finished(self) -> None:
-        name = self.name or ""
-        self.name, self.state, self._signals = None, None, None
-        self.finished.emit(name)

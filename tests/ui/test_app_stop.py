@@ -1,0 +1,43 @@
+"""STOP (Esc) during a move halts the simulated arm through the safety layer; the app stays usable."""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6.QtCore import Qt
+
+
+def test_escape_during_a_move_stops_the_arm_and_the_app_stays_usable(qtbot, make_window, connect):
+    url = "sim://ui-stop?objects=none&scale=0.5"
+    win = make_window(url)
+    session = connect(win)
+    cal = win.sections["calibration"]
+    win.show_section("calibration")
+    start = session.T_flange2base()[:3, 3].copy()
+    cal.camera_over_board()  # a ~0.4 m move, confirmed through the (patched) dialog
+    qtbot.waitUntil(lambda: session.robot.status().moving, timeout=30_000)
+    qtbot.keyClick(win, Qt.Key.Key_Escape)
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
+    assert win.ctl.stop_times, "Esc did not reach STOP"
+    assert session.stopped.is_set() and session.robot.fault
+    assert not session.robot.status().moving
+    halted = session.T_flange2base()[:3, 3].copy()
+    assert np.linalg.norm(halted - start) > 0.002  # it was moving ...
+    target = cal.board_x.value(), cal.board_y.value()
+    assert np.linalg.norm(halted[:2] - np.array(target)) > 0.02  # ... and did not arrive
+    session.sim.cell.step(240)  # one more simulated second: the arm holds where it stopped
+    assert np.linalg.norm(session.T_flange2base()[:3, 3] - halted) < 0.003
+    assert any(level == "safety" and "STOP" in t for level, t in win.log_lines)
+    # refused while the fault is latched, usable again after Acknowledge
+    win.ctl.asker = lambda title, text: True
+    cal.camera_over_board()
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
+    assert np.linalg.norm(session.T_flange2base()[:3, 3] - halted) < 0.003
+    qtbot.keyClick(win, Qt.Key.Key_A, Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.ShiftModifier)
+    assert not session.stopped.is_set() and session.robot.fault is None
+    cal.camera_over_board()
+    qtbot.waitUntil(lambda: cal.board_view is not None or not win.ctl.runner.busy, timeout=60_000)
+    assert cal.board_view is not None or win.ctl.runner.busy, win.log_lines[-6:]
+    qtbot.waitUntil(lambda: cal.board_view is not None, timeout=60_000)  # moved, then detected the board
+    assert cal.board_view is not None, win.log_lines[-6:]
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
+    assert cal.board_view.n_corners > 0
