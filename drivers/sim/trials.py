@@ -55,6 +55,7 @@ class SimCellHooks:
         self.camera = sim.open_camera(url)
         self.bin_id: int | None = None
         self.assets: dict = {}
+        self.staged: dict[str, np.ndarray] = {}  # where each object stood on the board when taught
         self._trial_bodies: list[int] = []
         self._ensure_bin()
 
@@ -81,8 +82,25 @@ class SimCellHooks:
     def default_limits(self):
         from sinref_app.drivers.safety import Box, SafetyLimits
 
+        ik = self.robot._ik
         return SafetyLimits(workspace=Box((0.15, -0.55, 0.004), (0.9, 0.6, 0.8), "cell"),
-                            tool_points=((0.0, 0.0, 0.0), tuple(self.cell.T_tcp2flange[:3, 3])))
+                            tool_points=((0.0, 0.0, 0.0), tuple(self.cell.T_tcp2flange[:3, 3])),
+                            joint_lower=tuple(ik.lower), joint_upper=tuple(ik.upper))
+
+    def fk(self, q) -> np.ndarray:
+        """``T_flange2base`` of joint angles ``q`` (rad), on the IK twin (nothing moves)."""
+        return self.robot._ik.fk(q)
+
+    def view_joints(self, T_flange2base: np.ndarray) -> np.ndarray | None:
+        """Joint angles for a view pose, solved from the home posture (a joint move gets there from
+        anywhere, where a straight line may leave the arm's reachable set)."""
+        from sinref_app.drivers.sim.cell import HOME_JOINTS
+
+        key = tuple(np.round(np.asarray(T_flange2base, float).ravel(), 6))
+        cache = self.__dict__.setdefault("_view_q", {})
+        if key not in cache:
+            cache[key] = self.robot._ik.solve(np.asarray(T_flange2base, float), HOME_JOINTS)
+        return cache[key]
 
     def reachable(self, T_flange2base: np.ndarray) -> bool:
         """The arm's IK reaches this flange pose (solved on the robot's kinematic twin, nothing moves)."""
@@ -200,7 +218,7 @@ class SimCellHooks:
         from sinref_app.drivers.sim import staging
 
         T0 = self.cell.object_pose(name)
-        staging.place_on_board(self.cell, name, yaw, asset=self.asset(name))
+        self.staged[name] = staging.place_on_board(self.cell, name, yaw, asset=self.asset(name))
         return (name, T0)
 
     def restore(self, token) -> None:
@@ -332,5 +350,66 @@ def setup_trial(hooks: SimCellHooks, index: int, seed: int, placement: str, targ
     return scene
 
 
-__all__ = ["BIN_CENTRE", "DISTRACTORS", "GRASPABLE", "SimCellHooks", "TrialObject", "TrialScene",
+# -- scoring (ground truth: trials only) ------------------------------------------------------
+
+FAILURE_CLASSES = ("not found", "misidentified", "pose rejected", "pose wrong", "unreachable", "collision",
+                   "slipped", "safety stop")
+#: a pose counts as wrong for grasping when its box centre is off by more than this (m) ...
+POSE_WRONG_CENTRE_M = 0.02
+#: ... or one of its box axes (up to sign: a box is symmetric) by more than this (degrees)
+POSE_WRONG_AXIS_DEG = 20.0
+
+
+def reference_to_model(hooks: SimCellHooks, name: str, T_refobj2cam: np.ndarray, T_staged_obj2world: np.ndarray) -> np.ndarray:
+    """``T_ref2model``: the reference's object frame (the annotated box) in the model frame, from the
+    teach frame's ground truth (scoring only). Call right after the teach capture."""
+    T_cam2world = hooks.camera.last_truth.T_cam2world
+    return invert_T(T_staged_obj2world) @ T_cam2world @ np.asarray(T_refobj2cam, float)
+
+
+def box_pose_error(T_est_ref2base: np.ndarray, T_gt_model2base: np.ndarray, T_ref2model: np.ndarray,
+                   box_center_m) -> tuple[float, float]:
+    """(centre error m, worst box-axis error deg up to sign) of an estimated box against the truth."""
+    T_gt = T_gt_model2base @ T_ref2model
+    c = np.asarray(box_center_m, float)
+    ce = float(np.linalg.norm((T_est_ref2base[:3, :3] @ c + T_est_ref2base[:3, 3]) - (T_gt[:3, :3] @ c + T_gt[:3, 3])))
+    cos = np.abs(np.sum(T_est_ref2base[:3, :3] * T_gt[:3, :3], axis=0))
+    return ce, float(np.degrees(np.arccos(np.clip(cos.min(), -1.0, 1.0))))
+
+
+def mask_iou(a, b) -> float:
+    if a is None or b is None:
+        return 0.0
+    a, b = np.asarray(a, bool), np.asarray(b, bool)
+    u = (a | b).sum()
+    return float((a & b).sum() / u) if u else 0.0
+
+
+def classify(outcome: str, *, in_bin: bool, found_iou: float | None, pose_err: tuple[float, float] | None,
+             wrong_object_in_bin: bool = False) -> str | None:
+    """The failure class of one target (None: picked and in the bin) from the flow's outcome and the
+    ground truth (the last find's mask IoU with the true visible mask, the box pose error)."""
+    if in_bin:
+        return None
+    if outcome == "stopped":
+        return "safety stop"
+    if outcome == "not found":
+        return "not found"
+    if found_iou is not None and found_iou < 0.3:
+        return "misidentified"
+    if outcome == "rejected":
+        return "pose rejected"
+    if pose_err is not None and (pose_err[0] > POSE_WRONG_CENTRE_M or pose_err[1] > POSE_WRONG_AXIS_DEG):
+        return "pose wrong"
+    if outcome in ("unreachable", "no grasp"):
+        return "unreachable"
+    if outcome == "collision":
+        return "collision"
+    if outcome == "placed" and wrong_object_in_bin:
+        return "misidentified"
+    return "slipped"  # not caught, dropped, or "placed" but not in the bin
+
+
+__all__ = ["BIN_CENTRE", "DISTRACTORS", "FAILURE_CLASSES", "GRASPABLE", "SimCellHooks", "TrialObject", "TrialScene",
+           "box_pose_error", "classify", "mask_iou", "reference_to_model",
            "distractor_pool", "graspable_pool", "setup_trial"]

@@ -36,6 +36,10 @@ log = logging.getLogger(__name__)
 TRAVEL_SPEED = 0.2
 APPROACH_SPEED = 0.1
 ACCEL = 1.0
+JOINT_SPEED = 0.5  # rad/s, below the safety layer's 30 deg/s cap
+JOINT_ACCEL = 1.5  # rad/s^2
+#: height (m, base frame) the flange rises to before travelling to a view
+CLEAR_Z_M = 0.35
 
 
 @dataclass
@@ -106,7 +110,8 @@ class CellSession:
             if on_event is not None:
                 on_event(msg)
 
-        safe = SafeRobot(raw_robot, limits, confirm=confirm, assume_yes=assume_yes, on_event=event)
+        safe = SafeRobot(raw_robot, limits, confirm=confirm, assume_yes=assume_yes, on_event=event,
+                         forward_kinematics=sim_hooks.fk if sim_hooks is not None else None)
         # calibrations
         if handeye is not None:
             from sinref_app.calibration.store import load_calibration
@@ -180,6 +185,30 @@ class CellSession:
         self.check_stopped()
         self.robot.move_linear(T_flange2base, speed, ACCEL)
         self.check_stopped()
+
+    def go_to_view(self, T_view: np.ndarray) -> None:
+        """Move to a view pose from anywhere: first straight up (clear of the parts), then on the
+        simulated cell by a joint move (a straight line between far-apart wrist orientations can
+        leave the arm's reachable set), at a real cell on a straight line."""
+        self.check_stopped()
+        T = self.T_flange2base()
+        if T[2, 3] < CLEAR_Z_M - 0.01:
+            up = T.copy()
+            up[2, 3] = CLEAR_Z_M
+            try:
+                self.move(up, APPROACH_SPEED)
+            except SinrefError:
+                self.check_stopped()
+                if self.robot.fault is not None and self.sim is None:
+                    raise
+                self.robot.acknowledge_fault()  # sim: the stand-in for the operator's acknowledgement
+        q = self.sim.view_joints(T_view) if self.sim is not None else None
+        if q is not None and self.robot.limits.joint_lower is not None:
+            self.check_stopped()
+            self.robot.move_joints(q, JOINT_SPEED, JOINT_ACCEL)
+            self.check_stopped()
+        else:
+            self.move(T_view)
 
     # ------------------------------------------------------------------ stop / acknowledge / close
     def stop(self, reason: str = "STOP pressed") -> None:

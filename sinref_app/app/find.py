@@ -88,7 +88,7 @@ def find_all(session: CellSession, references: dict, *, estimator="geometric", m
     t0 = time.perf_counter()
     if move_to_view and session.find_view is not None:
         say(0.05, "find: camera to the find view")
-        session.move(session.find_view)
+        session.go_to_view(session.find_view)
     frame, T_flange2base = session.capture_posed()
     session.check_stopped()
     T_cam2base = T_flange2base @ session.T_cam2flange

@@ -179,9 +179,11 @@ def execute_pick(session: CellSession, plan: GraspPlan) -> tuple[str, str]:
         return what, f"gripper reports {st.state.value} after the lift (opening {st.position_mm or 0:.1f} mm)"
     if session.bin_drop is None:
         raise SafetyViolation("no bin configured (bin_drop): cannot place the part")
-    T_place = plan.T_lift.copy()
-    T_place[:3, 3] = session.bin_drop
-    session.move(fl(T_place), TRAVEL_SPEED)
+    # carry it over the bin, hand pointing down (from anywhere: up, then to the drop pose)
+    from sinref_app.grasping.planners import INWARD, tcp_pose
+
+    T_place = tcp_pose(session.bin_drop, INWARD, [1.0, 0.0, 0.0], session.finger_axis_tcp)
+    session.go_to_view(fl(T_place))
     st = grip.status()
     held = st.state is GripState.OBJECT_CAUGHT
     grip.open()
@@ -220,8 +222,10 @@ def _recover(session: CellSession) -> bool:
 
 def run_grasp_all(session: CellSession, references: dict, *, planner: str = "paper", estimator="geometric",
                   min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[float, str], None] | None = None,
-                  cancel: threading.Event | None = None, max_attempts: int = 2) -> GraspAllReport:
-    """Pick every referenced object into the bin (see module docstring)."""
+                  cancel: threading.Event | None = None, max_attempts: int = 2,
+                  on_find: Callable[[FindReport], None] | None = None) -> GraspAllReport:
+    """Pick every referenced object into the bin (see module docstring). ``on_find(find_report)``
+    is called after every find (the window's live view; the benchmark's scoring)."""
     if planner not in PLANNERS:
         raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     if not references:
@@ -248,8 +252,19 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
             if cancelled():
                 break
             say(len(done) / n, f"find ({len(done)}/{n} done)")
-            fr = find_all(session, references, estimator=est, min_score=min_score, cancel=cancel)
+            try:
+                fr = find_all(session, references, estimator=est, min_score=min_score, cancel=cancel)
+            except SinrefError as e:  # cannot get to the find view / capture: the run ends here
+                if cancelled() or isinstance(e, SafetyViolation) and "stopped by the operator" in str(e):
+                    break
+                for o in report.objects:
+                    if o.name not in done and o.outcome in ("not tried", "not found", "rejected"):
+                        o.outcome, o.reason = "error", f"find failed: {e}"
+                report.stop_reason = f"find failed: {e}"
+                break
             report.finds += 1
+            if on_find is not None:
+                on_find(fr)
             for s in fr.stand_ins:
                 if s not in report.stand_ins:
                     report.stand_ins.append(s)

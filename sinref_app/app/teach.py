@@ -52,7 +52,7 @@ def move_to_first_reachable(session: CellSession, poses: list[np.ndarray]) -> np
             last = f"pose at {np.round(T[:3, 3], 3).tolist()} is not reachable"
             continue
         try:
-            session.move(T)
+            session.go_to_view(T)
             return T
         except DeviceFaultError as e:  # refused before motion (IK on the way) : try the next
             last = str(e)
@@ -102,7 +102,7 @@ def teach_object(session: CellSession, name: str, *, board=None, operator=None, 
         result.path = save_reference(rec, out_dir / name)
         say(0.9, f"teach {name}: saved")
         if sim is not None:
-            session.move(T_home)
+            session.go_to_view(T_home)
     finally:
         if staged is not None:
             sim.restore(staged)

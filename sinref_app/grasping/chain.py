@@ -23,9 +23,9 @@ from numpy.typing import ArrayLike, NDArray
 from sinref_app.geometry.transforms import check_T, compose, invert_T
 
 #: default minimum estimator score for a pose to be grasped (the geometric estimator's fit score,
-#: in [0, 1]); below it the pose is rejected with a reason. Chosen from the sim grasp benchmark:
-#: correct poses there score 0.55-0.9, the wrong ones mostly below 0.45 (docs/grasping.md).
-DEFAULT_MIN_SCORE = 0.45
+#: in [0, 1]); below it the pose is rejected with a reason. Chosen on the sim cell (docs/grasping.md):
+#: poses within a few mm scored 0.39-0.9 there, the flipped or misplaced ones 0.0-0.1.
+DEFAULT_MIN_SCORE = 0.2
 
 
 def obj2base(T_flange2base: ArrayLike, T_cam2flange: ArrayLike, T_obj2cam: ArrayLike) -> NDArray[np.float64]:

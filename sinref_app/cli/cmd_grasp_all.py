@@ -1,0 +1,284 @@
+"""``sinref grasp-all``: pick every onboarded object into the bin — measured trials on the simulated
+cell (``--sim``), or one scene at a real cell, through the same flows (:mod:`sinref_app.app`).
+
+Simulated trials (``--sim --trials N --seed S --placement planar|non-planar --planner paper|pose|both``):
+the graspable objects (:data:`sinref_app.drivers.sim.trials.GRASPABLE`) are onboarded once each
+through the annotator on the board (the teach flow, its simulated operator); then each trial lays
+out 2-3 of them plus 0-2 distractors from the seed and runs :func:`sinref_app.app.grasp_all.run_grasp_all`
+with their references. A trial counts only if every target ends in the bin. Failures are classified
+with the simulator's ground truth (scoring only; the flow never sees it). ``--planner both`` runs
+every scene with each planner (the same scene, laid out again). Ctrl-C keeps the finished trials.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sinref_app.errors import InputError, SafetyViolation
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("grasp-all", help="pick every onboarded object into the bin: simulated trials (--sim) or a real cell")
+    p.add_argument("--sim", action="store_true", help="measured trials on the simulated cell")
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0, help="seed of the trial scenes")
+    p.add_argument("--placement", choices=("planar", "non-planar"), default="planar")
+    p.add_argument("--planner", choices=("paper", "pose", "both"), default="paper")
+    p.add_argument("--estimator", default="geometric")
+    p.add_argument("--scale", type=float, default=1.0, help="sim camera image scale (1.0 = 640x480)")
+    p.add_argument("--json", default=None, help="write the full report here")
+    p.add_argument("--out", default="grasp_all_out", help="folder for the references taught in the sim trials")
+    p.add_argument("--camera", default=None, help="real cell: camera URL")
+    p.add_argument("--robot", default=None, help="real cell: robot URL")
+    p.add_argument("--gripper", default=None, help="real cell: gripper URL")
+    p.add_argument("--handeye", default=None, help="hand-eye calibration file (T_cam2flange)")
+    p.add_argument("--tcp", default=None, help="TCP calibration file (T_flange2tool)")
+    p.add_argument("--references", default=None, help="real cell: folder of reference records (one sub-folder each)")
+    p.add_argument("--bin", default=None, help="real cell: TCP position x,y,z (m, base frame) above the bin")
+    p.add_argument("--workspace", default=None, help="real cell: workspace box lo_x,lo_y,lo_z,hi_x,hi_y,hi_z (m)")
+    p.add_argument("--confirm", action="store_true", help="allow every motion without asking (sim trials need it)")
+    p.set_defaults(func=run)
+
+
+def _floats(text: str, n: int, what: str) -> list[float]:
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise InputError(f"{what} must be {n} comma-separated numbers, got {text!r}") from None
+    if len(v) != n:
+        raise InputError(f"{what} needs {n} numbers, got {len(v)}")
+    return v
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sim:
+        return run_sim_trials(args)
+    return run_real(args)
+
+
+# ---------------------------------------------------------------------------------------------- real cell
+
+def _ask(req) -> bool:
+    print(f"about to: {req.describe()}", file=sys.stderr)
+    try:
+        return input("move? [y/N] ").strip().lower() in ("y", "yes")
+    except EOFError:
+        return False
+
+
+def run_real(args: argparse.Namespace) -> int:
+    from sinref_app.app.cell import CellSession
+    from sinref_app.app.grasp_all import run_grasp_all
+    from sinref_app.cli.common import print_json
+    from sinref_app.io.reference import load_reference
+
+    if not (args.camera and args.robot and args.gripper):
+        raise InputError("a real cell needs --camera, --robot and --gripper URLs (or --sim for the simulated trials)")
+    if not args.references:
+        raise InputError("--references FOLDER (the onboarded objects' records) is required at a real cell")
+    limits = None
+    if args.workspace:
+        from sinref_app.drivers.safety import Box, SafetyLimits
+
+        w = _floats(args.workspace, 6, "--workspace")
+        limits = SafetyLimits(workspace=Box(tuple(w[:3]), tuple(w[3:]), "cell"))
+    folder = Path(args.references)
+    if not folder.is_dir():
+        raise InputError(f"references folder not found: {folder}")
+    refs = {d.name: load_reference(d) for d in sorted(folder.iterdir()) if (d / "record.json").is_file()}
+    if not refs:
+        raise InputError(f"no reference records (*/record.json) in {folder}")
+    session = CellSession.open(args.camera, args.robot, args.gripper, limits=limits,
+                               confirm=None if args.confirm else _ask, assume_yes=args.confirm,
+                               handeye=args.handeye, tcp=args.tcp,
+                               bin_drop=_floats(args.bin, 3, "--bin") if args.bin else None)
+    try:
+        report = run_grasp_all(session, refs, planner="paper" if args.planner == "both" else args.planner,
+                               estimator=args.estimator, progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))
+    except KeyboardInterrupt:
+        session.stop("Ctrl-C")
+        raise
+    finally:
+        session.close()
+    out = report.to_json()
+    if args.json:
+        from sinref_app.io.atomic import atomic_write_json
+
+        atomic_write_json(args.json, out)
+    print_json(out)
+    return 0 if report.placed == len(refs) else 1
+
+
+# ---------------------------------------------------------------------------------------------- sim trials
+
+def onboard_pool(session, pool, out_dir: Path, progress=None) -> tuple[dict, dict, list[dict]]:
+    """Teach every pool object once (alone in the cell, on the board); returns (references,
+    T_ref2model for scoring, per-object teach log)."""
+    from sinref_app.app.teach import teach_object
+    from sinref_app.drivers.sim.trials import TRIAL_CENTRE, reference_to_model
+    from sinref_app.geometry.transforms import make_T
+    from sinref_app.sim.randomiser import rest_height
+
+    hooks = session.sim
+    refs, ref2model, log = {}, {}, []
+    for asset in pool:
+        hooks.clear_objects()
+        hooks.park_robot()
+        R = np.eye(3)
+        hooks.cell.add_asset(asset, make_T(R, [TRIAL_CENTRE[0], TRIAL_CENTRE[1], rest_height(asset, R) + 0.003]),
+                             name=asset.name)
+        hooks.assets[asset.name] = asset
+        t = time.perf_counter()
+        res = teach_object(session, asset.name, out_dir=out_dir)
+        entry = {"name": asset.name, "ok": res.ok, "reason": res.reason, "presses": res.presses,
+                 "seconds": round(time.perf_counter() - t, 2), "stand_ins": res.stand_ins}
+        if res.ok:
+            refs[asset.name] = res.record
+            ref2model[asset.name] = reference_to_model(hooks, asset.name, res.record.T_obj2cam, hooks.staged[asset.name])
+        log.append(entry)
+        if progress is not None:
+            progress(entry)
+    hooks.clear_objects()
+    return refs, ref2model, log
+
+
+def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimator) -> dict:
+    """One trial scene with one planner; returns its scored record."""
+    from sinref_app.app.grasp_all import run_grasp_all
+    from sinref_app.drivers.sim.trials import box_pose_error, classify, mask_iou
+
+    hooks = session.sim
+    trefs = {n: refs[n] for n in scene.targets if n in refs}
+    last: dict[str, dict] = {}
+
+    def on_find(fr) -> None:  # scoring only: compare each find with the truth of that frame
+        for o in fr.objects:
+            truth = hooks.truth_visible_mask(o.name)
+            d = {"iou": mask_iou(o.mask, truth) if o.found else None, "pose_err": None}
+            if o.T_obj2base is not None:
+                d["pose_err"] = box_pose_error(o.T_obj2base, hooks.cell.object_pose(o.name), ref2model[o.name],
+                                               refs[o.name].box_center_m)
+            last[o.name] = d
+
+    t = time.perf_counter()
+    report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find)
+    seconds = time.perf_counter() - t
+    others_in_bin = any(hooks.in_bin(o.name) for o in scene.objects if o.role != "target" and o.name in hooks.cell.objects)
+    objs = []
+    for o in report.objects:
+        inb = hooks.in_bin(o.name)
+        info = last.get(o.name, {})
+        cls = classify(o.outcome, in_bin=inb, found_iou=info.get("iou"), pose_err=info.get("pose_err"),
+                       wrong_object_in_bin=others_in_bin)
+        pe = info.get("pose_err")
+        objs.append({"name": o.name, "kind": next(x.kind for x in scene.objects if x.name == o.name),
+                     "outcome": o.outcome, "reason": o.reason, "attempts": o.attempts, "in_bin": inb,
+                     "failure": cls, "score": round(float(o.score), 3),
+                     "mask_iou": None if info.get("iou") is None else round(info["iou"], 3),
+                     "centre_err_mm": None if pe is None else round(pe[0] * 1000, 1),
+                     "axis_err_deg": None if pe is None else round(pe[1], 1)})
+    return {"trial": scene.index, "planner": planner, "placement": scene.placement, "success": all(o["in_bin"] for o in objs),
+            "objects": objs, "distractors": [o.name for o in scene.objects if o.role == "distractor"],
+            "finds": report.finds, "seconds": round(seconds, 2), "stopped": report.stopped}
+
+
+def summarise(records: list[dict], planner: str) -> dict:
+    from sinref_app.drivers.sim.trials import FAILURE_CLASSES
+
+    rs = [r for r in records if r["planner"] == planner]
+    objs = [o for r in rs for o in r["objects"]]
+    fails = {c: 0 for c in FAILURE_CLASSES}
+    for o in objs:
+        if o["failure"]:
+            fails[o["failure"]] += 1
+    return {"planner": planner, "trials": len(rs), "trial_success": sum(r["success"] for r in rs),
+            "trial_success_rate": (sum(r["success"] for r in rs) / len(rs)) if rs else 0.0,
+            "objects": len(objs), "picked": sum(o["in_bin"] for o in objs),
+            "pick_rate": (sum(o["in_bin"] for o in objs) / len(objs)) if objs else 0.0,
+            "failures": fails, "median_trial_s": float(np.median([r["seconds"] for r in rs])) if rs else 0.0}
+
+
+def run_sim_trials(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from sinref_app.app.cell import CellSession
+    from sinref_app.app.find import _estimator
+    from sinref_app.drivers.sim import close_cell
+    from sinref_app.drivers.sim.trials import distractor_pool, graspable_pool, setup_trial
+
+    if not args.confirm:
+        raise SafetyViolation("the simulated trials move the (simulated) arm without asking: pass --confirm")
+    if args.trials < 1:
+        raise InputError("--trials must be at least 1")
+    if not 0.25 <= args.scale <= 1.0:
+        raise InputError("--scale must be in [0.25, 1]")
+    planners = ("paper", "pose") if args.planner == "both" else (args.planner,)
+    url = f"sim://grasp-trials-{args.seed}?objects=none&board=1&scale={args.scale:g}&seed={args.seed}"
+    session = CellSession.open(url, url, url, assume_yes=True)
+    est = _estimator(args.estimator)
+    records: list[dict] = []
+    t0 = time.perf_counter()
+    out: dict = {"command": " ".join(sys.argv), "seed": args.seed, "placement": args.placement, "scale": args.scale,
+                 "estimator": args.estimator, "stand_ins": list(session.stand_ins)}
+    interrupted = False
+    try:
+        pool, dis = graspable_pool(), distractor_pool()
+        bar = tqdm(total=len(pool), desc="onboard", file=sys.stderr, leave=False)
+        refs, ref2model, log = onboard_pool(session, pool, Path(args.out) / "references", progress=lambda e: bar.update(1))
+        bar.close()
+        out["onboarding"] = log
+        for e in log:
+            for s in e["stand_ins"]:
+                if s not in out["stand_ins"]:
+                    out["stand_ins"].append(s)
+        teach_s = time.perf_counter() - t0
+        out["onboard_seconds"] = round(teach_s, 1)
+        print(f"onboarded {len(refs)}/{len(pool)} objects in {teach_s:.0f} s", file=sys.stderr)
+        avail = [a for a in pool if a.name in refs]
+        bar = tqdm(total=args.trials * len(planners), desc=f"trials ({args.placement})", file=sys.stderr)
+        for i in range(args.trials):
+            for planner in planners:
+                scene = setup_trial(session.sim, i, args.seed, args.placement, avail, dis)
+                rec = run_trial(session, scene, refs, ref2model, planner, est)
+                records.append(rec)
+                bar.update(1)
+                bar.set_postfix({p: f"{summarise(records, p)['trial_success']}/{summarise(records, p)['trials']}" for p in planners})
+        bar.close()
+    except KeyboardInterrupt:
+        interrupted = True
+        session.stop("Ctrl-C")
+        print("\ninterrupted: keeping the finished trials", file=sys.stderr)
+    finally:
+        session.close()
+        close_cell(url)
+    out["trials"] = records
+    out["summary"] = [summarise(records, p) for p in planners]
+    out["seconds"] = round(time.perf_counter() - t0, 1)
+    out["interrupted"] = interrupted
+    _print_summary(out, planners)
+    if args.json:
+        from sinref_app.io.atomic import atomic_write_json
+
+        atomic_write_json(args.json, out)
+    return 130 if interrupted else 0
+
+
+def _print_summary(out: dict, planners) -> None:
+    print(f"grasp-all, simulated cell, {out['placement']} placements, seed {out['seed']}, image scale {out['scale']:g}")
+    for s in out["summary"]:
+        print(f"  planner {s['planner']:<5}: trials {s['trial_success']}/{s['trials']} = {100 * s['trial_success_rate']:.1f} %,"
+              f" objects {s['picked']}/{s['objects']} = {100 * s['pick_rate']:.1f} %, median {s['median_trial_s']:.1f} s per trial")
+        print("    failures: " + ", ".join(f"{k} {v}" for k, v in s["failures"].items()))
+    for r in out["trials"]:
+        for o in r["objects"]:
+            if o["failure"]:
+                print(f"  trial {r['trial']:3d} [{r['planner']}] {o['name']} ({o['kind']}): {o['failure']} — {o['outcome']}: {o['reason']}"
+                      f" (score {o['score']}, mask IoU {o['mask_iou']}, centre {o['centre_err_mm']} mm, axis {o['axis_err_deg']} deg)")
+    if out.get("stand_ins"):
+        print("  stand-ins: " + "; ".join(out["stand_ins"]))
+    sys.stdout.flush()
