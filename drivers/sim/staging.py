@@ -22,6 +22,12 @@ from sinref_app.geometry.transforms import apply_T, invert_T, look_at, make_T, r
 #: the board quad lies 0.8 mm above the table top (sim.scene.add_board)
 BOARD_TOP_Z = 0.0008
 SETTLE_STEPS = 480  # 2 s of physics
+#: where an object stands on the board by default: 7 cm towards the board's far edge from the robot
+#: (world +x), so that most of the board stays visible around it from the robot's side
+STAND_OFFSET_M = (0.07, 0.0)
+#: the default annotation view: azimuth, elevation (deg), distance (m) of the wrist camera, looking
+#: at the board centre shifted half-way to the object and 4 cm up
+VIEW_AZIM_ELEV_DIST = (180.0, 65.0, 0.6)
 
 
 def _asset_for(cell, name: str):
@@ -103,7 +109,7 @@ def board_centre_world(cell) -> np.ndarray:
     return apply_T(cell.T_board2world, [c])[0]
 
 
-def place_on_board(cell, name: str, yaw: float = 0.0, *, asset=None, offset_m=(0.0, 0.0),
+def place_on_board(cell, name: str, yaw: float = 0.0, *, asset=None, offset_m=STAND_OFFSET_M,
                    settle_steps: int = SETTLE_STEPS) -> np.ndarray:
     """Stand object ``name`` on the board's centre (+ ``offset_m`` along world x, y), turned by
     ``yaw`` (rad) about the vertical, let it settle; returns its settled ``T_obj2world``."""
@@ -144,14 +150,28 @@ def camera_pose_looking_at(target: np.ndarray, azim_deg: float, elev_deg: float,
     return look_at(eye, target, up=up)
 
 
-def board_view_pose(cell, azim_deg: float = 180.0, elev_deg: float = 55.0, dist: float = 0.45,
-                    target=None) -> np.ndarray:
-    """Flange pose whose wrist camera looks at the board centre (or ``target``) from the given
-    direction (the same geometry as the grasp demo's teach views)."""
+def annotation_target(cell) -> np.ndarray:
+    """World point the default annotation view looks at (see :data:`VIEW_AZIM_ELEV_DIST`)."""
+    return board_centre_world(cell) + np.array([STAND_OFFSET_M[0] / 2, STAND_OFFSET_M[1] / 2, 0.04])
+
+
+def board_camera_pose(cell, azim_deg: float | None = None, elev_deg: float | None = None,
+                      dist: float | None = None, target=None) -> np.ndarray:
+    """``T_cam2world`` of the wrist camera looking at the board (defaults: :data:`VIEW_AZIM_ELEV_DIST`
+    at :func:`annotation_target`)."""
+    a0, e0, d0 = VIEW_AZIM_ELEV_DIST
+    t = annotation_target(cell) if target is None else np.asarray(target, float)
+    return camera_pose_looking_at(t, a0 if azim_deg is None else azim_deg, e0 if elev_deg is None else elev_deg,
+                                  d0 if dist is None else dist)
+
+
+def board_view_pose(cell, azim_deg: float | None = None, elev_deg: float | None = None,
+                    dist: float | None = None, target=None) -> np.ndarray:
+    """Flange pose (``T_flange2base``) whose wrist camera has :func:`board_camera_pose`; move there
+    through :class:`sinref_app.drivers.safety.SafeRobot`."""
     from sinref_app.drivers.sim.cell import T_CAM2FLANGE
 
-    t = board_centre_world(cell) if target is None else np.asarray(target, float)
-    return camera_pose_looking_at(t, azim_deg, elev_deg, dist) @ invert_T(T_CAM2FLANGE)
+    return board_camera_pose(cell, azim_deg, elev_deg, dist, target) @ invert_T(T_CAM2FLANGE)
 
 
 @dataclass(frozen=True)

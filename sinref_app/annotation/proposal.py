@@ -162,11 +162,13 @@ def frame_geometry(depth_m: np.ndarray, intrinsics: CameraIntrinsics, T_board2ca
 
 
 def _depth_edges(depth_m: np.ndarray) -> np.ndarray:
-    """Pixels next to a depth jump larger than :data:`DEPTH_EDGE_M` (4-neighbourhood)."""
+    """Pixels next to a depth jump larger than :data:`DEPTH_EDGE_M` between two VALID pixels
+    (4-neighbourhood; a dropout next to a measurement is no edge)."""
     d = depth_m
+    ok = d > 0
     e = np.zeros(d.shape, bool)
-    dx = np.abs(np.diff(d, axis=1)) > DEPTH_EDGE_M
-    dy = np.abs(np.diff(d, axis=0)) > DEPTH_EDGE_M
+    dx = (np.abs(np.diff(d, axis=1)) > DEPTH_EDGE_M) & ok[:, 1:] & ok[:, :-1]
+    dy = (np.abs(np.diff(d, axis=0)) > DEPTH_EDGE_M) & ok[1:, :] & ok[:-1, :]
     e[:, 1:] |= dx
     e[1:, :] |= dy
     return e
@@ -199,6 +201,33 @@ def box_from_points(P_up: np.ndarray, plane: Plane, yaw: float) -> Box:
     return Box((float(c_xy[0]), float(c_xy[1]), bottom + top / 2), size, yaw)
 
 
+#: clusters (split by depth jumps or dropouts inside one object: a handle, a dark part) whose
+#: footprint comes closer than this (horizontally) to the chosen one's are merged into it; one object
+#: stands on the board, so what stands next to it on the board belongs to it
+MERGE_GAP_M = 0.02
+
+
+def _grow_cluster(P: np.ndarray, others: list[np.ndarray]) -> np.ndarray:
+    """``P`` plus every cluster of ``others`` whose footprint is within :data:`MERGE_GAP_M` of its
+    footprint (up-frame x, y; transitively)."""
+    from scipy.spatial import cKDTree
+
+    others = list(others)
+    merged = [P]
+    changed = True
+    while changed and others:
+        changed = False
+        tree = cKDTree(np.concatenate(merged)[::2, :2])
+        for i, Q in enumerate(others):
+            d, _ = tree.query(Q[:: max(1, len(Q) // 500), :2], k=1, distance_upper_bound=MERGE_GAP_M)
+            if np.isfinite(d).any():
+                merged.append(Q)
+                others.pop(i)
+                changed = True
+                break
+    return np.concatenate(merged)
+
+
 def propose_box(geo: FrameGeometry, depth_m: np.ndarray, board: BoardSpec) -> Proposal:
     """The proposed box of the cluster nearest the board centre (see the module docstring).
 
@@ -213,26 +242,24 @@ def propose_box(geo: FrameGeometry, depth_m: np.ndarray, board: BoardSpec) -> Pr
     min_px = max(30, int(MIN_CLUSTER_FRACTION * h * w))
     lo, hi = board_rectangle_up(board)
     centre = board_centre_up(board)
-    best = None
-    near_miss = None
+    clusters = []
     for k in range(1, n):
         if stats[k, cv2.CC_STAT_AREA] < min_px:
             continue
         P = geo.xyz_up[labels == k].astype(np.float64)
         gap = float(_rect_distance(P[:, :2], lo, hi).min())
         dist = float(np.linalg.norm(np.median(P[:, :2], axis=0) - centre))
-        if gap > ON_BOARD_MARGIN_M:
-            near_miss = gap if near_miss is None else min(near_miss, gap)
-            continue
-        if best is None or dist < best[0]:
-            best = (dist, k, P)
-    if best is None:
-        if near_miss is not None:
+        clusters.append((dist, gap, k, P))
+    on_board = [c for c in clusters if c[1] <= ON_BOARD_MARGIN_M]
+    if not on_board:
+        if clusters:
+            near_miss = min(c[1] for c in clusters)
             raise ObjectNotFoundError(
                 f"an object is near the board but not on it (nearest {near_miss * 1000:.0f} mm from its edge);"
                 " stand the object on the board")
         raise ObjectNotFoundError("no object stands on or near the board (nothing above the board plane in the depth)")
-    _, k, P = best
+    best = min(on_board, key=lambda c: c[0])
+    P = _grow_cluster(best[3], [c[3] for c in clusters if c is not best])
     yaw = yaw_from_footprint(P[:, :2])
     box = box_from_points(P, geo.plane, yaw)
     return Proposal(box, geo.plane, int(len(P)), {"clusters": int(n - 1), "centre_offset_m": best[0]})
