@@ -46,6 +46,7 @@ class ObjectsSection(QWidget):
         self.list.setIconSize(QSize(96, 96))
         self.list.setResizeMode(QListWidget.ResizeMode.Adjust)
         self.list.setSpacing(8)
+        self.list.setEditTriggers(QListWidget.EditTrigger.NoEditTriggers)  # F2 renames through the project
         self.list.currentItemChanged.connect(self._selected)
         self.details = QLabel("open or create a project (Ctrl+O) to onboard objects")
         self.details.setWordWrap(True)

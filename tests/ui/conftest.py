@@ -22,6 +22,8 @@ def make_window(qtbot, tmp_path):
         win.ctl.asker = lambda title, text: True  # the operator says yes (a test may replace this)
         qtbot.addWidget(win)
         win.show()
+        with qtbot.waitActive(win, timeout=5000):
+            win.activateWindow()
         if project:
             win.ctl.open_project(tmp_path / "project")
         made.append((win, url))
