@@ -269,7 +269,7 @@ def _solve_hand_eye(method: str, mounts, cams) -> np.ndarray:
     R_t2c = [C[:3, :3] for C in cams]
     t_t2c = [C[:3, 3].reshape(3, 1) * k for C in cams]
     R, t = cv2.calibrateHandEye(R_g2b, t_g2b, R_t2c, t_t2c, method=HAND_EYE_METHODS[method])
-    return make_T(orthonormalize(R), np.asarray(t).ravel() / k)
+    return _finite_T(R, t, k)
 
 
 def _solve_robot_world(method: str, mounts, cams) -> np.ndarray:
@@ -282,7 +282,19 @@ def _solve_robot_world(method: str, mounts, cams) -> np.ndarray:
     t_b2g = [b[:3, 3].reshape(3, 1) * k for b in B]
     _R_b2w, _t_b2w, R_g2c, t_g2c = cv2.calibrateRobotWorldHandEye(R_w2c, t_w2c, R_b2g, t_b2g,
                                                                     method=ROBOT_WORLD_METHODS[method])
-    return invert_T(make_T(orthonormalize(R_g2c), np.asarray(t_g2c).ravel() / k))
+    return invert_T(_finite_T(R_g2c, t_g2c, k))
+
+
+class _NonFinite(Exception):
+    """A solver returned NaN / inf (inconsistent pairs, e.g. a convention mistake)."""
+
+
+def _finite_T(R, t, k: float) -> np.ndarray:
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64).ravel()
+    if R.shape != (3, 3) or t.shape != (3,) or not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+        raise _NonFinite("non-finite result")
+    return make_T(orthonormalize(R), t / k)
 
 
 def refine(X0: np.ndarray, Y0: np.ndarray, mounts, cams, points_m: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -312,6 +324,94 @@ def refine(X0: np.ndarray, Y0: np.ndarray, mounts, cams, points_m: np.ndarray) -
     return unpack(sol.x)[0], info
 
 
+def _candidates(methods, mounts, cams, points) -> tuple[list[HandEyeCandidate], list[str]]:
+    """Every method's candidate (and why the others failed); a solver that returns NaN, or pairs
+    that make the SVD of a mean fail, count as that method failing, not as a traceback."""
+    cands: list[HandEyeCandidate] = []
+    failed = []
+    for m in methods:
+        try:
+            with _quiet_opencv(), np.errstate(all="ignore"):
+                X = _solve_hand_eye(m, mounts, cams) if m in HAND_EYE_METHODS else _solve_robot_world(m, mounts, cams)
+                Y, res = evaluate(X, mounts, cams, points)
+        except cv2.error as e:
+            failed.append(f"{m}: {str(e).strip().splitlines()[-1]}")
+            continue
+        except (_NonFinite, np.linalg.LinAlgError, ValueError) as e:
+            failed.append(f"{m}: {e or 'non-finite result'}")
+            continue
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y)) and np.isfinite(res.points_rms_m)):
+            failed.append(f"{m}: non-finite result")
+            continue
+        cands.append(HandEyeCandidate(m, X, Y, res))
+    return cands, failed
+
+
+#: a best candidate with a median residual beyond these has not fitted the pairs: look for a
+#: convention mistake before reporting it (the acceptance defaults of :func:`check_acceptance`)
+MISFIT_TRANS_M = 0.010
+MISFIT_ROT_DEG = 2.0
+#: another convention must fit this many times better (median translation residual) to be named
+CONVENTION_MARGIN = 5.0
+#: a camera further than this from the flange (eye-in-hand) or a board further than this from the
+#: flange (eye-to-hand) is unusual: with robot and camera poses both inverted X and Y swap roles
+FAR_FROM_FLANGE_M = 0.5
+
+
+class PoseConventionError(CalibrationError):
+    """The pose pairs fit only in another convention (inverted camera or robot poses, or the other setup)."""
+
+
+def _misfit(c: HandEyeCandidate) -> bool:
+    return float(np.median(c.residuals.trans_m)) > MISFIT_TRANS_M or float(np.median(c.residuals.rot_deg)) > MISFIT_ROT_DEG
+
+
+def _medians(c: HandEyeCandidate) -> tuple[float, float]:
+    return float(np.median(c.residuals.trans_m)), float(np.median(c.residuals.rot_deg))
+
+
+def _check_convention(robot, cams, setup, methods, points, cands, failed) -> None:
+    """Raise :class:`PoseConventionError` when the pairs, which do not fit as given, fit well with the
+    camera poses inverted (``T_cam2board`` given for ``T_board2cam``: the camera in the board frame,
+    a common way recorders write them), the robot poses inverted (``T_base2flange``), or both (which
+    is the other setup). Real pairs tell these apart: only the right convention makes the board
+    stay put (residuals of millimetres against decimetres)."""
+    other = "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
+    inv_cams = [invert_T(C) for C in cams]
+    # inverting the robot poses and switching the setup give the same mounts: one alternative
+    alternatives = (
+        ("the camera poses are inverted: they look like T_cam2board (the camera in the board frame), not"
+         " T_board2cam; invert them (T_board2cam = inv(T_cam2board))", robot, inv_cams, setup),
+        (f"the robot poses are inverted (T_base2flange given for T_flange2base) or the setup is {other}, not {setup}",
+         robot, cams, other),
+        (f"the setup is {other}, not {setup}, and the camera poses are T_cam2board (the camera in the board frame)",
+         robot, inv_cams, other),
+    )
+    # not an alternative: robot AND camera poses both inverted. Y = M X C gives X = inv(M) Y inv(C),
+    # the same equation with X and Y swapped, so the residuals cannot tell it; calibrate_hand_eye
+    # warns when the result's lever arm looks like a board pose instead (FAR_X_M)
+    given = min(cands, key=lambda c: c.score_m) if cands else None
+    given_t = _medians(given)[0] if given is not None else np.inf
+    fits = []
+    for text, rob, cam, stp in alternatives:
+        mounts = rob if stp == "eye-in-hand" else [invert_T(T) for T in rob]
+        alt, _ = _candidates(methods, mounts, cam, points)
+        if not alt:
+            continue
+        best = min(alt, key=lambda c: c.score_m)
+        t_med, r_med = _medians(best)
+        if not _misfit(best) and t_med * CONVENTION_MARGIN < given_t:
+            fits.append((t_med, r_med, text))
+    if not fits:
+        return
+    t_med, r_med, text = min(fits)
+    as_given = ("no method could solve them" + (f" ({'; '.join(failed)})" if failed else "")) if given is None else \
+        f"median residual {given_t * 1e3:.1f} mm / {_medians(given)[1]:.2f} deg"
+    raise PoseConventionError(
+        f"the pose pairs do not fit as given ({as_given}) but fit well if {text} (median residual {t_med * 1e3:.1f} mm"
+        f" / {r_med:.2f} deg); fix the pose convention and run again")
+
+
 def calibrate_hand_eye(
     T_flange2base: Sequence[ArrayLike],
     T_board2cam: Sequence[ArrayLike],
@@ -338,7 +438,8 @@ def calibrate_hand_eye(
 
     Raises
     ------
-    TooFewPosesError, MismatchedInputsError, DegenerateMotionError, CalibrationError, InputError
+    TooFewPosesError, MismatchedInputsError, DegenerateMotionError, CalibrationError, InputError,
+    PoseConventionError (the pairs fit only with the camera or robot poses inverted, or as the other setup)
     """
     if setup not in SETUPS:
         raise ValueError(f"setup must be one of {SETUPS}, got {setup!r}")
@@ -374,20 +475,9 @@ def calibrate_hand_eye(
     if len(robot) < 8:
         warns.append(f"only {len(robot)} pose pairs; 10-20 are recommended")
 
-    cands: list[HandEyeCandidate] = []
-    failed = []
-    for m in methods:
-        try:
-            with _quiet_opencv():
-                X = _solve_hand_eye(m, mounts, cams) if m in HAND_EYE_METHODS else _solve_robot_world(m, mounts, cams)
-        except cv2.error as e:
-            failed.append(f"{m}: {str(e).strip().splitlines()[-1]}")
-            continue
-        if not np.all(np.isfinite(X)):
-            failed.append(f"{m}: non-finite result")
-            continue
-        Y, res = evaluate(X, mounts, cams, points)
-        cands.append(HandEyeCandidate(m, X, Y, res))
+    cands, failed = _candidates(methods, mounts, cams, points)
+    if not cands or _misfit(min(cands, key=lambda c: c.score_m)):
+        _check_convention(robot, cams, setup, methods, points, cands, failed)
     if not cands:
         raise CalibrationError("every hand-eye method failed: " + "; ".join(failed))
     if failed:
@@ -403,6 +493,12 @@ def calibrate_hand_eye(
         cands.append(HandEyeCandidate("refined", Xr, Yr, rr))
         if refinement["converged"] and rr.points_rms_m < best.score_m:
             best = cands[-1]
+    flange_arm = best.X if setup == "eye-in-hand" else best.Y  # the transform that lives on the flange
+    if float(np.linalg.norm(flange_arm[:3, 3])) > FAR_FROM_FLANGE_M:
+        what = "camera" if setup == "eye-in-hand" else "board"
+        warns.append(f"the {what} comes out {np.linalg.norm(flange_arm[:3, 3]):.2f} m from the flange; if the robot and"
+                     " the camera poses are both given inverted (T_base2flange, T_cam2board), the camera and board"
+                     " poses swap roles and the residuals cannot show it: check the pose conventions")
     tr = best.residuals.trans_m
     med = float(np.median(tr))
     for k in np.flatnonzero((tr > OUTLIER_FACTOR * med) & (tr > OUTLIER_MIN_M)):

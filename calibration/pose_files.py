@@ -7,6 +7,10 @@ Accepted pose files (one pose, ``T_flange2base``, metres):
   (keys in any order; quaternion read by name, scalar ``qw``).
 
 Pairs file (``--pairs``): a JSON list of ``{"T_flange2base": 4x4, "T_board2cam": 4x4}`` in metres.
+A recorder that writes the inverse poses may name them so: ``"T_cam2board"`` (the camera in the
+board frame) for ``T_board2cam`` and ``"T_base2flange"`` for ``T_flange2base`` are inverted on
+reading. Pairs given under the usual names in the inverse convention are detected by
+:func:`sinref_app.calibration.handeye.calibrate_hand_eye` (``PoseConventionError``).
 """
 
 from __future__ import annotations
@@ -88,12 +92,21 @@ def read_pairs(path: str | os.PathLike) -> tuple[list[NDArray[np.float64]], list
     data = load_json(p)  # MissingFileError / CorruptFileError
     if not isinstance(data, list):
         raise InputError(f"{p}: expected a JSON list of {{'T_flange2base', 'T_board2cam'}} objects")
+    from sinref_app.geometry.transforms import invert_T
+
     robot, cams = [], []
     for i, item in enumerate(data):
-        if not isinstance(item, dict) or "T_flange2base" not in item or "T_board2cam" not in item:
-            raise InputError(f"{p}: entry {i} needs both 'T_flange2base' and 'T_board2cam'")
-        robot.append(_matrix(item["T_flange2base"], f"{p} entry {i} T_flange2base"))
-        cams.append(_matrix(item["T_board2cam"], f"{p} entry {i} T_board2cam"))
+        if not isinstance(item, dict):
+            raise InputError(f"{p}: entry {i} is not an object with 'T_flange2base' and 'T_board2cam'")
+        poses = []
+        for name, inverse in (("T_flange2base", "T_base2flange"), ("T_board2cam", "T_cam2board")):
+            if (name in item) == (inverse in item):
+                raise InputError(f"{p}: entry {i} needs exactly one of {name!r} or {inverse!r}")
+            key = name if name in item else inverse
+            T = _matrix(item[key], f"{p} entry {i} {key}")
+            poses.append(T if key == name else invert_T(T))
+        robot.append(poses[0])
+        cams.append(poses[1])
     return robot, cams
 
 
