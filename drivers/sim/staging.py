@@ -201,3 +201,10 @@ def snapshot(cell, T_cam2world: np.ndarray, *, noise_seed: int = 0) -> Snapshot:
         depth = DepthNoiseModel().apply(depth, res.rgb, intr, np.random.default_rng([cell.config.seed, 55, noise_seed]))
     depth = np.round(depth / DEPTH_UNIT_M) * DEPTH_UNIT_M
     return Snapshot(res.rgb, depth, res.seg, np.asarray(T_cam2world, float), intr)
+
+
+def staged_view(cell, name: str, yaw: float = 0.0, *, asset=None, noise_seed: int = 0, **view) -> tuple[Snapshot, np.ndarray]:
+    """Stand ``name`` on the board (:func:`place_on_board`) and render the default annotation view
+    (``view``: :func:`board_camera_pose` options). Returns ``(snapshot, T_obj2world)``."""
+    T = place_on_board(cell, name, yaw, asset=asset)
+    return snapshot(cell, board_camera_pose(cell, **view), noise_seed=noise_seed), T
