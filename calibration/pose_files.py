@@ -100,8 +100,11 @@ def read_pairs(path: str | os.PathLike) -> tuple[list[NDArray[np.float64]], list
             raise InputError(f"{p}: entry {i} is not an object with 'T_flange2base' and 'T_board2cam'")
         poses = []
         for name, inverse in (("T_flange2base", "T_base2flange"), ("T_board2cam", "T_cam2board")):
-            if (name in item) == (inverse in item):
-                raise InputError(f"{p}: entry {i} needs exactly one of {name!r} or {inverse!r}")
+            if name in item and inverse in item:
+                raise InputError(f"{p}: entry {i} gives both {name!r} and its inverse {inverse!r}; keep one")
+            if name not in item and inverse not in item:
+                raise InputError(f"{p}: entry {i} needs both 'T_flange2base' and 'T_board2cam' (or their inverses"
+                                 " 'T_base2flange' / 'T_cam2board')")
             key = name if name in item else inverse
             T = _matrix(item[key], f"{p} entry {i} {key}")
             poses.append(T if key == name else invert_T(T))

@@ -93,5 +93,5 @@ def test_pairs_files_may_name_the_inverse_poses(tabb, tmp_path):
     # the transcribed rotations are orthonormal to ~1e-6 (6 decimals), so inv(inv(T)) differs by that much
     assert np.allclose(r2[0], robot[0], atol=1e-5) and np.allclose(c2[-1], cams[-1], atol=1e-5)
     (tmp_path / "both.json").write_text(json.dumps([{**entries[0], "T_board2cam": cams[0].tolist()}]))
-    with pytest.raises(InputError, match="exactly one of 'T_board2cam' or 'T_cam2board'"):
+    with pytest.raises(InputError, match="gives both 'T_board2cam' and its inverse 'T_cam2board'"):
         read_pairs(tmp_path / "both.json")
