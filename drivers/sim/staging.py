@@ -208,3 +208,19 @@ def staged_view(cell, name: str, yaw: float = 0.0, *, asset=None, noise_seed: in
     (``view``: :func:`board_camera_pose` options). Returns ``(snapshot, T_obj2world)``."""
     T = place_on_board(cell, name, yaw, asset=asset)
     return snapshot(cell, board_camera_pose(cell, **view), noise_seed=noise_seed), T
+
+
+def move_camera_to_board(url: str, *, name: str | None = None, yaw: float = 0.0, speed: float = 0.2) -> None:
+    """Scene set-up for annotating from a ``sim://`` camera: optionally stand object ``name`` on
+    the board, then move the wrist camera to the default annotation view THROUGH the safety layer
+    (:class:`sinref_app.drivers.safety.SafeRobot`, the cell's workspace box)."""
+    from sinref_app.drivers import sim
+    from sinref_app.drivers.safety import Box, SafeRobot, SafetyLimits
+
+    cell = sim.get_cell(url)
+    if name is not None:
+        place_on_board(cell, name, yaw)
+    limits = SafetyLimits(workspace=Box((0.15, -0.55, 0.005), (0.9, 0.55, 0.8), "cell"),
+                          tool_points=((0.0, 0.0, 0.0), tuple(cell.T_tcp2flange[:3, 3])))
+    safe = SafeRobot(sim.open_robot(url), limits, assume_yes=True)
+    safe.move_linear(board_view_pose(cell), speed, 1.0)
