@@ -1,8 +1,8 @@
 """Devices section: device URLs, connect/disconnect, status, alarms + acknowledge, live camera image.
 
 Status and frames are read on a one-thread pool (never on the GUI thread: a simulated render holds
-the cell for tens of milliseconds), one poll in flight at a time; frames are skipped while a robot
-job runs so the job keeps the cell to itself.
+the cell for tens of milliseconds), one poll in flight at a time; while a job runs only the robot's
+status is read (frames and the gripper belong to the job).
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ class _PollSignals(QObject):
 
 
 class _Poll(QRunnable):
-    def __init__(self, session, want_frame: bool, sig: _PollSignals) -> None:
+    def __init__(self, session, want_frame: bool, want_gripper: bool, sig: _PollSignals) -> None:
         super().__init__()
-        self.session, self.want_frame, self.sig = session, want_frame, sig
+        self.session, self.want_frame, self.want_gripper, self.sig = session, want_frame, want_gripper, sig
 
     def run(self) -> None:
         out: dict = {}
@@ -41,10 +41,11 @@ class _Poll(QRunnable):
             out["fault"] = s.robot.fault
         except Exception as e:
             out["robot_error"] = str(e)
-        try:
-            out["gripper"] = s.gripper.status()
-        except Exception as e:
-            out["gripper_error"] = str(e)
+        if self.want_gripper:
+            try:
+                out["gripper"] = s.gripper.status()
+            except Exception as e:
+                out["gripper_error"] = str(e)
         if self.want_frame:
             try:
                 out["frame"] = s.capture()
@@ -177,8 +178,11 @@ class DevicesSection(QWidget):
         if s is None or self._polling:
             return
         self._polling = True
-        want = self.live_check.isChecked() and self.isVisible() and not self.ctl.runner.busy
-        self._pool.start(_Poll(s, want, self._sig))
+        idle = not self.ctl.runner.busy
+        want = self.live_check.isChecked() and self.isVisible() and idle
+        # the running job owns the gripper: a status read is not side-effect free on every backend
+        # (the simulated gripper updates its caught/dropped latch on each read)
+        self._pool.start(_Poll(s, want, idle, self._sig))
 
     def _on_polled(self, out: dict) -> None:
         self._polling = False
@@ -198,7 +202,9 @@ class DevicesSection(QWidget):
         if out.get("fault"):
             alarms.append(f"safety fault latched: {out['fault']}")
         g = out.get("gripper")
-        if g is not None:
+        if g is None and "gripper_error" not in out:
+            pass  # not read while a job runs
+        elif g is not None:
             mm = f", {g.position_mm:.1f} mm" if g.position_mm is not None else ""
             self.gripper_label.setText(f"{g.state.value}, open {g.position * 100:.0f} %{mm}")
         else:
