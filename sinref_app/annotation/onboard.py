@@ -87,38 +87,64 @@ class AddViewResult:
     saved: Path | None = None
 
 
+def register_view(object_dir: str | os.PathLike, session: AnnotationSession, *, estimator: str = "geometric") -> AddViewResult:
+    """Register the annotated view ``session`` (its box gives the mask) against the first view of
+    the object in ``object_dir``: ``T_obj2cam`` in the FIRST view's object frame, plus the overlay
+    for the operator's check. Nothing is stored (see :func:`accept_view`).
+
+    Raises
+    ------
+    EstimationError
+        the registration found no pose.
+    """
+    from sinref_app.annotation.store import load_object_views
+    from sinref_app.estimation.overlay import draw_pose_overlay
+    from sinref_app.estimation.registry import make_estimator
+
+    first = load_object_views(object_dir)[0]
+    mask = session.mask()
+    intr = session.intrinsics
+    est = make_estimator(estimator).estimate(first, session.rgb, session.depth_m, intr, mask)
+    if not est.ok:
+        raise EstimationError(f"the new view could not be registered against {object_dir}: {est.reason}")
+    pts, _ = first.cloud_obj()
+    overlay = draw_pose_overlay(session.rgb, intr, est.T_obj2cam, pts, first.box_size_m, first.box_center_m)
+    rec = ReferenceRecord(name=first.name, rgb=session.rgb, depth_m=session.depth_m, mask=mask, intrinsics=intr,
+                          T_obj2cam=np.asarray(est.T_obj2cam), box_size_m=first.box_size_m,
+                          box_center_m=first.box_center_m, obj_id=first.obj_id, symmetric=first.symmetric,
+                          notes=f"further view registered with {estimator} (score {est.score:.3f})")
+    rec.validate()
+    return AddViewResult(rec, est, overlay, session, session.presses)
+
+
+def accept_view(result: AddViewResult, object_dir: str | os.PathLike, estimator: str = "geometric") -> Path:
+    """Store a registered view as ``object_dir/views/<k>`` (atomic); returns its folder."""
+    from sinref_app.annotation.store import save_view
+
+    hist = result.session.history()
+    hist["registration"] = {"estimator": estimator, **result.estimate.to_json()}
+    result.saved = save_view(result.record, hist, object_dir)
+    return result.saved
+
+
 def add_view(object_dir: str | os.PathLike, rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
              board, *, operator=None, estimator: str = "geometric", accept: bool | None = True) -> AddViewResult:
-    """Annotate another view of the object in ``object_dir`` (its box gives the mask), register it
-    against the first view (``T_obj2cam`` in the FIRST view's object frame), draw the overlay for the
-    operator's check and, if ``accept``, store it as ``object_dir/views/<k>``.
+    """Annotate another view of the object in ``object_dir`` (``operator`` nudges its box, which
+    gives the mask), register it against the first view (:func:`register_view`) and, if ``accept``,
+    store it (:func:`accept_view`).
 
     Raises
     ------
     EstimationError
         the registration found no pose (the view is not stored).
     """
-    from sinref_app.annotation.store import load_object_views, save_view
-    from sinref_app.estimation.overlay import draw_pose_overlay
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.annotation.store import load_object_views
 
     first = load_object_views(object_dir)[0]
     session = AnnotationSession.start(rgb, depth_m, intrinsics, board, name=first.name)
-    presses = int(operator(session)) if operator is not None else 0
-    mask = session.mask()
-    est = make_estimator(estimator).estimate(first, session.rgb, session.depth_m, intrinsics, mask)
-    if not est.ok:
-        raise EstimationError(f"the new view could not be registered against {object_dir}: {est.reason}")
-    pts, _ = first.cloud_obj()
-    overlay = draw_pose_overlay(session.rgb, intrinsics, est.T_obj2cam, pts, first.box_size_m, first.box_center_m)
-    rec = ReferenceRecord(name=first.name, rgb=session.rgb, depth_m=session.depth_m, mask=mask, intrinsics=intrinsics,
-                          T_obj2cam=np.asarray(est.T_obj2cam), box_size_m=first.box_size_m,
-                          box_center_m=first.box_center_m, obj_id=first.obj_id, symmetric=first.symmetric,
-                          notes=f"further view registered with {estimator} (score {est.score:.3f})")
-    rec.validate()
-    res = AddViewResult(rec, est, overlay, session, presses)
+    if operator is not None:
+        operator(session)
+    res = register_view(object_dir, session, estimator=estimator)
     if accept:
-        hist = session.history()
-        hist["registration"] = {"estimator": estimator, **est.to_json()}
-        res.saved = save_view(rec, hist, object_dir)
+        accept_view(res, object_dir, estimator)
     return res
