@@ -130,9 +130,12 @@ def test_missing_heartbeat_stops_a_nonblocking_move(robot, hses_emu):
 
 
 def test_kicked_nonblocking_move_completes(robot, hses_emu, pose_close):
-    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True, heartbeat_s=0.3, monitor_period_s=0.02)
-    T = _target(robot, dx=0.02)
-    safe.move_linear(T, 0.1, 0.5, wait=False)  # 0.2 s
+    # the move (1.5 s) outlasts the heartbeat (1 s), so it completes only because of the kicks; the
+    # kicks come every <= 0.05 s, 20 times inside the heartbeat, so a loaded machine does not starve it
+    # (test_missing_heartbeat_stops_a_nonblocking_move shows the same move without kicks is stopped)
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True, heartbeat_s=1.0, monitor_period_s=0.02)
+    T = _target(robot, dx=0.03)
+    safe.move_linear(T, 0.02, 0.5, wait=False)  # 1.5 s
     mon = safe._monitor
     assert mon is not None
     while mon.thread.is_alive():
@@ -142,11 +145,37 @@ def test_kicked_nonblocking_move_completes(robot, hses_emu, pose_close):
     assert safe.fault is None and pose_close(robot.T_flange2base(), T)
 
 
-def test_reported_position_outside_workspace_stops(robot, hses_emu):
+def test_path_from_a_start_outside_the_workspace_is_refused(robot, hses_emu):
     # the robot starts inside; a box that excludes its current position makes any further move unsafe
     safe = SafeRobot(robot, SafetyLimits(workspace=Box((0.6, -0.3, 0.1), (0.9, 0.3, 0.7))), assume_yes=True)
     with pytest.raises(SafetyViolation, match="path to the target leaves the workspace"):
         safe.move_linear(_target(robot, dx=0.15), 0.1, 0.5)
+    assert _moves(hses_emu) == 0
+
+
+LOW = Box((0.3, -0.3, 0.1), (0.8, 0.3, 0.45), "low bench")  # home z 0.4 m; monitor margin 0.01 m
+
+
+def test_reported_position_outside_workspace_stops(robot, hses_emu):
+    """SafeRobot._check_reported: a joint move the layer cannot check in Cartesian space (no forward
+    kinematics given) ends with the flange outside the box; the reported position stops the robot.
+    The emulator's kinematics: +0.1 m of z per joint-3 radian, so 0.7 rad ends at z = 0.47 m,
+    beyond the box top 0.45 m plus the 0.01 m monitor margin."""
+    lim = SafetyLimits(workspace=LOW, joint_lower=(-5.0,) * 6, joint_upper=(5.0,) * 6)
+    safe = SafeRobot(robot, lim, assume_yes=True)
+    with pytest.raises(SafetyViolation, match=r"reported flange position .* is outside the workspace"):
+        safe.move_joints([0, 0, 0.7, 0, 0, 0], 0.5, 1.0, timeout_s=20)
+    assert _moves(hses_emu) == 1  # the move was sent (joint limits pass); the report caught it
+    assert safe.fault is not None and "outside the workspace" in safe.fault
+    assert hses_emu.hold_on  # stopped
+    assert hses_emu.cartesian[2] > (LOW.hi[2] + 0.01) * 1e6  # it really is outside (µm on the wire)
+
+
+def test_reported_position_inside_the_margin_passes(robot, hses_emu):
+    lim = SafetyLimits(workspace=LOW, joint_lower=(-5.0,) * 6, joint_upper=(5.0,) * 6)
+    safe = SafeRobot(robot, lim, assume_yes=True)
+    safe.move_joints([0, 0, 0.55, 0, 0, 0], 0.5, 1.0, timeout_s=20)  # z = 0.455 m: over the top, inside the margin
+    assert safe.fault is None and not hses_emu.hold_on
 
 
 def test_deadline_watchdog_stops_a_move_call_that_hangs(hses_emu):
