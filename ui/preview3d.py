@@ -12,6 +12,9 @@ the image view cannot show) is visible.
 
 from __future__ import annotations
 
+import atexit
+import weakref
+
 import numpy as np
 
 from sinref_app.annotation.box import BOX_EDGES, Box, Rz, points_in_box
@@ -21,6 +24,16 @@ MAX_POINTS = 20000
 TURN_DEG = 50.0
 ELEV_DEG = 35.0
 BACKGROUND = (0.12, 0.12, 0.14, 1.0)
+
+_LIVE: "weakref.WeakSet[PreviewRenderer]" = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    # Filament aborts the process if a renderer is destroyed while its scene still holds
+    # geometry (a PreconditionPanic at interpreter exit): empty every live scene first.
+    for r in list(_LIVE):
+        r.close()
 
 
 class PreviewRenderer:
@@ -43,6 +56,16 @@ class PreviewRenderer:
         self._frame_key = None
         self._P = np.zeros((0, 3))
         self._C = np.zeros((0, 3))
+        _LIVE.add(self)
+
+    def close(self) -> None:
+        """Empty the scene and release the renderer (safe to call twice)."""
+        r = getattr(self, "renderer", None)
+        if r is not None:
+            r.scene.clear_geometry()
+            self.renderer = None
+            del r
+        self._frame_key = None
 
     def _points_for(self, session) -> None:
         key = (session.fingerprint, session.proposal.box)
