@@ -305,8 +305,24 @@ class AnnotatorWidget(QWidget):
         return True
 
 
-def run_standalone(*, session=None, out=None, name=None, board=None, frame=None, add_view=False) -> int:
-    """Open the annotator in its own window (``sinref annotate``); returns 0 when saved, 1 otherwise."""
+def save_screenshots(w: AnnotatorWidget, path: str | Path) -> list[Path]:
+    """Grab the running widget into ``path`` (PNG) plus ``*_image.png`` (image view) and
+    ``*_preview.png`` (3-D preview); returns the files."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    w.render_preview_now()
+    QApplication.processEvents()
+    files = [path, path.with_name(path.stem + "_image.png"), path.with_name(path.stem + "_preview.png")]
+    w.grab().save(str(files[0]))
+    w.image_view.grab().save(str(files[1]))
+    w.preview_view.grab().save(str(files[2]))
+    return files
+
+
+def run_standalone(*, session=None, out=None, name=None, board=None, frame=None, add_view=False,
+                   screenshot: str | Path | None = None) -> int:
+    """Open the annotator in its own window (``sinref annotate``); returns 0 when saved, 1 otherwise.
+    With ``screenshot`` it grabs the window (:func:`save_screenshots`) and closes without saving."""
     from sinref_app.annotation.session import AnnotationSession
 
     app = QApplication.instance() or QApplication([])
@@ -324,5 +340,10 @@ def run_standalone(*, session=None, out=None, name=None, board=None, frame=None,
     w.discarded.connect(w.close)
     w.resize(1200, 620)
     w.show()
+    if screenshot is not None:
+        for f in save_screenshots(w, screenshot):
+            print(f"wrote {f}")
+        w.close()
+        return 0
     app.exec()
     return 0 if result["saved"] else 1

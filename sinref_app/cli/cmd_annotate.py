@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="save the proposed box without opening a window")
     p.add_argument("--resume", action="store_true", help="continue the autosaved annotation next to --out (its own frame)")
     p.add_argument("--discard-autosave", action="store_true", help="set an autosaved annotation aside (kept as .bak) and start afresh")
+    p.add_argument("--screenshot", metavar="PNG", default=None,
+                   help="open the window, save screenshots (PNG, *_image.png, *_preview.png) and close without saving")
     p.add_argument("--add-view", action="store_true", help="add this view to the object in --out (registered, same object frame)")
     p.set_defaults(func=run)
 
@@ -88,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
             res = add_view(out, rgb, depth, K, board, accept=True)
             print_json({"object": str(out), "view": str(res.saved), "score": float(res.estimate.score)})
             return 0
-        return _window(out, name, board, rgb, depth, K, add_view=True)
+        return _window(out, name, board, rgb, depth, K, add_view=True, screenshot=args.screenshot)
     if args.resume:
         session = store.resume_session(out, board)
     else:
@@ -101,16 +103,12 @@ def run(args: argparse.Namespace) -> int:
         print_json({"out": str(out), "name": name, "presses": session.presses, "box": session.box.to_dict(),
                     "board": session.observation.to_dict(), "timings_s": session.timings_s})
         return 0
-    return _window_session(session, out)
-
-
-def _window_session(session, out: Path) -> int:
     from sinref_app.ui.annotator_widget import run_standalone
 
-    return run_standalone(session=session, out=out)
+    return run_standalone(session=session, out=out, screenshot=args.screenshot)
 
 
-def _window(out, name, board, rgb, depth, K, add_view=False) -> int:
+def _window(out, name, board, rgb, depth, K, add_view=False, screenshot=None) -> int:
     from sinref_app.ui.annotator_widget import run_standalone
 
-    return run_standalone(out=out, name=name, board=board, frame=(rgb, depth, K), add_view=add_view)
+    return run_standalone(out=out, name=name, board=board, frame=(rgb, depth, K), add_view=add_view, screenshot=screenshot)
