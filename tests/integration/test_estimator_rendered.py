@@ -353,16 +353,81 @@ def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):
     args = (references[gt.obj_id], scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics,
             scene.load_mask_visib(im_id, gi))
     a, b = one.estimate(*args), two.estimate(*args)
-    assert a.T_obj2cam is not None
-    np.testing.assert_array_equal(a.T_obj2cam, b.T_obj2cam)
-    assert a.score == b.score
+    assert a.T_obj2cam is not None and b.T_obj2cam is not None
+    # the threads split the same candidates; their arithmetic may round differently (BLAS blocking,
+    # summation order), so agreement within float noise is asked, not bit identity. Another chosen
+    # candidate would differ by millimetres and degrees, far beyond these tolerances.
+    from sinref_app.geometry.transforms import rotation_error_deg
+
+    assert np.linalg.norm(a.T_obj2cam[:3, 3] - b.T_obj2cam[:3, 3]) < 1e-6
+    assert rotation_error_deg(a.T_obj2cam[:3, :3], b.T_obj2cam[:3, :3]) < 1e-4
+    assert a.score == pytest.approx(b.score, abs=1e-9)
     with pytest.raises(ValueError, match="threads"):
         GeometricConfig(threads=0)
 
 
+def _skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _reference_icp(cfg, ref, q, T0, n_it, kp_ref, kp_q):
+    """GeometricBackend._icp as its docstring states it, written plainly for one seed: reference
+    points facing the camera, nearest query point within 3 then 1.5 voxels, Tukey weights, one
+    Gauss-Newton step of sum w ((T p - q).n)^2 + point_weight sum w |T p - q|^2 + the agreeing SIFT
+    anchors, linearised about the weighted centroid and solved as a least-squares system."""
+    from scipy.spatial import cKDTree
+
+    from sinref_app.geometry.transforms import rotvec_to_R
+
+    tree = cKDTree(q.cloud.points)
+    Pq, Nq, Pr, Nr = q.cloud.points, q.cloud.normals, ref.cloud.points, ref.cloud.normals
+    T = np.array(T0, dtype=np.float64)
+    for it in range(n_it):
+        dist = (3.0 if it < n_it // 2 else 1.5) * ref.voxel
+        R, t = T[:3, :3], T[:3, 3]
+        P = Pr @ R.T + t
+        facing = np.sum((Nr @ R.T) * P, axis=1) < 0.2 * np.linalg.norm(P, axis=1)
+        idx = np.flatnonzero(facing)
+        dd, nn = tree.query(P[idx], k=1, distance_upper_bound=dist)
+        ok = np.isfinite(dd)
+        if ok.sum() < 6:
+            break
+        X, Y, N = P[idx[ok]], Pq[nn[ok]], Nq[nn[ok]]
+        w = np.clip(1.0 - (dd[ok] / dist) ** 2, 0.0, None) ** 2
+        c = (w[:, None] * X).sum(0) / w.sum()
+        Xc, Yc = X - c, Y - c
+        rows, rhs = [], []
+        for x, y, n, wi in zip(Xc, Yc, N, w):
+            s = np.sqrt(wi)
+            rows.append(s * np.concatenate([np.cross(x, n), n]))
+            rhs.append(-s * np.dot(x - y, n))
+            sp = np.sqrt(cfg.icp_point_weight * wi)
+            rows.extend(sp * np.hstack([-_skew(x), np.eye(3)]))
+            rhs.extend(-sp * (x - y))
+        if len(kp_ref) and cfg.icp_keypoint_weight > 0:
+            posed = kp_ref @ R.T + t
+            da = np.linalg.norm(posed - kp_q, axis=1)
+            for k in np.flatnonzero(da < dist):
+                sa = np.sqrt(cfg.icp_keypoint_weight * (1.0 - (da[k] / dist) ** 2) ** 2)
+                xa, ya = posed[k] - c, kp_q[k] - c
+                rows.extend(sa * np.hstack([-_skew(xa), np.eye(3)]))
+                rhs.extend(-sa * (xa - ya))
+        x = np.linalg.lstsq(np.asarray(rows), np.asarray(rhs), rcond=None)[0]
+        Rs = rotvec_to_R(x[:3])
+        step = np.eye(4)
+        step[:3, :3], step[:3, 3] = Rs, c + x[3:] - Rs @ c
+        T_new = step @ T
+        moved = np.linalg.norm(T_new[:3, 3] - T[:3, 3]) + np.linalg.norm(T_new[:3, :3] - T[:3, :3])
+        T = T_new
+        if moved < cfg.icp_tolerance:
+            break
+    return T
+
+
 def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
-    """The seeds of a query are refined side by side; each must end where ICP of that seed alone
-    ends (seeds stop at different iterations, some converge, some run out of partners)."""
+    """The seeds of a query are refined side by side; each must end where a plain one-seed ICP
+    (:func:`_reference_icp`) ends (seeds stop at different iterations, some converge, some run
+    out of partners)."""
     from sinref_app.geometry.transforms import make_T, rotvec_to_R, rotation_error_deg
 
     ds, refs = rendered_set
@@ -376,10 +441,15 @@ def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
              for s in (0.05, 0.1, 0.3, 0.6, 1.0, 1.5)]
     seeds.append(make_T(np.eye(3), [0.0, 0.0, -1.0]))
     together = backend._icp_batch(ref, q, np.stack(seeds), 15)
+    kp_ref, kp_q = backend._keypoint_matches(ref, q)
     for T0, T_batch in zip(seeds, together):
-        T_alone = backend._icp(ref, q, T0, 15)
-        assert rotation_error_deg(T_alone[:3, :3], T_batch[:3, :3]) < 1e-4
-        np.testing.assert_allclose(T_alone[:3, 3], T_batch[:3, 3], atol=1e-9)
+        # an independent reference (one seed, explicit least-squares rows, its own KD-tree), not
+        # _icp, which is _icp_batch with one seed. Tolerances: the two solve the same linear
+        # problems by different factorisations (QR vs regularised normal equations), ~1e-12 apart
+        # per step; a different nearest-neighbour choice would show as far more than 1e-6 m.
+        T_ref = _reference_icp(backend.config, ref, q, T0, 15, kp_ref, kp_q)
+        assert rotation_error_deg(T_ref[:3, :3], T_batch[:3, :3]) < 1e-4
+        np.testing.assert_allclose(T_ref[:3, 3], T_batch[:3, 3], atol=1e-6)
     np.testing.assert_array_equal(together[-1], seeds[-1])  # nothing to pull on: left as it was
     # the near seed converges onto the truth
     assert rotation_error_deg(together[0][:3, :3], T_true[:3, :3]) < 3

@@ -67,8 +67,15 @@ def test_speed_and_accel_caps_refuse_rather_than_clamp(robot, hses_emu, speed, a
     assert _moves(hses_emu) == 0
 
 
-def test_default_cap_is_reduced_speed():
-    assert SafetyLimits(workspace=WS).max_linear_speed == pytest.approx(0.25)
+def test_default_cap_is_reduced_speed(robot, hses_emu):
+    """By default moves are held to ISO 10218-1 reduced speed, 250 mm/s: a move at 0.25 m/s is
+    accepted, one at 0.251 m/s refused (behaviour, not the constant against its own definition)."""
+    safe = SafeRobot(robot, SafetyLimits(workspace=WS), assume_yes=True, dry_run=True)
+    safe.move_linear(_target(robot, dx=0.01), 0.25, 0.5)
+    assert len(safe.planned) == 1
+    with pytest.raises(SafetyViolation, match="linear speed 0.251"):
+        safe.move_linear(_target(robot, dx=0.01), 0.251, 0.5)
+    assert _moves(hses_emu) == 0
 
 
 def test_headless_motion_needs_an_explicit_flag(robot, hses_emu):
