@@ -10,6 +10,7 @@ on stderr, exit 2; an unfinished annotation (autosave) is kept.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from sinref_app.cli.common import load_camera_file, print_json
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     if args.discard_autosave:
         moved = store.discard_autosave(out)
         if moved:
-            print(f"set the unfinished annotation aside: {moved}")
+            print(f"set the unfinished annotation aside: {moved}", file=sys.stderr)
     if args.add_view:
         from sinref_app.annotation.onboard import add_view
 
@@ -97,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         rgb, depth, K = _frame(args)
         session, resumed = store.open_session(rgb, depth, K, board, name=name, out=out)
         if resumed:
-            print(f"reopened the unfinished annotation ({session.presses} key presses)")
+            print(f"reopened the unfinished annotation ({session.presses} key presses)", file=sys.stderr)
     if args.headless:
         store.save_annotation(session, out, extra={"operator": "accepted proposal (--accept-proposal)"})
         print_json({"out": str(out), "name": name, "presses": session.presses, "box": session.box.to_dict(),
