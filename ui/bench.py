@@ -8,7 +8,9 @@ loop run once and prints ``{"usable_at": <epoch s>}``: the parent times launch -
 - connects, teaches every object of the cell through the Objects section (the teach flow);
 - **event-loop stall**: a 5 ms ``QTimer`` heartbeat runs during "Grasp all" (confirmed through the
   injectable answer); the longest gap between two beats is the longest stall (it includes the
-  5 ms period, so it is an upper bound);
+  5 ms period, so it is an upper bound). The simulated camera's renders are timed too (pybullet's
+  software renderer holds the GIL for a whole frame), and the longest stall outside them is
+  reported beside the overall one;
 - **STOP latency**: ``--stops N`` times a long move is started, STOP is clicked while the arm moves
   and the time until the robot reports it is no longer moving (the simulated arm holds its
   current joints) is taken; the arm is acknowledged and sent back between trials.
@@ -61,6 +63,41 @@ def _wait(app, cond, timeout_s: float) -> bool:
     return True
 
 
+def _record_renders(intervals: list) -> None:
+    """Bench instrumentation: note when the simulated camera's renderer runs. pybullet's software
+    renderer is one C call that holds the GIL for the whole frame, so the GUI thread cannot run
+    Python meanwhile; the bench reports the stalls with and without those intervals."""
+    import functools
+
+    import pybullet
+
+    f = pybullet.getCameraImage
+
+    @functools.wraps(f)
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            intervals.append((t0, time.perf_counter()))
+
+    pybullet.getCameraImage = timed
+
+
+def _stalls(beats: list[float], renders: list[tuple[float, float]]) -> tuple[float, float, float, float]:
+    """(longest gap, 99th percentile, longest gap not overlapping a render, longest render) in ms."""
+    import numpy as np
+
+    b = np.asarray(beats)
+    if b.size < 2:
+        return 0.0, 0.0, 0.0, 0.0
+    gaps = np.diff(b)
+    clean = [g for a, e, g in zip(b[:-1], b[1:], gaps) if not any(r1 > a and r0 < e for r0, r1 in renders)]
+    in_run = [r1 - r0 for r0, r1 in renders if r0 >= b[0] and r1 <= b[-1]]
+    return (float(gaps.max() * 1000), float(np.percentile(gaps, 99) * 1000), float(max(clean, default=0.0) * 1000),
+            float(max(in_run, default=0.0) * 1000))
+
+
 def run(url: str, stops: int, planner: str) -> dict:
     import numpy as np
     from PySide6.QtCore import Qt, QTimer
@@ -69,6 +106,8 @@ def run(url: str, stops: int, planner: str) -> dict:
     from sinref_app.ui.main_window import MainWindow
 
     app = QApplication.instance() or QApplication(sys.argv[:1])
+    renders: list[tuple[float, float]] = []
+    _record_renders(renders)
     tmp = tempfile.mkdtemp(prefix="bench_app_")
     from sinref_app.app.settings import AppSettings, save_settings
 
@@ -113,11 +152,10 @@ def run(url: str, stops: int, planner: str) -> dict:
         loop.exec()
     hb.stop()
     out["grasp_all_s"] = time.perf_counter() - t0
-    gaps = np.diff(beats) * 1000 if len(beats) > 1 else np.zeros(1)
     out["heartbeat_period_ms"] = 5
     out["heartbeats"] = len(beats)
-    out["longest_stall_ms"] = float(gaps.max())
-    out["stall_p99_ms"] = float(np.percentile(gaps, 99))
+    (out["longest_stall_ms"], out["stall_p99_ms"], out["longest_stall_outside_renders_ms"],
+     out["longest_render_ms"]) = _stalls(beats, renders)
     rep = grasp.last_report
     out["grasp_tally"] = grasp.tally.text()
     out["grasp_outcomes"] = {o.name: o.outcome for o in rep.objects} if rep is not None else {}

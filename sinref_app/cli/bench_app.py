@@ -66,6 +66,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"grasp all: {res['grasp_tally']} in {res['grasp_all_s']:.1f} s; longest event-loop stall "
               f"{res['longest_stall_ms']:.1f} ms (99th percentile {res['stall_p99_ms']:.1f} ms, "
               f"{res['heartbeats']} heartbeats of {res['heartbeat_period_ms']} ms; target < 100 ms)")
+        print(f"  longest stall outside the simulated camera's renders: {res['longest_stall_outside_renders_ms']:.1f} ms;"
+              f" longest render {res['longest_render_ms']:.1f} ms (pybullet's software renderer holds the GIL for"
+              " a whole frame)")
         if res["stop_to_halt_ms"]:
             print(f"STOP -> arm halted: median {res['stop_to_halt_ms_median']:.1f} ms, max "
                   f"{res['stop_to_halt_ms_max']:.1f} ms over {len(res['stop_to_halt_ms'])} trials (target < 100 ms)")
