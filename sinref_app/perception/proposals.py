@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sinref_app.errors import InvalidDepthError
-from sinref_app.estimation.support_plane import Plane, _plane_towards_camera, _ransac_plane
+from sinref_app.estimation.support_plane import Plane, _plane_towards_camera
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid
 
 
@@ -59,12 +59,17 @@ class ProposalConfig:
     max_height_m: float = 0.40  # taller than any graspable part: gripper, arm, room
     min_range_m: float = 0.10  # closer to the lens: the robot's own fingers
     plane_dist_m: float = 0.006  # RANSAC inlier distance for the table
-    table_margin_m: float = 0.05  # how far outside the table's inlier hull an object may stand
+    behind_m: float = 0.03  # points this far behind a plane hypothesis count against it
+    table_margin_m: float = 0.30  # how far outside the table's inlier hull an object may stand
     jump_px: float = 6.0  # a depth edge: a jump larger than this many pixel footprints ...
     jump_min_m: float = 0.006  # ... and at least this much
-    crease_deg: float = 40.0  # a concave fold sharper than this between neighbours cuts
+    crease_deg: float = 60.0  # a concave fold sharper than this between neighbours cuts
+    normal_step_px: int = 3  # normals from central differences over this many pixels ...
+    smooth_px: int = 3  # ... of the depth box-filtered over this window (0 = raw)
     min_points_frac: float = 2.5e-4  # smallest proposal, as a fraction of the image's pixels
     min_points_abs: int = 40
+    fragment_frac: float = 0.25  # a component below this share of a neighbour's area ...
+    fragment_px_frac: float = 2.5e-3  # ... and below this share of the image joins it when the depth is continuous
     #: components larger than this (largest robust extent, metres) are split by colour; None = never.
     #: A single object in two colours (a bottle and its cap) must not be cut, so :func:`find_objects`
     #: sets it from the largest onboarded object only.
@@ -96,16 +101,40 @@ def _object_pixels(depth: np.ndarray, xyz: np.ndarray, plane: Plane, cfg: Propos
 
 
 def fit_table_plane(depth: np.ndarray, xyz: np.ndarray, cfg: ProposalConfig) -> tuple[Plane, np.ndarray]:
-    """The dominant plane of the frame (normal towards the camera) and a subsample of its inliers."""
+    """The table: the plane hypothesis with the most inliers less the points well behind it
+    (normal towards the camera), refit by SVD; and a subsample of its inliers.
+
+    Counting the points behind a plane keeps a large box face that fills the view from winning:
+    the table and everything on it lie behind that face, while behind the table lies nothing but
+    the floor beyond its edge.
+    """
     v, u = np.nonzero(depth > 0)
     if len(u) < 200:
         raise InvalidDepthError(f"query depth has only {len(u)} valid pixels; too few to find the table")
     sel = np.linspace(0, len(u) - 1, min(len(u), 6000)).astype(int)
     P = xyz[v[sel], u[sel]]
-    n, off, frac = _ransac_plane(P, cfg.plane_dist_m, np.random.default_rng(0), n_hypotheses=400)
-    plane = _plane_towards_camera(n, off, frac)
-    inl = P[np.abs(P @ plane.normal - plane.offset) < cfg.plane_dist_m]
-    return plane, inl
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, len(P), size=(500, 3))
+    N = np.cross(P[idx[:, 1]] - P[idx[:, 0]], P[idx[:, 2]] - P[idx[:, 0]])
+    norm = np.linalg.norm(N, axis=1)
+    ok = norm > 1e-12
+    if not np.any(ok):
+        raise InvalidDepthError("query depth holds no plane (every sample collinear); cannot find the table")
+    N = N[ok] / norm[ok, None]
+    off = np.einsum("ij,ij->i", N, P[idx[ok, 0]])
+    flip = off > 0  # normal towards the camera at the origin: n . 0 - off > 0
+    N[flip] *= -1
+    off[flip] *= -1
+    h = P @ N.T - off  # (n_points, n_hyp) heights above each plane
+    inl = (np.abs(h) < cfg.plane_dist_m).sum(axis=0)
+    behind = (h < -cfg.behind_m).sum(axis=0)
+    best = int(np.argmax(inl - behind))
+    mask = np.abs(h[:, best]) < cfg.plane_dist_m
+    c = P[mask].mean(axis=0)
+    n = np.linalg.svd(P[mask] - c, full_matrices=False)[2][-1]
+    plane = _plane_towards_camera(n, float(n @ c), float(mask.mean()))
+    inliers = P[np.abs(P @ plane.normal - plane.offset) < cfg.plane_dist_m]
+    return plane, inliers
 
 
 def _cut_edges(depth: np.ndarray, xyz: np.ndarray, fx: float, cfg: ProposalConfig) -> np.ndarray:
@@ -125,10 +154,10 @@ def _cut_edges(depth: np.ndarray, xyz: np.ndarray, fx: float, cfg: ProposalConfi
         cut |= np.roll(jump, 1, axis=axis)
     # concave creases: normals from central differences; a fold where neighbouring normals turn
     # towards each other (surface bends away from the camera in the middle: a valley)
-    N = _normals(xyz, depth)
+    N = _normals(_smoothed_xyz(xyz, depth, cfg.smooth_px), depth, cfg.normal_step_px)
     cos_t = np.cos(np.radians(cfg.crease_deg))
     for axis in (0, 1):
-        s = 2
+        s = cfg.normal_step_px
         Na = np.roll(N, s, axis=axis)
         Nb = np.roll(N, -s, axis=axis)
         Pa = np.roll(xyz, s, axis=axis)
@@ -145,6 +174,22 @@ def _cut_edges(depth: np.ndarray, xyz: np.ndarray, fx: float, cfg: ProposalConfi
             crease[:, :s] = crease[:, -s:] = False
         cut |= crease
     return cut
+
+
+def _smoothed_xyz(xyz: np.ndarray, depth: np.ndarray, k: int) -> np.ndarray:
+    """xyz box-filtered over a k x k window of valid pixels (depth noise makes 2-pixel normals
+    point anywhere); unchanged for k < 2."""
+    import cv2
+
+    if k < 2:
+        return xyz
+    valid = (depth > 0).astype(np.float32)
+    w = cv2.blur(valid, (k, k))
+    out = np.empty_like(xyz)
+    for c in range(3):
+        out[..., c] = cv2.blur((xyz[..., c] * valid).astype(np.float32), (k, k)) / np.maximum(w, 1e-6)
+    out[depth <= 0] = 0.0
+    return out
 
 
 def _normals(xyz: np.ndarray, depth: np.ndarray, step: int = 2) -> np.ndarray:
@@ -282,6 +327,7 @@ def propose_instances(
     small[0] = True
     lab[small[lab]] = 0
     lab = _grow_labels(lab, obj, depth)
+    lab = _merge_fragments(lab, depth, intrinsics.fx, cfg, min_px)
     proposals: list[InstanceProposal] = []
     img_border = np.zeros((H, W), bool)
     img_border[:2, :] = img_border[-2:, :] = img_border[:, :2] = img_border[:, -2:] = True
@@ -333,6 +379,56 @@ def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, iterations
         if not np.any(got):
             break
         lab[got] = best_lab[got]
+    return lab
+
+
+def _merge_fragments(lab: np.ndarray, depth: np.ndarray, fx: float, cfg: ProposalConfig, min_px: int) -> np.ndarray:
+    """Join small components to the neighbour they touch along continuous depth (an ear cut off a
+    toy by a crease, a thin part below the height threshold); the smallest first, repeatedly.
+
+    Two objects that touch are both large, so only a fragment (under ``fragment_frac`` of the
+    neighbour's area and ``fragment_px_frac`` of the image) is ever joined.
+    """
+    import cv2
+
+    lab = lab.copy()
+    H, W = lab.shape
+    limit_px = cfg.fragment_px_frac * H * W
+    kernel = np.ones((3, 3), np.uint8)
+    for _ in range(50):
+        areas = np.bincount(lab.ravel())
+        order = [k for k in np.argsort(areas) if k > 0 and 0 < areas[k] < limit_px]
+        merged = False
+        for k in order:
+            ys, xs = np.nonzero(lab == k)
+            y0, y1 = max(ys.min() - 2, 0), min(ys.max() + 3, H)
+            x0, x1 = max(xs.min() - 2, 0), min(xs.max() + 3, W)
+            L = lab[y0:y1, x0:x1]
+            D = depth[y0:y1, x0:x1]
+            mk = (L == k).astype(np.uint8)
+            ring = (cv2.dilate(mk, kernel, iterations=2) > 0) & (mk == 0) & (L > 0)
+            if not np.any(ring):
+                continue
+            nbrs, counts = np.unique(L[ring], return_counts=True)
+            best, best_count = 0, 0
+            for j, c in zip(nbrs, counts):
+                if areas[k] > cfg.fragment_frac * areas[j] or c <= best_count:
+                    continue
+                near_j = ring & (L == j)
+                near_k = (cv2.dilate((L == j).astype(np.uint8), kernel, iterations=2) > 0) & (mk > 0)
+                dj, dk = D[near_j], D[near_k]
+                dj, dk = dj[dj > 0], dk[dk > 0]
+                if len(dj) == 0 or len(dk) == 0:
+                    continue
+                z = float(np.median(dk))
+                if abs(float(np.median(dj)) - z) < 3 * max(cfg.jump_min_m, cfg.jump_px * z / fx):
+                    best, best_count = int(j), int(c)
+            if best:
+                lab[lab == k] = best
+                merged = True
+                break
+        if not merged:
+            break
     return lab
 
 
