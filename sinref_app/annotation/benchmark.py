@@ -38,6 +38,7 @@ class ObjectRun:
     presses: int = 0
     within: bool = False
     proposal_s: float = 0.0
+    save_s: float = 0.0
     press_s: list[float] = field(default_factory=list)
     preview_s: list[float] = field(default_factory=list)
     add_annot: list[float] = field(default_factory=list)  # ADD(-S) / diameter per query
@@ -49,12 +50,14 @@ def _rng(seed: int, k: int) -> np.random.Generator:
 
 
 def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=None, preview=None,
-               board=None) -> ObjectRun:
+               board=None, out_root=None) -> ObjectRun:
     """One object, one seed (see the module docstring). ``preview``: a renderer with
-    ``render(session) -> image`` timed per press, or None."""
+    ``render(session) -> image`` timed per press, or None. ``out_root``: a folder; the press time
+    then includes the autosave (as in the product) and the record is saved there."""
     from sinref_app.annotation.draw import draw_annotation
     from sinref_app.annotation.session import AnnotationSession
     from sinref_app.annotation.sim_operator import SimulatedOperator
+    from sinref_app.annotation.store import Autosaver, save_annotation
     from sinref_app.annotation.truth import true_box
     from sinref_app.drivers.sim import staging
     from sinref_app.errors import SinrefError
@@ -86,12 +89,20 @@ def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=No
         t = time.perf_counter()
         s = AnnotationSession.start(snap.rgb, snap.depth_m, snap.intrinsics, board or BOARD, name=name)
         run.proposal_s = time.perf_counter() - t
+        if out_root is not None:  # the product path: autosave after every press, atomic save at the end
+            saver = Autosaver(out_root / f"{name}_{seed}")
+            saver.write_frame(s)
+            s.on_change.append(saver)
         run.proposal_error = op.box_error(s.proposal.box).to_dict()
         run.presses = op(s)
         fe = op.box_error(s.box)
         run.final_error, run.within = fe.to_dict(), fe.within()
         run.press_s = timed
         rec = s.to_record()
+        if out_root is not None:
+            t = time.perf_counter()
+            save_annotation(s, out_root / f"{name}_{seed}")
+            run.save_s = time.perf_counter() - t
     except SinrefError as e:
         run.ok, run.reason = False, str(e)
         staging.park(cell, name)
@@ -140,6 +151,8 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
     from sinref_app.sim.objects import load_asset, resolve_objects
     from sinref_app.sim.scene import PARK_POSITION
 
+    import open3d  # noqa: F401 - its one-time import (~2 s) would otherwise land in the first proposal
+
     specs = resolve_objects(objects)
     assets = [load_asset(s) for s in specs]
     estimator = make_estimator(estimator_name)
@@ -148,8 +161,12 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
         from sinref_app.ui.preview3d import PreviewRenderer
 
         renderer = PreviewRenderer()
+    import tempfile
+    from pathlib import Path
+
     runs: list[ObjectRun] = []
     bar = progress(total=len(assets) * len(seeds)) if progress else None
+    tmp = tempfile.TemporaryDirectory(prefix="bench_annotate_")
     try:
         for seed in seeds:
             url = f"sim://bench-annotate?objects=none&seed={seed}&scale={scale}"
@@ -159,7 +176,8 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
                     if a.name not in cell.objects:
                         cell.add_asset(a, make_T(np.eye(3), np.array(PARK_POSITION) + [0.5 * k, 0, 0]), name=a.name)
                         staging.park(cell, a.name)
-                    runs.append(run_object(cell, a, seed, k, queries=queries, estimator=estimator, preview=renderer))
+                    runs.append(run_object(cell, a, seed, k, queries=queries, estimator=estimator, preview=renderer,
+                                           out_root=Path(tmp.name)))
                     if bar is not None:
                         bar.update(1)
                         bar.set_postfix_str(f"{a.name} presses={runs[-1].presses}")
@@ -170,6 +188,7 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
     finally:
         if bar is not None:
             bar.close()
+        tmp.cleanup()
     return runs
 
 
@@ -180,6 +199,7 @@ def summarise(runs: list[ObjectRun]) -> dict:
     press_s = [t for r in ok for t in r.press_s]
     prev_s = [t for r in ok for t in r.preview_s]
     prop_s = [r.proposal_s for r in ok]
+    save_s = [r.save_s for r in ok if r.save_s > 0]
     a = [x for r in ok for x in r.add_annot]
     g = [x for r in ok for x in r.add_gt]
 
@@ -195,6 +215,8 @@ def summarise(runs: list[ObjectRun]) -> dict:
         "per_object_max_presses": {n: max(r.presses for r in ok if r.name == n) for n in dict.fromkeys(r.name for r in ok)},
         "proposal_ms": {k: v * 1000 if k != "n" else v for k, v in stats(prop_s).items()},
         "press_ms": {k: v * 1000 if k != "n" else v for k, v in stats(press_s).items()},
+        "save_ms": {k: v * 1000 if k != "n" else v for k, v in stats(save_s).items()},
+        "load_average_1min": __import__("os").getloadavg()[0],
         "preview_render_ms": {k: v * 1000 if k != "n" else v for k, v in stats(prev_s).items()},
         "queries": len(a),
         "recall_annotator": float(np.mean(np.array(a) < ADD_THRESHOLD)) if a else None,
