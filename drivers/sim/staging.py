@@ -30,7 +30,9 @@ STAND_OFFSET_M = (0.07, 0.0)
 VIEW_AZIM_ELEV_DIST = (180.0, 65.0, 0.6)
 
 
-def _asset_for(cell, name: str):
+def asset_for(cell, name: str):
+    """The :class:`~sinref_app.sim.objects.ObjectAsset` of the cell's object ``name`` (from the cell's
+    object list; objects added by hand need their asset passed explicitly)."""
     from sinref_app.sim.objects import load_asset, resolve_objects
 
     for spec in resolve_objects(list(cell.config.objects)):
@@ -113,7 +115,7 @@ def place_on_board(cell, name: str, yaw: float = 0.0, *, asset=None, offset_m=ST
                    settle_steps: int = SETTLE_STEPS) -> np.ndarray:
     """Stand object ``name`` on the board's centre (+ ``offset_m`` along world x, y), turned by
     ``yaw`` (rad) about the vertical, let it settle; returns its settled ``T_obj2world``."""
-    asset = asset or _asset_for(cell, name)
+    asset = asset or asset_for(cell, name)
     if name not in cell.objects:
         raise SimulationError(f"no object named {name!r} in the cell")
     R = rotvec_to_R([0.0, 0.0, float(yaw)]) @ standing_rotation(cell, name, asset)

@@ -65,7 +65,7 @@ class SimulatedOperator:
 
 def operator_for_sim_object(cell, name: str, asset=None, **kw) -> SimulatedOperator:
     """A simulated operator for object ``name`` of a sim cell, from its current pose (truth)."""
-    from sinref_app.drivers.sim.staging import _asset_for
+    from sinref_app.drivers.sim.staging import asset_for
 
-    asset = asset or _asset_for(cell, name)
+    asset = asset or asset_for(cell, name)
     return SimulatedOperator(true_box(asset.hull_vertices, cell.object_pose(name), cell.T_board2world), **kw)

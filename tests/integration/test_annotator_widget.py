@@ -49,7 +49,7 @@ def _rel_add(T_est_q, T_ref_annot, T_r_true, T_q_true, pts):
 
 def test_widget_reaches_tolerance_saves_and_the_reference_finds_the_object(qtbot, cell, tmp_path):
     from sinref_app.drivers.sim import staging
-    from sinref_app.drivers.sim.staging import _asset_for
+    from sinref_app.drivers.sim.staging import asset_for
     from sinref_app.estimation.registry import make_estimator
 
     snap, T_r = staging.staged_view(cell, NAME, yaw=0.5)
@@ -72,7 +72,7 @@ def test_widget_reaches_tolerance_saves_and_the_reference_finds_the_object(qtbot
     assert read_autosave(out) is None
 
     # the object is put down elsewhere, turned; another view; the estimator with the annotator's reference
-    asset = _asset_for(cell, NAME)
+    asset = asset_for(cell, NAME)
     R = rotvec_to_R([0.0, 0.0, 1.1]) @ T_r[:3, :3]
     staging.restore(cell, NAME, make_T(R, [0.55, 0.05, T_r[2, 3] + 0.004]), settle_steps=240)
     T_q_obj = cell.object_pose(NAME)
@@ -89,7 +89,7 @@ def test_widget_reaches_tolerance_saves_and_the_reference_finds_the_object(qtbot
 def test_add_view_registers_a_second_view_in_the_same_object_frame(qtbot, cell, tmp_path):
     from sinref_app.annotation.onboard import onboard_view
     from sinref_app.drivers.sim import staging
-    from sinref_app.drivers.sim.staging import _asset_for
+    from sinref_app.drivers.sim.staging import asset_for
 
     snap1, T = staging.staged_view(cell, NAME, yaw=-0.3)
     out = tmp_path / "sugar"
@@ -109,7 +109,7 @@ def test_add_view_registers_a_second_view_in_the_same_object_frame(qtbot, cell, 
     assert len(views) == 2
     # both views in one object frame: the second's pose = the camera motion applied to the first's
     T_motion = invert_T(snap2.T_cam2world) @ snap1.T_cam2world
-    asset = _asset_for(cell, NAME)
+    asset = asset_for(cell, NAME)
     pts_obj = views[0].cloud_obj()[0][::10]
     err = add(views[1].T_obj2cam, T_motion @ views[0].T_obj2cam, pts_obj)
     assert err < 0.1 * asset.diameter, err

@@ -149,3 +149,18 @@ def test_no_object_on_the_board_and_object_beside_it(cell):
             _start(beside)
     finally:
         staging.restore(cell, NAME, T0)
+
+
+def test_an_object_overhanging_the_board_is_proposed_whole(cell):
+    from sinref_app.drivers.sim import staging
+
+    T0 = cell.object_pose(NAME)
+    try:
+        # the board spans +-14 cm in world y around its centre: this stands the box across its side edge
+        staging.place_on_board(cell, NAME, 0.2, offset_m=(0.03, 0.14))
+        snap = staging.snapshot(cell, staging.board_camera_pose(cell))
+        op = operator_for_sim_object(cell, NAME)
+        e = op.box_error(_start(snap).proposal.box)
+        assert e.pos_m < 0.010 and e.size_m < 0.015 and e.yaw_deg < 3.0, e
+    finally:
+        staging.restore(cell, NAME, T0)
