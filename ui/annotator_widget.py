@@ -155,6 +155,28 @@ class AnnotatorWidget(QWidget):
         self.registration = None
         self.refresh()
 
+    def open_frame(self, rgb, depth_m, intrinsics, board, *, name: str, out: str | Path | None = None) -> bool:
+        """Start (or reopen from its autosave) the annotation of a frame; a bad frame (no board,
+        nothing on it, no depth, an unwritable output, another frame's autosave) is reported in the
+        widget's status line and ``error``, and False returned (the autosave stays)."""
+        from sinref_app.annotation.session import AnnotationSession
+        from sinref_app.annotation.store import open_session
+
+        if out is not None:
+            self.out = Path(out)
+        try:
+            if self.out is not None and self.object_dir is None:
+                session, resumed = open_session(rgb, depth_m, intrinsics, board, name=name, out=self.out)
+            else:
+                session, resumed = AnnotationSession.start(rgb, depth_m, intrinsics, board, name=name), False
+        except SinrefError as e:
+            self.show_status(f"cannot annotate this frame: {e}", error=True)
+            return False
+        self.set_session(session)
+        self.show_status(f"reopened the unfinished annotation ({session.presses} key presses)" if resumed else
+                         "proposed box: check it in both views, nudge with the keys, then Save")
+        return True
+
     def show_status(self, text: str, error: bool = False) -> None:
         self.status.setText(text)
         self.status.setStyleSheet("QLabel { color: #d93025; font-weight: bold; }" if error else "QLabel { color: #188038; }")

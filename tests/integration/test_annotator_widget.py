@@ -130,3 +130,23 @@ def test_errors_are_shown_in_the_widget_and_the_work_is_kept(qtbot, cell, tmp_pa
         assert not w.save()
     assert "not saved" in w.status.text() and "kept" in w.status.text()
     assert read_autosave(out)["presses"] == 1
+
+
+def test_a_bad_frame_is_reported_in_the_widget(qtbot, cell, tmp_path):
+    from sinref_app.drivers.sim import staging
+
+    snap, _ = staging.staged_view(cell, NAME, yaw=0.2)
+    w = AnnotatorWidget(preview=False)
+    qtbot.addWidget(w)
+    with qtbot.waitSignal(w.error, timeout=5000):
+        assert not w.open_frame(np.full_like(snap.rgb, 90), snap.depth_m, snap.intrinsics, BOARD, name=NAME,
+                                out=tmp_path / "x")
+    assert "no ChArUco board" in w.status.text() and w.session is None
+    assert w.open_frame(snap.rgb, snap.depth_m, snap.intrinsics, BOARD, name=NAME, out=tmp_path / "sugar")
+    qtbot.keyClick(w, Qt.Key.Key_Up)
+    other = staging.snapshot(cell, staging.board_camera_pose(cell, azim_deg=170.0), noise_seed=9)
+    w2 = AnnotatorWidget(preview=False)
+    qtbot.addWidget(w2)
+    assert not w2.open_frame(other.rgb, other.depth_m, other.intrinsics, BOARD, name=NAME, out=tmp_path / "sugar")
+    assert "another frame" in w2.status.text()
+    assert read_autosave(tmp_path / "sugar")["presses"] == 1
