@@ -306,6 +306,17 @@ def distractor_pool():
     return [load_asset(s) for s in resolve_objects(list(DISTRACTORS))]
 
 
+def graspable_pose(asset, R_obj2world: np.ndarray, stroke_m: float = 0.080, margin_m: float = 0.008,
+                   max_vertical: float = 0.7) -> bool:
+    """Whether a two-finger grasp exists at all in this orientation: some side of the model's box
+    fits the stroke and runs roughly horizontal (the fingers cannot close vertically: the lower one
+    would be in the table). A flat sugar box (49 mm side vertical, 94 x 176 mm lying) has none."""
+    for i in range(3):
+        if asset.bbox_size[i] <= stroke_m - margin_m and abs(float(R_obj2world[2, i])) < max_vertical:
+            return True
+    return False
+
+
 def setup_trial(hooks: SimCellHooks, index: int, seed: int, placement: str, targets, distractors,
                 *, n_targets: tuple[int, int] = (2, 3), n_distractors: tuple[int, int] = (0, 2)) -> TrialScene:
     """Lay out one trial scene in the cell (previous trial objects removed, arm parked home).
@@ -327,7 +338,10 @@ def setup_trial(hooks: SimCellHooks, index: int, seed: int, placement: str, targ
     nd = int(rng.integers(n_distractors[0], n_distractors[1] + 1))
     dis = [distractors[i] for i in rng.choice(len(distractors), size=min(nd, len(distractors)), replace=False)]
     cfg = LayoutConfig(radius_m=TRIAL_RADIUS, clutter=0.2, nonplanar_fraction=1.0 if placement == "non-planar" else 0.0)
-    placements, props = sample_layout(rng, chosen, dis, cfg, centre=TRIAL_CENTRE)
+    for _ in range(50):  # a layout in which every target can be grasped at all (see graspable_pose)
+        placements, props = sample_layout(rng, chosen, dis, cfg, centre=TRIAL_CENTRE)
+        if all(graspable_pose(pl.asset, pl.T_init[:3, :3]) for pl in placements if pl.role == "target"):
+            break
     hooks.clear_objects()
     hooks.park_robot()
     scene = TrialScene(index, placement)
@@ -412,4 +426,4 @@ def classify(outcome: str, *, in_bin: bool, found_iou: float | None, pose_err: t
 
 __all__ = ["BIN_CENTRE", "DISTRACTORS", "FAILURE_CLASSES", "GRASPABLE", "SimCellHooks", "TrialObject", "TrialScene",
            "box_pose_error", "classify", "mask_iou", "reference_to_model",
-           "distractor_pool", "graspable_pool", "setup_trial"]
+           "distractor_pool", "graspable_pool", "graspable_pose", "setup_trial"]

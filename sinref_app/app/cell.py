@@ -186,7 +186,7 @@ class CellSession:
         self.robot.move_linear(T_flange2base, speed, ACCEL)
         self.check_stopped()
 
-    def go_to_view(self, T_view: np.ndarray) -> None:
+    def go_to_view(self, T_view: np.ndarray, *, joint_speed: float = None) -> None:
         """Move to a view pose from anywhere: first straight up (clear of the parts), then on the
         simulated cell by a joint move (a straight line between far-apart wrist orientations can
         leave the arm's reachable set), at a real cell on a straight line."""
@@ -205,7 +205,7 @@ class CellSession:
         q = self.sim.view_joints(T_view) if self.sim is not None else None
         if q is not None and self.robot.limits.joint_lower is not None:
             self.check_stopped()
-            self.robot.move_joints(q, JOINT_SPEED, JOINT_ACCEL)
+            self.robot.move_joints(q, joint_speed or JOINT_SPEED, JOINT_ACCEL)
             self.check_stopped()
         else:
             self.move(T_view)

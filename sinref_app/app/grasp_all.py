@@ -30,11 +30,14 @@ import numpy as np
 from sinref_app.app.cell import APPROACH_SPEED, TRAVEL_SPEED, CellSession
 from sinref_app.app.find import FindReport, find_all
 from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError
+from sinref_app.geometry.transforms import make_T
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
 from sinref_app.grasping.planners import GraspPlan, GripperModel, order_by_depth, plan_paper, plan_pose
 
 PLANNERS = ("paper", "pose")
-GRIP_FORCE = 0.6  # fraction of the PGI's 140 N
+GRIP_FORCE = 0.9  # fraction of the PGI's 140 N (a firm grip: parts are carried by friction alone)
+HELD_MIN_OPENING_MM = 3.0  # fingers apart by more than this while "moving": something is between them
+CARRY_JOINT_SPEED = 0.3  # rad/s while holding a part (slower than empty moves: less swing)
 
 
 @dataclass
@@ -49,6 +52,7 @@ class PickOutcome:
     score: float = 0.0
     plan: dict | None = None
     T_obj2base: list | None = None
+    history: list = field(default_factory=list)  # (outcome, reason) of every attempt
 
     @property
     def placed(self) -> bool:
@@ -160,32 +164,75 @@ def _classify(e: BaseException) -> str:
     return "error"
 
 
+def _settled_status(session: CellSession, tries: int = 10):
+    """The gripper's status once its fingers have stopped (a part settling in the hand reads as moving)."""
+    from sinref_app.drivers.interfaces import GripState
+
+    st = session.gripper.status()
+    for _ in range(tries):
+        if st.state is not GripState.MOVING:
+            break
+        if session.sim is not None:
+            session.sim.settle(24)  # simulated time only advances when stepped
+        else:
+            time.sleep(0.05)
+        st = session.gripper.status()
+    return st
+
+
+def _holding(st) -> bool:
+    """Whether the gripper holds a part: "object caught", or still reading "moving" with the fingers
+    held apart (a part shifting in the hand), not closed on nothing."""
+    from sinref_app.drivers.interfaces import GripState
+
+    if st.state is GripState.OBJECT_CAUGHT:
+        return True
+    return st.state is GripState.MOVING and (st.position_mm or 0.0) > HELD_MIN_OPENING_MM
+
+
 def execute_pick(session: CellSession, plan: GraspPlan) -> tuple[str, str]:
-    """Run one planned pick through the safety layer; returns (outcome, reason)."""
+    """Run one planned pick through the safety layer; returns (outcome, reason). A motion that
+    fails raises its error with the step it failed in (pre-grasp, approach, lift, carry)."""
+    step = ["open"]
+    try:
+        return _pick_steps(session, plan, step)
+    except SinrefError as e:
+        raise type(e)(f"{step[0]}: {e}") from e
+
+
+def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str, str]:
     from sinref_app.drivers.interfaces import GripState
 
     fl = (lambda T_tcp: flange_target(T_tcp, session.T_tcp2flange))
     grip = session.gripper
     grip.open()
+    step[0] = "pre-grasp"
     session.move(fl(plan.T_pre), TRAVEL_SPEED)
+    step[0] = "approach"
     session.move(fl(plan.T_grasp), APPROACH_SPEED)
-    st = grip.close(force=GRIP_FORCE)
+    step[0] = "close"
+    grip.close(force=GRIP_FORCE)
     session.check_stopped()
+    step[0] = "lift"
     session.move(fl(plan.T_lift), APPROACH_SPEED)
-    st = grip.status()
-    if st.state is not GripState.OBJECT_CAUGHT:
+    st = _settled_status(session)
+    if not _holding(st):
         grip.open()
         what = "dropped" if st.state is GripState.OBJECT_DROPPED else "not caught"
         return what, f"gripper reports {st.state.value} after the lift (opening {st.position_mm or 0:.1f} mm)"
     if session.bin_drop is None:
         raise SafetyViolation("no bin configured (bin_drop): cannot place the part")
-    # carry it over the bin, hand pointing down (from anywhere: up, then to the drop pose)
+    step[0] = "carry"
+    # carry it over the bin (from anywhere: up, then a joint move on the sim cell), keeping the
+    # hand's orientation so a part held off its centre does not swing; hand down if that is not reachable
     from sinref_app.grasping.planners import INWARD, tcp_pose
 
-    T_place = tcp_pose(session.bin_drop, INWARD, [1.0, 0.0, 0.0], session.finger_axis_tcp)
-    session.go_to_view(fl(T_place))
-    st = grip.status()
-    held = st.state is GripState.OBJECT_CAUGHT
+    T_place = make_T(plan.T_lift[:3, :3], session.bin_drop)
+    if not session.reachable(fl(T_place)):
+        T_place = tcp_pose(session.bin_drop, INWARD, [1.0, 0.0, 0.0], session.finger_axis_tcp)
+    session.go_to_view(fl(T_place), joint_speed=CARRY_JOINT_SPEED)
+    st = _settled_status(session)
+    held = _holding(st)
     grip.open()
     if session.sim is not None:
         session.sim.settle()
@@ -297,6 +344,7 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
             except SinrefError as e:
                 outcome, reason = _classify(e), str(e)
             out.outcome, out.reason = outcome, reason
+            out.history.append([outcome, reason])
             if outcome == "stopped" or cancelled():
                 out.outcome = "stopped" if outcome != "placed" else outcome
                 break

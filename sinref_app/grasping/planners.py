@@ -51,20 +51,22 @@ class GripperModel:
     """Parallel gripper geometry in the TCP frame (metres).
 
     Defaults: the DH PGI-140-80's 80 mm stroke; finger and palm volumes of the sim cell's hand
-    (the Panda fingers standing in for the PGI's), measured from its links: each finger pad 22 mm
-    wide, 12 mm thick, reaching 12 mm past the TCP and 45 mm back from it; the palm 60 x 220 mm
-    behind the fingers.
+    (the Panda fingers standing in for the PGI's), measured from its links: each finger about
+    28 mm wide and 20 mm thick, reaching 11 mm past the TCP and 40 mm back from it to the palm;
+    the palm 70 x 210 mm behind the fingers. ``reach_m`` is how deep the fingers can go: the TCP
+    may sit at most ``finger_back_m - palm_clearance_m`` beyond the object's near surface.
     """
 
     stroke_m: float = 0.080
     finger_axis_tcp: tuple[float, float, float] = (0.0, 1.0, 0.0)
     pad_margin_m: float = 0.008  # the box side must be this much narrower than the stroke
-    finger_half_width_m: float = 0.011
-    finger_thickness_m: float = 0.012
-    finger_tip_m: float = 0.012  # beyond the TCP along the approach
-    finger_back_m: float = 0.045
-    palm_half_m: tuple[float, float] = (0.03, 0.11)  # across / along the finger axis
-    palm_depth_m: float = 0.06
+    finger_half_width_m: float = 0.014
+    finger_thickness_m: float = 0.020
+    finger_tip_m: float = 0.011  # beyond the TCP along the approach
+    finger_back_m: float = 0.040  # from the TCP back to the palm
+    palm_half_m: tuple[float, float] = (0.035, 0.105)  # across / along the finger axis
+    palm_depth_m: float = 0.07
+    palm_clearance_m: float = 0.006
 
     def fits(self, width_m: float) -> bool:
         return width_m <= self.stroke_m - self.pad_margin_m
@@ -151,6 +153,20 @@ def clamp_tilt(approach, radial_hint=None) -> tuple[np.ndarray, bool]:
     return unit(np.cos(t) * INWARD + np.sin(t) * h), True
 
 
+def limit_depth(p, centre, approach, R_obj2base, box_size_m, g: GripperModel) -> tuple[np.ndarray, bool]:
+    """Move the grasp point ``p`` back along the approach so the palm stays clear of the object:
+    the TCP at most ``finger_back - palm_clearance`` beyond the object's near surface (whose
+    distance from the centre along the approach is the box's half-extent in that direction).
+    Returns (point, moved?)."""
+    a = unit(approach)
+    half = float(np.abs(np.asarray(R_obj2base, float).T @ a) @ np.asarray(box_size_m, float)) / 2
+    s_max = g.finger_back_m - g.palm_clearance_m - half
+    s = float(np.dot(np.asarray(p, float) - centre, a))
+    if s <= s_max:
+        return np.asarray(p, float), False
+    return np.asarray(p, float) - (s - s_max) * a, True
+
+
 def waypoints(T_grasp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(pre-grasp, lift) TCP poses: back along the approach; straight up."""
     T_pre = T_grasp.copy()
@@ -210,6 +226,11 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
         return plan
     # rules 2 + 5: the centre, raised 2 cm along the table normal
     p = c + PAPER_RAISE_M * UP
+    # adaptation to the fingers' length (not in the paper): a part deeper than the fingers reach is
+    # grasped nearer its visible side, or the palm would hit it
+    p, moved = limit_depth(p, c, approach, R, box, g)
+    if moved:
+        plan.notes.append("grasp point moved towards the visible side: the fingers are shorter than the part is deep")
     p[2] = max(p[2], table_z + g.finger_tip_m + 0.003)  # never drive the fingertips into the table
     T_g = tcp_pose(p, approach, closing, g.finger_axis_tcp)
     plan.T_grasp = T_g
@@ -299,8 +320,8 @@ def pose_candidates(T_obj2base, box_size_m, box_center_m, g: GripperModel) -> li
 
 def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base: np.ndarray | None, *,
               gripper: GripperModel | None = None, reachable: Callable[[np.ndarray], bool] | None = None,
-              table_z: float = 0.0, max_tilt_deg: float = 75.0, max_collision_points: int = 8,
-              max_reach_checks: int = 8) -> GraspPlan:
+              table_z: float = 0.0, max_tilt_deg: float = 75.0, max_collision_points: int = 15,
+              max_reach_checks: int = 12) -> GraspPlan:
     """The pose-conditioned planner (module docstring) for one object."""
     g = gripper or GripperModel()
     T = np.asarray(T_obj2base, float)
@@ -314,16 +335,17 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
     others = None
     if scene_points_base is not None and len(scene_points_base):
         pts = np.asarray(scene_points_base, float)
-        pts = pts[pts[:, 2] > table_z + 0.004]  # the table is checked separately
-        others = points_outside_box(pts, T, box, box_center_m, 0.006)
+        pts = pts[pts[:, 2] > table_z + 0.01]  # the table (and its depth noise) is checked separately
+        # the part's own points stay out of the check, with a margin for the pose's error (~1 cm)
+        others = points_outside_box(pts, T, box, box_center_m, 0.012)
     scored = []
     R = T[:3, :3]
     for a, c, i, label in cands:
         tilt = angle_deg(a, INWARD)
         if tilt > max_tilt_deg:
             continue
-        opening = min(g.stroke_m, box[i] + 0.03)
-        p = c0.copy()
+        opening = g.stroke_m  # the gripper opens fully before every approach
+        p, _ = limit_depth(c0, c0, a, R, box, g)
         T_g = tcp_pose(p, a, c, g.finger_axis_tcp)
         dz = table_z + 0.003 - lowest_z(T_g, g, opening)
         if dz > 0:  # fingers would hit the table: raise the grasp (keep it on the object)
@@ -373,5 +395,5 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
 
 
 __all__ = ["GraspPlan", "GripperModel", "INWARD", "LIFT_M", "PAPER_RAISE_M", "PRE_GRASP_M", "UP", "angle_deg",
-           "clamp_tilt", "collision_points", "order_by_depth", "plan_paper", "plan_pose", "pose_candidates",
+           "clamp_tilt", "collision_points", "limit_depth", "order_by_depth", "plan_paper", "plan_pose", "pose_candidates",
            "tcp_pose", "waypoints", "wrist_turns"]

@@ -1,33 +1,34 @@
-"""The headless end-to-end job on the simulated cell: teach, find, grasp all (real physics, real estimator)."""
+"""The headless end-to-end job on the simulated cell: teach (annotator + simulated operator), grasp all.
+
+No ground truth in the loop: the report's stand-ins list only the camera mount (no hand-eye file).
+"""
 
 import json
-
-import numpy as np
 
 from sinref_app.io.reference import load_reference
 
 
-def test_teach_find_grasp_on_the_simulated_cell(tmp_path):
-    from sinref_app.app.grasp_demo import run_grasp_demo
+def test_demo_teaches_and_grasps_on_the_simulated_cell(tmp_path):
+    from sinref_app.app.demo import run_demo
     from sinref_app.drivers.sim import close_cell
 
-    url = "sim://demo-test?objects=ycb:009,ycb:010&board=0"
+    url = "sim://demo-test?objects=ycb:010,lm:11&board=1&scale=0.5"
     try:
-        report = run_grasp_demo(tmp_path, url, seed=0, assume_yes=True, progress=lambda m: None)
+        report = run_demo(tmp_path, url, seed=0, assume_yes=True)
     finally:
         close_cell(url)
-    names = {o.name for o in report.objects}
-    assert names == {"009_gelatin_box", "010_potted_meat_can"}
-    for name in names:  # the taught references are complete records on disk
+    assert set(report.taught) == {"010_potted_meat_can", "lm_glue"}
+    for name, t in report.taught.items():  # the taught references are complete records on disk
+        assert t["ok"], t
         rec = load_reference(tmp_path / "references" / name)
         assert rec.name == name and rec.mask.any()
-    est = [o for o in report.objects if o.estimated]
-    assert len(est) == 2
-    # the gelatin box is found within a few mm / degrees and physically lifted by the gripper
-    box = next(o for o in report.objects if o.name == "009_gelatin_box")
-    assert box.rot_err_deg < 5 and box.trans_err_mm < 10
-    assert box.grasp == "held" and box.lifted_mm > 100
+    # what still stands in: only the camera mount (the annotator and perception are the real ones)
+    assert len(report.stand_ins) == 1 and "T_cam2flange" in report.stand_ins[0]
+    g = report.grasp
+    assert g["of"] == 2 and sum(g["tally"].values()) == 2 and not g["stopped"]
+    assert report.placed >= 1, g
     saved = json.loads((tmp_path / "report.json").read_text())
-    assert saved["grasped"] == report.grasped >= 1
-    assert (tmp_path / "find_overlay.png").stat().st_size > 10_000
-    assert np.isfinite([o.score for o in est]).all()
+    assert saved["placed"] == report.placed and saved["of"] == 2
+    assert (tmp_path / "find_overlay.png").stat().st_size > 5_000
+    # every motion went through the safety layer (headless: each one auto-confirmed and logged)
+    assert any(e.startswith("auto-confirmed") for e in report.safety_events)

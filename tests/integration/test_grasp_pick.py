@@ -1,0 +1,118 @@
+"""One simulated pick end to end through the safety layer, and a STOP during a move.
+
+Real parts: the pybullet cell, the annotator with its simulated operator, perception, the
+geometric estimator, the SafeRobot. Ground truth only in the assertions (the part in the bin).
+Small images (``scale=0.5``) keep each test in seconds.
+"""
+
+import threading
+
+import numpy as np
+import pytest
+
+from sinref_app.errors import SafetyViolation
+
+
+def _session(url, **kw):
+    from sinref_app.app.cell import CellSession
+
+    return CellSession.open(url, url, url, **kw)
+
+
+@pytest.fixture
+def taught(tmp_path):
+    """A cell with one taught object, put back on the table turned about the vertical."""
+    from sinref_app.app.teach import teach_object
+    from sinref_app.drivers.sim import close_cell
+
+    url = "sim://pick-test?objects=ycb:010&board=1&scale=0.5&seed=3"
+    requests = []
+
+    def confirm(req):
+        requests.append(req)
+        return True
+
+    session = _session(url, confirm=confirm)
+    try:
+        name = next(iter(session.sim.cell.objects))
+        res = teach_object(session, name, out_dir=tmp_path / "refs")
+        assert res.ok, res.reason
+        session.sim.rearrange([name], seed=1)
+        yield session, {name: res.record}, requests
+    finally:
+        session.close()
+        close_cell(url)
+
+
+def test_one_pick_ends_in_the_bin_through_the_safety_layer(taught):
+    from sinref_app.app.grasp_all import run_grasp_all
+    from sinref_app.drivers.safety import SafeRobot
+
+    session, refs, requests = taught
+    name = next(iter(refs))
+    n_before = len(requests)
+    report = run_grasp_all(session, refs, planner="paper")
+    assert isinstance(session.robot, SafeRobot)
+    # every motion of the run was a confirmed request of the safety layer (pre-grasp, approach,
+    # lift, bin, views): the robot was never commanded around it
+    assert len(requests) - n_before >= 4
+    assert report.objects[0].outcome == "placed", report.to_json()
+    assert session.sim.in_bin(name)  # ground truth: the part really lies in the bin
+    assert report.placed == 1 and not report.stopped and report.finds >= 1
+
+
+def test_stop_during_a_move_halts_the_arm_and_the_session_stays_usable(taught):
+    from sinref_app.app.grasp_all import run_grasp_all
+
+    session, refs, requests = taught
+    cell = session.sim.cell
+    robot = session.sim.robot
+    armed = threading.Event()  # set once the find is done: the next move is the pick's
+    moving = threading.Event()  # set by the physics step hook while that move is under way
+    target: list = []
+    steps = [0]
+    n0 = [0]
+    orig_step = cell.step
+
+    def step(n=1):
+        orig_step(n)
+        if armed.is_set() and robot._moving:
+            steps[0] += 1
+            if steps[0] >= 20:  # well inside the move (it takes hundreds of steps)
+                moving.set()
+
+    cell.step = step
+
+    def on_find(fr):
+        n0[0] = len(requests)
+        armed.set()
+
+    result = {}
+
+    def worker():
+        result["report"] = run_grasp_all(session, refs, planner="paper", on_find=on_find)
+
+    t = threading.Thread(target=worker)
+    t.start()
+    try:
+        assert moving.wait(120), "the pick's move never started"
+        target.append(requests[n0[0]].target)  # the move under way (the first one after the find)
+        session.stop("test STOP")
+    finally:
+        t.join(120)
+        cell.step = orig_step
+    assert not t.is_alive()
+    report = result["report"]
+    assert report.stopped and "test STOP" in report.stop_reason
+    assert any(o.outcome == "stopped" for o in report.objects)
+    assert not robot.status().moving
+    # the arm halted short of the move's target
+    assert np.linalg.norm(session.T_flange2base()[:3, 3] - target[0][:3, 3]) > 0.005
+    # until the operator acknowledges, every move is refused; afterwards the session moves again
+    up = session.T_flange2base()
+    up[2, 3] += 0.02
+    with pytest.raises(SafetyViolation):
+        session.move(up)
+    session.acknowledge()
+    session.move(up)
+    assert np.linalg.norm(session.T_flange2base()[:3, 3] - up[:3, 3]) < 0.003
