@@ -42,6 +42,7 @@ def register_bench(bsub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sinref_app.cli.common import open_dataset_with_refs
+    from sinref_app.errors import SinrefError
     from sinref_app.estimation.predict import build_references, iter_targets, limit_per_object_targets, predict_dataset
     from sinref_app.estimation.registry import make_estimator
     from sinref_app.io.atomic import atomic_write_json
@@ -69,8 +70,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"time per frame (median)      {perc['median_frame_s']:.3f} s (proposals {perc['median_proposals_s']:.3f}, identification {perc['median_identify_s']:.3f})")
 
     real = Path(args.real) if args.real else shared_data_root() / "real" / "lmo_scene2_im3"
+    r = None
     if real.is_dir():
-        r = bench_real_frame(real, args.min_visib)
+        try:
+            r = bench_real_frame(real, args.min_visib)
+        except SinrefError as e:  # the real frame is an extra; a problem with it does not end the run
+            print(f"\nreal frame {real}: not scored ({e})")
+    if r is not None:
         report["real"] = {"folder": str(real), **r}
         print(f"\n== real frame {real.name} ==")
         print(f"proposal recall (IoU>=0.5) {r['proposal_recall']:.1f} %  mean best IoU {r['mean_best_iou']:.3f}  "

@@ -12,7 +12,7 @@ view) is compared with each class-agnostic proposal (:mod:`sinref_app.perception
   annotated box: a proposal larger than the box's diagonal is another thing (the robot's arm, two
   objects merged), one far smaller than the box's smallest side is a fragment.
 
-The similarity of a pair is ``shape * (w_colour * colour + w_texture * texture)`` in [0, 1]. The
+The similarity of a pair is ``shape * min(1, colour ** colour_power + w_texture * texture)`` in [0, 1]. The
 one-to-one assignment maximises the summed similarity (Hungarian,
 :func:`scipy.optimize.linear_sum_assignment`); a reference whose assigned similarity is below
 ``min_similarity`` is "not in view".
@@ -36,14 +36,18 @@ DARK_VALUE = 0.12  # value below which a pixel counts as black (hue and saturati
 
 @dataclass(frozen=True)
 class IdentifyConfig:
-    """Weights and thresholds of :func:`identify`."""
+    """Weights and thresholds of :func:`identify` (chosen on the frames of the bench set's first
+    5 queries per object: proposal-level identification 66 % with a linear mix of colour and
+    texture and a lenient size check, 87 % with the sharper colour power and the size intervals)."""
 
-    w_colour: float = 0.6
-    w_texture: float = 0.4
-    texture_half: float = 8.0  # SIFT matches for a texture score of 0.5
+    colour_power: float = 4.0  # sharpens the Bhattacharyya coefficient: 0.9 -> 0.66, 0.7 -> 0.24
+    w_texture: float = 0.3  # texture adds to the colour term (it fires for a fifth of true pairs only)
+    texture_half: float = 6.0  # verified SIFT matches for a texture score of 0.5
     sift_ratio: float = 0.8
-    min_similarity: float = 0.35  # below: "not in view"
-    too_big_tol: float = 1.15  # proposal extent allowed beyond the box diagonal (noise, flying pixels)
+    min_similarity: float = 0.13  # below: "not in view" (= a colour agreement of 0.6 alone)
+    too_big_tol: float = 1.1  # proposal extent allowed beyond the box diagonal (noise, flying pixels)
+    small_sigma: float = 0.35  # log-units fall-off below the box's size (occlusion is legal)
+    big_sigma: float = 0.15  # and above it
 
 
 @dataclass
@@ -53,6 +57,7 @@ class ReferenceSignature:
     name: str
     hist: np.ndarray
     descriptors: np.ndarray | None  # (N, 128) float32 SIFT, None without keypoints
+    keypoints_xy: np.ndarray  # (N, 2) their pixel positions in the reference image
     box_sorted_m: np.ndarray  # box side lengths, largest first (metres)
     diag_m: float
     extent_m: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the reference view's extents
@@ -113,50 +118,79 @@ def sift_descriptors(rgb: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarr
 def reference_signature(ref: ReferenceRecord) -> ReferenceSignature:
     """The signature of one reference record (computed once per reference)."""
     mask = np.asarray(ref.mask, bool)
-    _, desc = sift_descriptors(ref.rgb, mask)
+    xy, desc = sift_descriptors(ref.rgb, mask)
     box = np.sort(np.asarray(ref.box_size_m, dtype=np.float64))[::-1]
     try:
         P = ref.cloud_cam().points
         ext = _extent(P)
     except Exception:  # noqa: BLE001 - a reference without depth still identifies by colour
         ext = np.zeros(3)
-    return ReferenceSignature(ref.name, colour_histogram(ref.rgb, mask), desc, box, float(np.linalg.norm(box)), ext)
+    return ReferenceSignature(ref.name, colour_histogram(ref.rgb, mask), desc, xy, box, float(np.linalg.norm(box)), ext)
+
+
+def _interval_score(x: float, lo: float, hi: float, lo_sigma: float, hi_sigma: float) -> float:
+    """1 inside [lo, hi], falling off as a Gaussian of log(x / bound) outside it."""
+    x = max(x, 1e-4)
+    if x < lo:
+        return float(np.exp(-np.log(x / lo) ** 2 / (2 * lo_sigma**2)))
+    if x > hi:
+        return float(np.exp(-np.log(x / hi) ** 2 / (2 * hi_sigma**2)))
+    return 1.0
 
 
 def shape_factor(extent_m: np.ndarray, sig: ReferenceSignature, cfg: IdentifyConfig) -> float:
-    """In [0, 1]: how well a proposal's extents fit the annotated box (1 = fits, 0 = far too big)."""
+    """In [0, 1]: how well a proposal's extents fit the annotated box (1 = fits).
+
+    A view of a box shows its largest extent between the box's middle side (seen end-on) and its
+    diagonal, the second extent between its smallest side and its largest face's diagonal;
+    occlusion makes a proposal smaller (a soft fall-off, ``lo_sigma`` in log units), nothing
+    makes it larger (a steep one: the robot's arm, two objects merged, another thing).
+    """
     e = np.asarray(extent_m, dtype=np.float64)
-    d = sig.diag_m
-    over = max(0.0, e[0] - cfg.too_big_tol * d) / (0.15 * d)
-    # the middle extent of a partial view is at most the box's longest side (seen diagonally: the
-    # diagonal of its largest face)
-    face_diag = float(np.hypot(sig.box_sorted_m[0], sig.box_sorted_m[1]))
-    over2 = max(0.0, e[1] - cfg.too_big_tol * face_diag) / (0.15 * face_diag)
-    big = float(np.exp(-(over + over2)))
-    # a fragment: smaller than half the box's smallest side; mildly penalised (occlusion is legal)
-    small = float(np.clip(e[0] / max(0.5 * sig.box_sorted_m[-1], 1e-3), 0.0, 1.0))
-    return big * (0.6 + 0.4 * small)
+    b = sig.box_sorted_m
+    face_diag = float(np.hypot(b[0], b[1]))
+    return (_interval_score(e[0], b[1], cfg.too_big_tol * sig.diag_m, cfg.small_sigma, cfg.big_sigma)
+            * _interval_score(e[1], b[2], cfg.too_big_tol * face_diag, cfg.small_sigma, cfg.big_sigma))
 
 
 def texture_matches(sig: ReferenceSignature, q_xy: np.ndarray, q_desc: np.ndarray | None,
                     proposals: list[InstanceProposal], ratio: float) -> np.ndarray:
-    """(n_proposals,) count of ratio-test SIFT matches from the reference into each proposal."""
+    """(n_proposals,) geometrically consistent SIFT matches from the reference into each proposal.
+
+    Lowe's ratio test against every query keypoint of the frame (so a match must be distinctive
+    in the whole scene), then per proposal the inliers of a RANSAC affine map between the
+    reference and query positions (threshold 4 % of the proposal's size, at least 3 px): random
+    descriptor matches, which grow with a proposal's size, do not line up, a face seen again does
+    (an affine map is a fair local model of one face under a moderate change of view).
+    """
     import cv2
 
     out = np.zeros(len(proposals))
-    if sig.descriptors is None or q_desc is None or len(q_desc) < 2 or len(sig.descriptors) < 1:
+    if sig.descriptors is None or q_desc is None or len(q_desc) < 2 or len(sig.descriptors) < 3:
         return out
     matcher = cv2.BFMatcher(cv2.NORM_L2)
     knn = matcher.knnMatch(sig.descriptors, q_desc, k=2)
-    good = [m[0].trainIdx for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-    if not good:
+    pairs = [(m[0].queryIdx, m[0].trainIdx) for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+    if len(pairs) < 3:
         return out
-    xy = np.round(q_xy[np.array(good)]).astype(int)
+    ri = np.array([a for a, _ in pairs])
+    qi = np.array([b for _, b in pairs])
+    src = sig.keypoints_xy[ri].astype(np.float32)
+    dst = q_xy[qi].astype(np.float32)
+    xy = np.round(q_xy[qi]).astype(int)
     for j, p in enumerate(proposals):
         H, W = p.mask.shape
-        x = np.clip(xy[:, 0], 0, W - 1)
-        y = np.clip(xy[:, 1], 0, H - 1)
-        out[j] = float(p.mask[y, x].sum())
+        inside = p.mask[np.clip(xy[:, 1], 0, H - 1), np.clip(xy[:, 0], 0, W - 1)]
+        n = int(inside.sum())
+        if n < 3:
+            continue
+        thr = max(3.0, 0.04 * float(np.hypot(p.bbox[2], p.bbox[3])))
+        A, inl = cv2.estimateAffine2D(src[inside], dst[inside], method=cv2.RANSAC, ransacReprojThreshold=thr,
+                                      maxIters=500, confidence=0.99)
+        if A is None or inl is None:
+            continue
+        k = int(inl.sum())
+        out[j] = float(k) if k >= 4 else 0.0
     return out
 
 
@@ -191,7 +225,7 @@ def similarity_matrix(sigs: list[ReferenceSignature], proposals: list[InstancePr
         for j, p in enumerate(proposals):
             colour[i, j] = bhattacharyya(s.hist, hists[j])
             shape[i, j] = shape_factor(p.extent_m, s, cfg)
-    S = shape * (cfg.w_colour * colour + cfg.w_texture * texture)
+    S = shape * np.minimum(1.0, colour**cfg.colour_power + cfg.w_texture * texture)
     return S, {"colour": colour, "texture": texture, "shape": shape}
 
 
