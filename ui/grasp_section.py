@@ -73,9 +73,11 @@ class GraspSection(QWidget):
         self.image = ImageView("Preview plan shows the pick order and grasp poses")
         self.plan_table = QTableWidget(0, 3)
         self.plan_table.setHorizontalHeaderLabels(["#", "object", "grasp"])
+        self.plan_table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
         self.plan_table.horizontalHeader().setSectionResizeMode(2, QHeaderView.ResizeMode.Stretch)
         self.result_table = QTableWidget(0, 4)
         self.result_table.setHorizontalHeaderLabels(["object", "result", "attempts", "reason"])
+        self.result_table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
         self.result_table.horizontalHeader().setSectionResizeMode(3, QHeaderView.ResizeMode.Stretch)
         self.progress_list = QListWidget()
         right = QSplitter()
@@ -129,7 +131,7 @@ class GraspSection(QWidget):
         def done(out) -> None:
             rep, plans = out
             self.last_plans = plans
-            base = draw_find_report(rep, refs)
+            base = draw_find_report(rep, refs, labels=False)
             rep_img = type("R", (), {"rgb": base, "intrinsics": rep.intrinsics, "T_cam2base": rep.T_cam2base})
             self.image.set_image(draw_grasp_plan(rep_img, plans))
             self.plan_table.setRowCount(len(plans))

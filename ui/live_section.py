@@ -45,6 +45,7 @@ class LiveSection(QWidget):
         self.status = QLabel("")
         self.table = QTableWidget(0, 4)
         self.table.setHorizontalHeaderLabels(["object", "found", "score", "reason"])
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
         self.table.horizontalHeader().setSectionResizeMode(3, QHeaderView.ResizeMode.Stretch)
         self.table.setMaximumHeight(170)
         bar = QHBoxLayout()

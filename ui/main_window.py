@@ -139,7 +139,7 @@ class MainWindow(QMainWindow):
         self._action("Ctrl+B", s["calibration"].detect, "Detect board")
         self._action("Ctrl+H", s["calibration"].run_handeye, "Hand-eye wizard")
         self._action("Ctrl+T", lambda: s["objects"].teach(), "Teach object")
-        self._action("Ctrl+N", s["objects"].annotate, "Annotate")
+        self._action("Ctrl+N", lambda: s["objects"].annotate(), "Annotate")
         self._action("Ctrl+I", lambda: s["objects"].import_record(), "Import record")
         self._action("F2", lambda: s["objects"].rename(), "Rename object")
         self._action("Ctrl+F", s["live"].find_now, "Find")

@@ -41,6 +41,10 @@ class ObjectsSection(QWidget):
         #: the operator function handed to the teach flow (None: accept the annotator's proposal as
         #: is; tests and the demo pass the simulated operator)
         self.teach_operator = None
+        self.annotator_dialog = None
+        self.annotator = None
+        #: the annotator's 3-D preview (False in tests: the Open3D renderer takes a second to start)
+        self.annotator_preview = True
         self.list = QListWidget()
         self.list.setViewMode(QListWidget.ViewMode.IconMode)
         self.list.setIconSize(QSize(96, 96))
@@ -58,11 +62,11 @@ class ObjectsSection(QWidget):
         self.rename_btn = QPushButton("Rename (F2)")
         self.delete_btn = QPushButton("Delete")
         self.reannotate_btn = QPushButton("Re-annotate")
-        self.teach_btn.clicked.connect(self.teach)
-        self.annotate_btn.clicked.connect(self.annotate)
-        self.import_btn.clicked.connect(self.import_record)
-        self.rename_btn.clicked.connect(self.rename)
-        self.delete_btn.clicked.connect(self.delete)
+        self.teach_btn.clicked.connect(lambda: self.teach())
+        self.annotate_btn.clicked.connect(lambda: self.annotate())
+        self.import_btn.clicked.connect(lambda: self.import_record())
+        self.rename_btn.clicked.connect(lambda: self.rename())
+        self.delete_btn.clicked.connect(lambda: self.delete())
         self.reannotate_btn.clicked.connect(self.reannotate)
         if not annotator_available():
             self.annotate_btn.setEnabled(False)
@@ -177,8 +181,72 @@ class ObjectsSection(QWidget):
 
         self.ctl.run_job(f"teach {name}", job, on_done=done)
 
-    def annotate(self) -> None:
-        self.ctl.warn("annotate: the annotator widget opens from here once installed; use Teach on board")
+    def annotate(self, name: str | None = None, *, replace: bool = False) -> None:
+        """Annotate interactively: the object on the board in view (sim: staged by the cell and the
+        camera moved over the board, each motion confirmed), one frame, the annotator widget."""
+        self._guard(self._annotate, name, replace)
+
+    def _annotate(self, name: str | None, replace: bool) -> None:
+        from sinref_app.app.project import check_object_name
+
+        if not annotator_available():
+            raise SinrefError("the annotator widget is not installed in this build; use Teach on board")
+        proj = self._project()
+        session = self.ctl.require_session()
+        if self.annotator_dialog is not None:
+            raise SinrefError("an annotation is open already; save or discard it first")
+        if name is None:
+            name = self.ask_name("Annotate an object", self._next_sim_object(session, proj))
+            if name is None:
+                return
+        check_object_name(name)
+        if name in proj.object_names() and not replace:
+            raise SinrefError(f"an object named {name!r} exists already; use Re-annotate")
+        self.ctl.run_job(f"view {name}", prepare_annotation_view, session, name,
+                         on_done=lambda out: self._open_annotator(name, out, replace))
+
+    @staticmethod
+    def _next_sim_object(session, proj) -> str:
+        cell_objects = list(getattr(getattr(session.sim, "cell", None), "objects", {}))
+        return next((n for n in cell_objects if n not in proj.object_names()), "")
+
+    def _open_annotator(self, name: str, prepared, replace: bool) -> None:
+        from PySide6.QtWidgets import QDialog, QVBoxLayout
+
+        from sinref_app.app.calibration_flow import DEFAULT_BOARD
+        from sinref_app.calibration.boards import load_board
+        from sinref_app.ui.annotator_widget import AnnotatorWidget
+
+        frame, token, T_back = prepared
+        proj = self._project()
+        dlg = QDialog(self)
+        dlg.setWindowTitle(f"Annotate {name}")
+        dlg.resize(1200, 640)
+        widget = AnnotatorWidget(out=proj.references_dir / name, preview=self.annotator_preview)
+        QVBoxLayout(dlg).addWidget(widget)
+        self.annotator_dialog, self.annotator = dlg, widget
+
+        def finish(saved: bool) -> None:
+            self.annotator_dialog = self.annotator = None
+            dlg.close()
+            dlg.deleteLater()
+            if saved:
+                proj.write_thumbnail(name)
+                self.ctl.info(f"annotated {name} ({widget.session.presses if widget.session else 0} key presses)")
+                self.refresh()
+            else:
+                self.ctl.info(f"annotation of {name} discarded")
+            self.ctl.run_job(f"put back {name}", restore_after_annotation, self.ctl.session, token, T_back)
+
+        widget.saved.connect(lambda _p: finish(True))
+        widget.discarded.connect(lambda: finish(False))
+        widget.error.connect(self.ctl.error)
+        dlg.rejected.connect(lambda: finish(False) if self.annotator_dialog is dlg else None)
+        ok = widget.open_frame(frame.rgb, frame.depth_m, frame.intrinsics, load_board(DEFAULT_BOARD), name=name)
+        dlg.show()
+        widget.setFocus()
+        if not ok:
+            self.ctl.error(f"annotate {name}: {widget.status.text()}")
 
     def import_record(self, folder: str | None = None) -> None:
         self._guard(self._import, folder)
@@ -222,8 +290,50 @@ class ObjectsSection(QWidget):
         self.refresh()
 
     def reannotate(self) -> None:
+        """Annotate the selected object again (the widget when installed, else the teach flow);
+        the earlier record is kept as a ``.bak`` folder."""
         name = self.selected_name()
         if name is None:
             self.ctl.error("select an object to re-annotate")
             return
-        self.teach(name, replace=True)
+        if annotator_available():
+            self.annotate(name, replace=True)
+        else:
+            self.teach(name, replace=True)
+
+
+def prepare_annotation_view(state, session, name: str):
+    """Worker: the object on the board in the camera's view; returns ``(frame, staged, T_back)``.
+
+    On ``sim://`` the simulated cell stands the object on the board (what a person does at the
+    cell) and the camera goes over the board through the safety layer (the teach flow's views);
+    at a real cell the operator has placed object and camera, and the frame is taken as is."""
+    from sinref_app.app.teach import TEACH_VIEWS, move_to_first_reachable
+
+    T_back = session.T_flange2base()
+    staged = None
+    sim = getattr(session, "sim", None)
+    if sim is not None:
+        state.progress(0.2, f"{name}: onto the board")
+        staged = sim.stage_on_board(name)
+        try:
+            views = [sim.view_pose(sim.board_centre(), az, el, d, up=(-1.0, 0.0, 0.0)) for az, el, d in TEACH_VIEWS]
+            state.progress(0.4, f"{name}: camera over the board")
+            move_to_first_reachable(session, views)
+        except BaseException:
+            sim.restore(staged)
+            raise
+    state.progress(0.8, "capture")
+    return session.capture(), staged, T_back
+
+
+def restore_after_annotation(state, session, staged, T_back) -> None:
+    """Worker: the camera back where it was and (sim) the object back where it stood."""
+    if session is None:
+        return
+    try:
+        if getattr(session, "sim", None) is not None:
+            session.move(T_back)
+    finally:
+        if staged is not None:
+            session.sim.restore(staged)

@@ -27,8 +27,8 @@ def _label(img: np.ndarray, text: str, xy, color) -> None:
     cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA)
 
 
-def draw_find_report(report, references: dict) -> np.ndarray:
-    """The report's frame with every found object's pose (axes + box) and ``name score``."""
+def draw_find_report(report, references: dict, labels: bool = True) -> np.ndarray:
+    """The report's frame with every found object's pose (axes + box) and (``labels``) ``name score``."""
     import cv2
 
     from sinref_app.estimation.overlay import draw_pose_overlay
@@ -43,7 +43,7 @@ def draw_find_report(report, references: dict) -> np.ndarray:
             img = draw_pose_overlay(img, report.intrinsics, fo.T_obj2cam, pts[:: max(1, len(pts) // 400)],
                                     rec.box_size_m, rec.box_center_m, color=color)
             uv = project_points(apply_T(fo.T_obj2cam, [np.asarray(rec.box_center_m, float)]), report.intrinsics)[0]
-            if np.all(np.isfinite(uv)):
+            if labels and np.all(np.isfinite(uv)):
                 _label(img, f"{fo.name} {fo.score:.2f}", (uv[0] + 6, uv[1] - 6), color)
         elif fo.found and fo.mask is not None and np.any(fo.mask):
             m = (np.asarray(fo.mask) > 0).astype(np.uint8)
@@ -80,7 +80,8 @@ def draw_grasp_plan(report, plans, T_cam2base: np.ndarray | None = None) -> np.n
         for j, col in ((1, (255, 60, 60)), (2, (60, 255, 60)), (3, (80, 120, 255))):
             cv2.line(img, o, tuple(int(v) for v in uv[j]), col, 2, cv2.LINE_AA)
         cv2.circle(img, o, 9, GRASP, 2, cv2.LINE_AA)
-        _label(img, f"{k + 1}. {getattr(plan, 'name', '?')}", (o[0] + 10, o[1] + 4), GRASP)
+        _label(img, f"{k + 1}. {getattr(plan, 'name', '?')} {getattr(plan, 'width_m', 0) * 1000:.0f} mm",
+               (o[0] + 12, o[1] + 18), GRASP)
     return img
 
 

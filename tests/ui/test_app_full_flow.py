@@ -1,25 +1,53 @@
-"""The whole operator workflow on the simulated cell through the window: connect, onboard an object,
-"Grasp all" (confirmed through the injectable dialog answer), the object ends up in the bin."""
+"""The whole operator workflow on the simulated cell through the window: connect, onboard an object
+with the annotator widget (the simulated operator presses its keys), "Grasp all" (confirmed through
+the injectable dialog answer), the object ends up in the bin.
+
+Ground truth only drives the simulated operator and scores the result (``in_bin``)."""
 
 from __future__ import annotations
 
+from PySide6.QtCore import Qt
 
-def test_connect_teach_grasp_all_puts_the_object_in_the_bin(qtbot, make_window, connect):
+
+def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_window, connect):
+    from sinref_app.annotation.nudges import binding_for
+    from sinref_app.annotation.sim_operator import operator_for_sim_object
+    from sinref_app.ui.annotator_widget import qt_key_for
+
     url = "sim://ui-flow?objects=ycb:005&scale=0.5"
     win = make_window(url)
     session = connect(win)
     assert session.urls["robot"] == url
     objects = win.sections["objects"]
+    objects.annotator_preview = False  # the Open3D preview is the annotator's own test
     name = next(iter(session.sim.cell.objects))
-    objects.teach(name)  # the teach flow: staged on the board, the camera over it, annotated, saved
-    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=120_000)
+    win.show_section("objects")
+    objects.ask_name = lambda title, default: default  # the operator accepts the proposed name
+    qtbot.keyClick(win, Qt.Key.Key_N, Qt.KeyboardModifier.ControlModifier)  # Annotate frame
+    qtbot.waitUntil(lambda: objects.annotator is not None or not win.ctl.runner.busy, timeout=60_000)
+    assert objects.annotator is not None, win.log_lines[-5:]
+    widget = objects.annotator
+    assert widget.session is not None, widget.status.text()
+
+    def press(_session, action):
+        key, coarse = binding_for(action)
+        qtbot.keyClick(widget, qt_key_for(key),
+                       Qt.KeyboardModifier.ShiftModifier if coarse else Qt.KeyboardModifier.NoModifier)
+
+    op = operator_for_sim_object(session.sim.cell, name, press=press)
+    op(widget.session)
+    assert op.box_error(widget.session.box).within()
+    qtbot.keyClick(widget, Qt.Key.Key_S, Qt.KeyboardModifier.ControlModifier)  # Save
+    qtbot.waitUntil(lambda: objects.annotator is None and not win.ctl.runner.busy, timeout=60_000)
     assert objects.names() == [name], [t for _, t in win.log_lines][-5:]
+    assert not session.sim.in_bin(name)
+
     asked = []
     win.ctl.asker = lambda title, text: asked.append(title) or True
     grasp = win.sections["grasp"]
     win.show_section("grasp")
     grasp.grasp_btn.click()
-    assert asked == ["Grasp all"]  # the confirmation dialog came first
+    assert asked == ["Grasp all"]  # the confirmation dialog came first, and only it
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=180_000)
     rep = grasp.last_report
     assert rep is not None, [t for _, t in win.log_lines][-5:]
