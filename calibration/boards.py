@@ -126,8 +126,11 @@ def board_from_dict(d: dict, source: str = "board definition") -> BoardSpec:
         raise BoardDefinitionError(f"{source}: expected a JSON object")
     if d.get("schema", BOARD_SCHEMA) != BOARD_SCHEMA:
         raise BoardDefinitionError(f"{source}: schema is {d.get('schema')!r}, expected {BOARD_SCHEMA!r}")
-    if int(d.get("version", BOARD_VERSION)) > BOARD_VERSION:
-        raise BoardDefinitionError(f"{source}: version {d.get('version')} is newer than supported ({BOARD_VERSION})")
+    version = d.get("version", BOARD_VERSION)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise BoardDefinitionError(f"{source}: version must be a positive integer, got {version!r}")
+    if version > BOARD_VERSION:
+        raise BoardDefinitionError(f"{source}: version {version} is newer than supported ({BOARD_VERSION})")
     missing = [k for k in ("squares_x", "squares_y", "square_length_m", "marker_length_m", "dictionary") if k not in d]
     if missing:
         raise BoardDefinitionError(f"{source}: missing field(s) {', '.join(missing)}")
@@ -142,7 +145,7 @@ def board_from_dict(d: dict, source: str = "board definition") -> BoardSpec:
             legacy_pattern=bool(d.get("legacy_pattern", False)),
             description=str(d.get("description", "")),
         )
-    except (TypeError, ValueError) as e:
+    except (TypeError, ValueError, OverflowError) as e:
         raise BoardDefinitionError(f"{source}: bad value ({e})") from e
 
 

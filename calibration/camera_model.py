@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def camera_from_dict(d: dict, source: str = "intrinsics") -> CameraModel:
         return CameraModel.from_K(K, int(d["width"]), int(d["height"]), d.get("dist", ()))
     except KeyError as e:
         raise IntrinsicsError(f"{source}: missing intrinsics field {e}") from e
-    except (TypeError, ValueError) as e:
+    except (TypeError, ValueError, OverflowError) as e:
         raise IntrinsicsError(f"{source}: bad intrinsics ({e})") from e
 
 
@@ -90,26 +91,90 @@ def load_camera(path: str | os.PathLike, image_size: tuple[int, int] | None = No
         if not isinstance(d, dict):
             raise IntrinsicsError(f"{p}: expected a JSON object with intrinsics")
         return camera_from_dict(d, str(p))
-    import cv2  # FileStorage reads OpenCV YAML/XML and plain flat YAML alike
+    if p.suffix.lower() in (".yml", ".yaml"):
+        # OpenCV's FileStorage aborts the whole process (C++ abort) on some damaged YAML files, so
+        # YAML is read here in Python; FileStorage only reads XML
+        return _camera_from_yaml(p, image_size)
+    import cv2
 
-    fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
+    try:
+        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError, UnicodeDecodeError) as e:  # OpenCV's parser asserts on damaged files
+        raise CorruptFileError(f"cannot read intrinsics {p} (not OpenCV YAML/XML): {str(e).strip().splitlines()[-1]}") from e
     if not fs.isOpened():
         raise CorruptFileError(f"cannot read intrinsics {p} (not OpenCV YAML/XML)")
     try:
-        w = int(fs.getNode("image_width").real()) or (image_size[0] if image_size else 0)
-        h = int(fs.getNode("image_height").real()) or (image_size[1] if image_size else 0)
-        if not (w and h):
-            raise IntrinsicsError(f"{p}: no image size in the file; give the image size")
-        Kn = fs.getNode("camera_matrix")
-        if not Kn.empty():
-            K = Kn.mat()
-            dn = fs.getNode("distortion_coefficients")
-            dist = () if dn.empty() else dn.mat().ravel()
-            return CameraModel.from_K(K, w, h, dist)
-        ino = fs.getNode("intrinsics")
-        if not ino.empty():
-            vals = {k: ino.getNode(k).real() for k in ("fx", "fy", "cx", "cy")}
-            return camera_from_dict({**vals, "width": w, "height": h}, str(p))
-        raise IntrinsicsError(f"{p}: no camera_matrix or intrinsics entry")
+        return _camera_from_storage(fs, p, image_size)
+    except (cv2.error, SystemError, UnicodeDecodeError, OverflowError, ValueError) as e:
+        raise CorruptFileError(f"cannot read intrinsics {p}: {str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__}") from e
     finally:
         fs.release()
+
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+
+
+def _yaml_scalar(text: str, key: str, indented: bool = False) -> float | None:
+    lead = r"[ \t]+" if indented else ""
+    m = re.search(rf"^{lead}{key}[ \t]*:[ \t]*({_NUM})[ \t]*(?:#.*)?$", text, re.M)
+    return float(m.group(1)) if m else None
+
+
+def _yaml_matrix(text: str, key: str) -> np.ndarray | None:
+    """An OpenCV ``!!opencv-matrix`` entry: rows, cols and the data list."""
+    m = re.search(rf"^{key}[ \t]*:[ \t]*!!opencv-matrix(.*?)data[ \t]*:[ \t]*\[(.*?)\]", text, re.M | re.S)
+    if not m:
+        return None
+    rows, cols = _yaml_scalar(m.group(1), "rows", True), _yaml_scalar(m.group(1), "cols", True)
+    vals = [float(x) for x in re.split(r"[\s,]+", m.group(2).strip()) if x]
+    if rows is None or cols is None or rows * cols != len(vals):
+        raise IntrinsicsError(f"{key}: {len(vals)} numbers for a {rows}x{cols} matrix")
+    return np.asarray(vals, dtype=np.float64).reshape(int(rows), int(cols))
+
+
+def _camera_from_yaml(p: Path, image_size) -> CameraModel:
+    """OpenCV calibration YAML (``camera_matrix``, ``distortion_coefficients``, ``image_width``,
+    ``image_height``) or ROS-I ``cal_data.yaml`` (an ``intrinsics:`` map with fx, fy, cx, cy)."""
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise CorruptFileError(f"cannot read intrinsics {p}: {e}") from e
+    try:
+        w, h = _yaml_scalar(text, "image_width"), _yaml_scalar(text, "image_height")
+        w = int(w) if w else (image_size[0] if image_size else 0)
+        h = int(h) if h else (image_size[1] if image_size else 0)
+        if not (w and h):
+            raise IntrinsicsError(f"{p}: no image size in the file; give the image size")
+        K = _yaml_matrix(text, "camera_matrix")
+        if K is not None:
+            dist = _yaml_matrix(text, "distortion_coefficients")
+            return CameraModel.from_K(K, w, h, () if dist is None else dist.ravel())
+        block = re.search(r"^intrinsics[ \t]*:[ \t]*(?:#.*)?\n((?:[ \t]+.*\n?|[ \t]*\n)*)", text, re.M)
+        if block:
+            vals = {k: _yaml_scalar(block.group(1), k, True) for k in ("fx", "fy", "cx", "cy")}
+            missing = [k for k, v in vals.items() if v is None]
+            if missing:
+                raise IntrinsicsError(f"{p}: intrinsics lacks {', '.join(missing)}")
+            return camera_from_dict({**vals, "width": w, "height": h}, str(p))
+    except (ValueError, OverflowError) as e:
+        raise CorruptFileError(f"cannot read intrinsics {p}: {e}") from e
+    raise IntrinsicsError(f"{p}: no camera_matrix or intrinsics entry")
+
+
+def _camera_from_storage(fs, p: Path, image_size) -> CameraModel:
+    """Intrinsics from an open OpenCV FileStorage (``camera_matrix`` or ROS-I ``intrinsics``)."""
+    w = int(fs.getNode("image_width").real()) or (image_size[0] if image_size else 0)
+    h = int(fs.getNode("image_height").real()) or (image_size[1] if image_size else 0)
+    if not (w and h):
+        raise IntrinsicsError(f"{p}: no image size in the file; give the image size")
+    Kn = fs.getNode("camera_matrix")
+    if not Kn.empty():
+        K = Kn.mat()
+        dn = fs.getNode("distortion_coefficients")
+        dist = () if dn.empty() else dn.mat().ravel()
+        return CameraModel.from_K(K, w, h, dist)
+    ino = fs.getNode("intrinsics")
+    if not ino.empty():
+        vals = {k: ino.getNode(k).real() for k in ("fx", "fy", "cx", "cy")}
+        return camera_from_dict({**vals, "width": w, "height": h}, str(p))
+    raise IntrinsicsError(f"{p}: no camera_matrix or intrinsics entry")

@@ -46,9 +46,15 @@ def pose_from_mapping(d: dict, what: str) -> NDArray[np.float64]:
     if missing:
         raise InputError(f"{what}: missing pose field(s) {', '.join(missing)}")
     try:
-        R = quat_xyzw_to_R([float(d[k]) for k in ("qx", "qy", "qz", "qw")])
-        return make_T(R, [float(d[k]) for k in ("x", "y", "z")])
-    except (TypeError, ValueError) as e:
+        q = np.array([float(d[k]) for k in ("qx", "qy", "qz", "qw")])
+        t = np.array([float(d[k]) for k in ("x", "y", "z")])
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
+            raise ValueError("non-finite number (nan / inf)")
+        n = float(np.sqrt(np.sum((q / max(np.abs(q).max(), 1e-300)) ** 2)) * max(np.abs(q).max(), 1e-300))
+        if not 0.5 < n < 2.0:  # a recorder writes unit quaternions; far from 1 it is not one
+            raise ValueError(f"quaternion norm {n:.3g} is not 1")
+        return make_T(quat_xyzw_to_R(q / n), t)
+    except (TypeError, ValueError, OverflowError) as e:
         raise InputError(f"{what}: bad pose values ({e})") from e
 
 

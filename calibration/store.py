@@ -86,11 +86,14 @@ def validate_record(rec: Any, source: str) -> dict:
         if key not in rec:
             raise CalibrationFileError(f"{source}: missing {key!r}")
     kind = rec["kind"]
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         raise CalibrationFileError(f"{source}: unknown calibration kind {kind!r}")
-    if rec["units"].get("length") != "m":
-        raise CalibrationFileError(f"{source}: length unit must be 'm', got {rec['units'].get('length')!r}")
+    if not isinstance(rec["units"], dict) or rec["units"].get("length") != "m":
+        units = rec["units"].get("length") if isinstance(rec["units"], dict) else rec["units"]
+        raise CalibrationFileError(f"{source}: length unit must be 'm', got {units!r}")
     res = rec["result"]
+    if not isinstance(res, dict):
+        raise CalibrationFileError(f"{source}: result must be a JSON object, got {type(res).__name__}")
     required: tuple[str, ...]
     if kind == "hand_eye":
         setup = res.get("setup")
@@ -102,6 +105,13 @@ def validate_record(rec: Any, source: str) -> dict:
         cam = res.get("camera")
         if not isinstance(cam, dict) or not all(k in cam for k in ("fx", "fy", "cx", "cy", "width", "height")):
             raise CalibrationFileError(f"{source}: intrinsics result needs camera fx, fy, cx, cy, width, height")
+        from sinref_app.calibration.camera_model import camera_from_dict
+        from sinref_app.errors import IntrinsicsError
+
+        try:  # the numbers themselves: finite, positive focal lengths, a size the principal point fits
+            camera_from_dict(cam, f"{source} camera")
+        except IntrinsicsError as e:
+            raise CalibrationFileError(str(e)) from e
     else:
         required = REQUIRED_TRANSFORMS[kind]
     for name in required:

@@ -49,7 +49,8 @@ def check_T(T: ArrayLike, *, atol: float = 1e-5) -> FloatArray:
     if not np.allclose(T[3], [0, 0, 0, 1], atol=atol):
         raise ValueError(f"last row of transform must be [0 0 0 1], got {T[3]}")
     R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=atol) or abs(np.linalg.det(R) - 1) > atol:
+    # entries of a rotation lie in [-1, 1]: refusing larger ones first keeps R @ R.T from overflowing
+    if np.any(np.abs(R) > 1.0 + atol) or not np.allclose(R @ R.T, np.eye(3), atol=atol) or abs(np.linalg.det(R) - 1) > atol:
         raise ValueError("rotation block of transform is not orthonormal with det +1")
     return T
 

@@ -44,6 +44,53 @@ def load_json(path: str | os.PathLike) -> Any:
             return json.load(f)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise CorruptFileError(f"{path} is not valid JSON: {e}") from e
+    except RecursionError as e:  # nesting deeper than the parser's stack (a damaged or hostile file)
+        raise CorruptFileError(f"{path} is not valid JSON: nested too deeply") from e
+    except OSError as e:
+        raise CorruptFileError(f"cannot read {path}: {e}") from e
+
+
+# field checks shared by the BOP readers: a value that parses but cannot be meant (NaN, inf, a
+# negative id, a zero matrix) raises ValueError, which the readers turn into DatasetError
+
+
+def _finite(v, shape: tuple[int, ...], what: str) -> np.ndarray:
+    if isinstance(v, (str, bytes, dict, bool)) or v is None:
+        raise ValueError(f"{what} must be numbers, got {type(v).__name__}")
+    a = np.asarray(v, dtype=np.float64)
+    if a.size != int(np.prod(shape)):
+        raise ValueError(f"{what} needs {int(np.prod(shape))} numbers, got {a.size}")
+    a = a.reshape(shape)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} holds non-finite values: {a.ravel().tolist()}")
+    return a
+
+
+def _id(v, what: str, minimum: int = 1) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+        raise ValueError(f"{what} must be an integer, got {v!r}")
+    f = float(v) if not isinstance(v, int) else v
+    if isinstance(f, float) and (not np.isfinite(f) or f != int(f)):
+        raise ValueError(f"{what} must be an integer, got {v!r}")
+    i = int(f)
+    if i < minimum:
+        raise ValueError(f"{what} must be >= {minimum}, got {i}")
+    return i
+
+
+def _rotation(v, what: str) -> np.ndarray:
+    R = _finite(v, (3, 3), what)
+    # BOP files hold rotations rounded to ~1e-6; anything far from orthonormal is not a rotation
+    if np.any(np.abs(R) > 1.001) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3) or np.linalg.det(R) <= 0:
+        raise ValueError(f"{what} is not a rotation matrix: {R.ravel().tolist()}")
+    return orthonormalize(R)
+
+
+def _positive(v, what: str) -> float:
+    x = float(_finite(v, (1,), what)[0])
+    if x <= 0:
+        raise ValueError(f"{what} must be positive, got {x}")
+    return x
 
 
 # --------------------------------------------------------------------------------------------
@@ -130,25 +177,42 @@ class ModelInfo:
 def parse_models_info(raw: dict) -> dict[int, ModelInfo]:
     """models_info.json dict -> {obj_id: ModelInfo} in metres."""
     out: dict[int, ModelInfo] = {}
+    if not isinstance(raw, dict):
+        raise DatasetError(f"models_info.json must map obj_id to its entry, got {type(raw).__name__}")
     try:
         for k, v in raw.items():
-            obj_id = int(k)
+            obj_id = _id(k, "models_info obj_id")
+            if not isinstance(v, dict):
+                raise ValueError(f"entry {k} must be an object")
             disc = []
-            for s in v.get("symmetries_discrete", []):
-                T = np.asarray(s, dtype=np.float64).reshape(4, 4).copy()
+            for s in v.get("symmetries_discrete", []) or []:
+                T = _finite(s, (4, 4), "symmetries_discrete").copy()
+                make_T(_rotation(T[:3, :3], "symmetry rotation"), T[:3, 3])  # checks it is rigid
+                if not np.allclose(T[3], [0, 0, 0, 1]):
+                    raise ValueError(f"symmetry of object {k} is not a rigid transform")
                 T[:3, 3] /= MM_PER_M
                 disc.append(T)
-            mins = tuple(float(v[a]) / MM_PER_M for a in ("min_x", "min_y", "min_z")) if "min_x" in v else None
-            sizes = tuple(float(v[a]) / MM_PER_M for a in ("size_x", "size_y", "size_z")) if "size_x" in v else None
+            cont = []
+            for sym in v.get("symmetries_continuous", []) or []:
+                if not isinstance(sym, dict):
+                    raise ValueError(f"continuous symmetry of object {k} must be an object")
+                axis = _finite(sym.get("axis"), (3,), "symmetry axis")
+                if np.linalg.norm(axis) == 0:
+                    raise ValueError(f"continuous symmetry of object {k} has a zero axis")
+                cont.append({**sym, "axis": axis.tolist(), "offset": _finite(sym.get("offset", [0, 0, 0]), (3,), "symmetry offset").tolist()})
+            mins = tuple(_finite(v[a], (1,), a)[0] / MM_PER_M for a in ("min_x", "min_y", "min_z")) if "min_x" in v else None
+            sizes = tuple(_finite(v[a], (1,), a)[0] / MM_PER_M for a in ("size_x", "size_y", "size_z")) if "size_x" in v else None
+            if sizes is not None and min(sizes) < 0:
+                raise ValueError(f"object {k} has a negative size {sizes}")
             out[obj_id] = ModelInfo(
                 obj_id=obj_id,
-                diameter=float(v["diameter"]) / MM_PER_M,
+                diameter=_positive(v["diameter"], "diameter") / MM_PER_M,
                 min_xyz=mins,  # type: ignore[arg-type]
                 size_xyz=sizes,  # type: ignore[arg-type]
                 symmetries_discrete=tuple(disc),
-                symmetries_continuous=tuple(v.get("symmetries_continuous", [])),
+                symmetries_continuous=tuple(cont),
             )
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise DatasetError(f"malformed models_info.json entry: {e}") from e
     return out
 
@@ -176,9 +240,9 @@ def models_info_to_json(infos: dict[int, ModelInfo]) -> dict:
 
 
 def _gt_from_json(entry: dict) -> GtInstance:
-    R = orthonormalize(np.asarray(entry["cam_R_m2c"], dtype=np.float64).reshape(3, 3))
-    t = np.asarray(entry["cam_t_m2c"], dtype=np.float64).reshape(3) / MM_PER_M
-    return GtInstance(int(entry["obj_id"]), make_T(R, t))
+    R = _rotation(entry["cam_R_m2c"], "cam_R_m2c")
+    t = _finite(entry["cam_t_m2c"], (3,), "cam_t_m2c") / MM_PER_M
+    return GtInstance(_id(entry["obj_id"], "obj_id"), make_T(R, t))
 
 
 def _gt_to_json(inst: GtInstance) -> dict:
@@ -191,14 +255,11 @@ def _gt_to_json(inst: GtInstance) -> dict:
 
 
 def _camera_from_json(entry: dict, width: int, height: int) -> FrameCamera:
-    K = np.asarray(entry["cam_K"], dtype=np.float64).reshape(3, 3)
+    K = _finite(entry["cam_K"], (3, 3), "cam_K")
     T_w2c = None
     if "cam_R_w2c" in entry and "cam_t_w2c" in entry:
-        T_w2c = make_T(
-            orthonormalize(np.asarray(entry["cam_R_w2c"], float).reshape(3, 3)),
-            np.asarray(entry["cam_t_w2c"], float).reshape(3) / MM_PER_M,
-        )
-    return FrameCamera(CameraIntrinsics.from_K(K, width, height), float(entry.get("depth_scale", 1.0)), T_w2c)
+        T_w2c = make_T(_rotation(entry["cam_R_w2c"], "cam_R_w2c"), _finite(entry["cam_t_w2c"], (3,), "cam_t_w2c") / MM_PER_M)
+    return FrameCamera(CameraIntrinsics.from_K(K, width, height), _positive(entry.get("depth_scale", 1.0), "depth_scale"), T_w2c)
 
 
 # --------------------------------------------------------------------------------------------
@@ -229,7 +290,13 @@ class BopScene:
         return load_json(p) if p.exists() else {}
 
     def image_ids(self) -> list[int]:
-        return sorted(int(k) for k in self._camera_raw)
+        raw = self._camera_raw
+        if not isinstance(raw, dict):
+            raise DatasetError(f"scene_camera.json of {self.folder} must map im_id to camera entries")
+        try:
+            return sorted(_id(k, "im_id", minimum=0) for k in raw)
+        except ValueError as e:
+            raise DatasetError(f"scene_camera.json of {self.folder}: {e}") from e
 
     def _image_path(self, kind: str, im_id: int) -> Path:
         for ext in (".png", ".jpg", ".tif"):
@@ -279,7 +346,7 @@ class BopScene:
         w, h = self.image_size(im_id)
         try:
             return _camera_from_json(entry, w, h)
-        except (KeyError, ValueError, TypeError) as e:
+        except (KeyError, ValueError, TypeError, AttributeError) as e:
             raise DatasetError(f"malformed scene_camera.json entry {im_id} in {self.folder}: {e}") from e
 
     def load_depth_m(self, im_id: int) -> np.ndarray:
@@ -291,8 +358,13 @@ class BopScene:
 
     def gt(self, im_id: int) -> list[GtInstance]:
         try:
-            return [_gt_from_json(e) for e in self._gt_raw.get(str(im_id), [])]
-        except (KeyError, ValueError, TypeError) as e:
+            if not isinstance(self._gt_raw, dict):
+                raise TypeError("scene_gt.json must map im_id to lists of instances")
+            entries = self._gt_raw.get(str(im_id), [])
+            if not isinstance(entries, list):
+                raise TypeError(f"entry {im_id} must be a list of instances")
+            return [_gt_from_json(e) for e in entries]
+        except (KeyError, ValueError, TypeError, AttributeError) as e:
             raise DatasetError(f"malformed scene_gt.json entry {im_id} in {self.folder}: {e}") from e
 
     def gt_info(self, im_id: int) -> list[dict]:

@@ -54,20 +54,35 @@ def read_results(path: str | os.PathLike) -> list[PoseResult]:
     if not path.is_file():
         raise MissingFileError(f"results file not found: {path}")
     out: list[PoseResult] = []
-    with open(path, newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(f)
-        if reader.fieldnames is None or any(h not in reader.fieldnames for h in HEADER):
-            raise DatasetError(f"{path}: header must be {','.join(HEADER)}, got {reader.fieldnames}")
-        for line_no, row in enumerate(reader, start=2):
-            try:
-                R = np.array([float(x) for x in row["R"].split()], dtype=np.float64)
-                t = np.array([float(x) for x in row["t"].split()], dtype=np.float64)
-                if R.size != 9 or t.size != 3:
-                    raise ValueError(f"R needs 9 numbers and t 3, got {R.size} and {t.size}")
-                out.append(PoseResult(
-                    int(row["scene_id"]), int(row["im_id"]), int(row["obj_id"]), float(row["score"]),
-                    make_T(orthonormalize(R.reshape(3, 3)), t / 1000.0), float(row["time"]),
-                ))
-            except (ValueError, TypeError, AttributeError) as e:
-                raise DatasetError(f"{path}:{line_no}: malformed row: {e}") from e
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            return _read_rows(path, csv.DictReader(f), out)
+    except UnicodeDecodeError as e:
+        raise DatasetError(f"{path}: not a UTF-8 text file ({e})") from e
+    except csv.Error as e:
+        raise DatasetError(f"{path}: malformed CSV ({e})") from e
+
+
+def _read_rows(path: Path, reader, out: list[PoseResult]) -> list[PoseResult]:
+    """The rows of an open results CSV, each checked (finite numbers, a rotation, ids >= 0)."""
+    if reader.fieldnames is None or any(h not in reader.fieldnames for h in HEADER):
+        raise DatasetError(f"{path}: header must be {','.join(HEADER)}, got {reader.fieldnames}")
+    for line_no, row in enumerate(reader, start=2):
+        try:
+            R = np.array([float(x) for x in row["R"].split()], dtype=np.float64)
+            t = np.array([float(x) for x in row["t"].split()], dtype=np.float64)
+            if R.size != 9 or t.size != 3:
+                raise ValueError(f"R needs 9 numbers and t 3, got {R.size} and {t.size}")
+            nums = (float(row["score"]), float(row["time"]))
+            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and all(np.isfinite(nums))):
+                raise ValueError("non-finite number (nan / inf)")
+            R = R.reshape(3, 3)
+            if np.any(np.abs(R) > 1.001) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3) or np.linalg.det(R) <= 0:
+                raise ValueError(f"R is not a rotation matrix: {R.ravel().tolist()}")
+            ids = tuple(int(row[k]) for k in ("scene_id", "im_id", "obj_id"))
+            if min(ids) < 0:
+                raise ValueError(f"negative id in {ids}")
+            out.append(PoseResult(*ids, nums[0], make_T(orthonormalize(R), t / 1000.0), nums[1]))
+        except (ValueError, TypeError, AttributeError) as e:
+            raise DatasetError(f"{path}:{line_no}: malformed row: {e}") from e
     return out

@@ -89,7 +89,10 @@ def load_refs(dataset: BopDataset, path=None) -> dict[int, tuple[int, int]]:
     out = {}
     for k, v in raw.items():
         try:
-            out[int(k)] = (int(v["scene_id"]), int(v["im_id"]))
+            ids = (int(k), v["scene_id"], v["im_id"])
+            if any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in ids[1:]) or ids[0] < 1:
+                raise ValueError("ids must be non-negative integers (obj_id >= 1)")
+            out[ids[0]] = (ids[1], ids[2])
         except (KeyError, TypeError, ValueError) as e:
             raise DatasetError(f"{p}: entry {k!r} must be {{\"scene_id\": S, \"im_id\": I}}, got {v!r}") from e
     return out
