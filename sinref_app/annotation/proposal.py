@@ -31,6 +31,8 @@ ON_BOARD_MARGIN_M = 0.02
 DEPTH_EDGE_M = 0.015
 #: smallest cluster, as a fraction of the image's pixels
 MIN_CLUSTER_FRACTION = 3e-4
+#: clusters smaller than this share of the largest one on the board are not chosen (only merged)
+MIN_SHARE_OF_LARGEST = 0.25
 #: percentiles of the extents (robust to flying pixels at silhouettes)
 EXTENT_PERCENTILES = (0.5, 99.5)
 #: points within this of the board plane are used to refine it
@@ -258,7 +260,10 @@ def propose_box(geo: FrameGeometry, depth_m: np.ndarray, board: BoardSpec) -> Pr
                 f"an object is near the board but not on it (nearest {near_miss * 1000:.0f} mm from its edge);"
                 " stand the object on the board")
         raise ObjectNotFoundError("no object stands on or near the board (nothing above the board plane in the depth)")
-    best = min(on_board, key=lambda c: c[0])
+    # the nearest to the board centre among the substantial ones: a small piece split off the
+    # object (a spout above the board) must not win over its body
+    big = max(len(c[3]) for c in on_board)
+    best = min((c for c in on_board if len(c[3]) >= MIN_SHARE_OF_LARGEST * big), key=lambda c: c[0])
     P = _grow_cluster(best[3], [c[3] for c in clusters if c is not best])
     yaw = yaw_from_footprint(P[:, :2])
     box = box_from_points(P, geo.plane, yaw)
