@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sinref_app.errors import CorruptFileError, InvalidMaskError, MissingFileError
+from sinref_app.errors import CorruptFileError, InvalidDepthError, InvalidMaskError, MissingFileError
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
 from sinref_app.geometry.transforms import apply_T, check_T, invert_T, orthonormalize
 from sinref_app.io.atomic import atomic_write_image, atomic_write_json, backup_existing
@@ -70,6 +70,12 @@ class ReferenceRecord:
         box = np.asarray(self.box_size_m, dtype=float)
         if box.shape != (3,) or not np.all(np.isfinite(box)) or np.any(box <= 0):
             raise CorruptFileError(f"box size must be 3 positive lengths in metres, got {self.box_size_m}")
+        centre = np.asarray(self.box_center_m, dtype=float)
+        if centre.shape != (3,) or not np.all(np.isfinite(centre)):
+            raise CorruptFileError(f"box centre must be 3 finite coordinates in metres, got {self.box_center_m}")
+        d = np.asarray(self.depth_m, dtype=float)
+        if np.any(d < 0) or np.any(np.isinf(d)):
+            raise InvalidDepthError("reference depth holds negative or infinite values")
         check_depth_valid(self.depth_m, "reference depth")
         if not np.any(self.mask):
             raise InvalidMaskError("reference mask is empty")
@@ -139,23 +145,32 @@ def load_reference(folder: str | os.PathLike) -> ReferenceRecord:
         T = np.asarray(meta["T_obj2cam"], dtype=np.float64)
         if T.shape != (4, 4):
             raise CorruptFileError(f"T_obj2cam must be 4x4, got shape {T.shape}")
-        T[:3, :3] = orthonormalize(T[:3, :3])
+        R = T[:3, :3]
+        if not np.all(np.isfinite(T)) or np.any(np.abs(R) > 1.001) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3):
+            raise CorruptFileError(f"T_obj2cam in {folder / 'record.json'} is not a rigid transform: {T.tolist()}")
+        T[:3, :3] = orthonormalize(R)  # undo the rounding of the stored numbers only
+        scale = meta.get("depth_scale_m", DEPTH_SCALE_M)
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (0 < scale <= 1.0):
+            raise CorruptFileError(f"depth_scale_m in {folder / 'record.json'} must be in (0, 1] metres per unit, got {scale!r}")
+        obj_id = meta.get("obj_id")
+        if obj_id is not None and (isinstance(obj_id, bool) or not isinstance(obj_id, int) or obj_id < 1):
+            raise CorruptFileError(f"obj_id in {folder / 'record.json'} must be a positive integer or null, got {obj_id!r}")
         record = ReferenceRecord(
             name=str(meta["name"]),
             rgb=rgb,
-            depth_m=depth_raw.astype(np.float64) * float(meta.get("depth_scale_m", DEPTH_SCALE_M)),
+            depth_m=depth_raw.astype(np.float64) * float(scale),
             mask=mask,
             intrinsics=CameraIntrinsics.from_dict(meta["intrinsics"]),
             T_obj2cam=T,
             box_size_m=np.asarray(meta["box_size_m"], dtype=np.float64),
-            obj_id=None if meta.get("obj_id") is None else int(meta["obj_id"]),
+            obj_id=obj_id,
             symmetric=bool(meta.get("symmetric", False)),
             box_center_m=np.asarray(meta.get("box_center_m", [0, 0, 0]), dtype=np.float64).reshape(3),
             created=str(meta.get("created", "")),
             format_version=int(version),
             notes=str(meta.get("notes", "")),
         )
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as e:
         raise CorruptFileError(f"{folder / 'record.json'} is malformed: {e}") from e
     record.validate()
     return record

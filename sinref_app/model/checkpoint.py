@@ -86,7 +86,7 @@ def read_meta(path: str | os.PathLike) -> dict:
     folder = _resolve(path)
     try:
         meta = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise CheckpointError(f"{folder / CONFIG_FILE} is not valid JSON: {e}") from e
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise CheckpointError(f"{folder / CONFIG_FILE} is not a SinRef-6D checkpoint config (format {meta.get('format') if isinstance(meta, dict) else None!r})")
@@ -118,6 +118,9 @@ def load_state_into(net: torch.nn.Module, tensors: dict[str, torch.Tensor], what
         problems.append(f"unexpected {len(unexpected)} tensors (e.g. {', '.join(unexpected[:4])})")
     if shapes:
         problems.append(f"{len(shapes)} shape mismatches (e.g. {'; '.join(shapes[:3])})")
+    nonfinite = [k for k, v in tensors.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if nonfinite:  # damaged bytes decode as NaN / inf weights: a network that outputs garbage
+        problems.append(f"{len(nonfinite)} tensors hold NaN or inf (e.g. {', '.join(nonfinite[:4])}); the file is damaged")
     if problems:
         raise CheckpointError(f"{what} does not fit the model: " + "; ".join(problems))
     net.load_state_dict({k: v.to(own[k].dtype) for k, v in tensors.items()}, strict=True)
@@ -130,7 +133,11 @@ def load_checkpoint(path: str | os.PathLike, expect_config: str | None = None) -
     cfg = ModelConfig.from_dict(meta.get("model", {}))
     if expect_config is not None and cfg.name != expect_config:
         raise CheckpointError(f"checkpoint {folder} holds configuration {cfg.name!r}, expected {expect_config!r}")
-    net = SinRefNet(cfg)
+    try:
+        net = SinRefNet(cfg)
+    except (ValueError, RuntimeError, AssertionError, TypeError, ZeroDivisionError, IndexError, MemoryError) as e:
+        raise CheckpointError(f"checkpoint {folder}: its model configuration cannot build the network"
+                              f" ({type(e).__name__}: {e})") from e
     load_state_into(net, _read_tensors(folder / MODEL_FILE), f"checkpoint {folder / MODEL_FILE}")
     net.eval()
     return net, meta

@@ -73,11 +73,41 @@ class ModelConfig:
             raise ModelError(f"model config has unknown fields: {', '.join(unknown)}")
         kw = {}
         for k, v in d.items():
-            kw[k] = tuple(v) if isinstance(v, list) else v
+            kw[k] = _checked_field(k, names[k], tuple(v) if isinstance(v, list) else v)
         try:
             return cls(**kw)
         except TypeError as e:
             raise ModelError(f"model config is malformed: {e}") from e
+
+
+#: no configuration field exceeds this (the paper configuration's largest is 2048 points): a
+#: damaged config must not ask for a network of terabytes
+MAX_CONFIG_INT = 8192
+
+
+def _checked_field(name: str, f, v):
+    """One config value, checked against the type of its default: ints in [0, MAX_CONFIG_INT],
+    finite non-negative floats, bools, strings, tuples of the default's length."""
+    default = f.default
+    bad = ModelError(f"model config field {name}={v!r} is not a valid {type(default).__name__}")
+    if isinstance(default, bool):
+        if not isinstance(v, bool):
+            raise bad
+    elif isinstance(default, int):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_CONFIG_INT:
+            raise bad
+    elif isinstance(default, float):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v == v and 0 <= v < 1e6):
+            raise bad
+        v = float(v)
+    elif isinstance(default, str):
+        if not isinstance(v, str):
+            raise bad
+    elif isinstance(default, tuple):
+        if not isinstance(v, tuple) or len(v) != len(default):
+            raise bad
+        v = tuple(_checked_field(f"{name}[{i}]", dataclasses.field(default=d0), x) for i, (d0, x) in enumerate(zip(default, v)))
+    return v
 
 
 @dataclass(frozen=True)

@@ -32,11 +32,13 @@ FAST_EXAMPLES = int(os.environ.get("SINREF_FUZZ_FAST_EXAMPLES", "30"))
 LONG_EXAMPLES = int(os.environ.get("SINREF_FUZZ_LONG_EXAMPLES", "1000"))
 CASE_TIMEOUT_S = 30  # a reader that takes longer on a tiny file is hanging
 
-_common = dict(deadline=None, database=None, derandomize=False,
+_common = dict(deadline=None, database=None,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much,
                                       HealthCheck.function_scoped_fixture])
-settings.register_profile("sinref-fuzz-fast", max_examples=FAST_EXAMPLES, **_common)
-settings.register_profile("sinref-fuzz-long", max_examples=LONG_EXAMPLES, **_common)
+# the fast profile is derandomised (the same cases every run: a default test run that passes passes
+# again); the long profile explores new cases each run
+settings.register_profile("sinref-fuzz-fast", max_examples=FAST_EXAMPLES, derandomize=True, **_common)
+settings.register_profile("sinref-fuzz-long", max_examples=LONG_EXAMPLES, derandomize=False, **_common)
 PROFILE = "sinref-fuzz-long" if os.environ.get("SINREF_FUZZ", "fast") == "long" else "sinref-fuzz-fast"
 FUZZ = settings.get_profile(PROFILE)
 
