@@ -24,8 +24,9 @@ from sinref_app.geometry.transforms import check_T, compose, invert_T
 
 #: default minimum estimator score for a pose to be grasped (the geometric estimator's fit score,
 #: in [0, 1]); below it the pose is rejected with a reason. Chosen on the sim cell (docs/grasping.md):
-#: poses within a few mm scored 0.39-0.9 there, the flipped or misplaced ones 0.0-0.1.
-DEFAULT_MIN_SCORE = 0.2
+#: poses within 1.5 cm scored 0.06-0.96 there, the implausible ones 0.0-0.04 (the score does not
+#: separate axis flips: those scored up to 0.29).
+DEFAULT_MIN_SCORE = 0.05
 
 
 def obj2base(T_flange2base: ArrayLike, T_cam2flange: ArrayLike, T_obj2cam: ArrayLike) -> NDArray[np.float64]:

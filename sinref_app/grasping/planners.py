@@ -15,7 +15,10 @@ Paper strategy (:func:`plan_paper`), rule by rule:
    onto the object's z axis (so the approach runs along +z or -z of the object);
 4. the fingers close along the object's x axis (projected perpendicular to the approach; where the
    box's x side does not fit the stroke the rule cannot hold and y is used, said in the plan);
-5. the grasp point raised 2 cm along the table's normal;
+5. the grasp point "raised 2 cm relative to the table": read as at least 2 cm above the table top
+   (a centre lower than that is raised to it). The literal reading, the centre plus 2 cm, put the
+   fingers above flat parts (a 38 mm tall glue bottle lying down: grasp point at 39 mm, nothing
+   caught) in the sim trials; the paper does not say which it meant;
 6. when the angle between the approach and the table's inward normal (pointing down into the table)
    is outside [20, 60] degrees, it is set to 30 degrees (turned in the vertical plane through the
    approach; a vertical approach is tilted towards the robot's base side).
@@ -224,15 +227,20 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
     if not g.fits(box[axis]):
         plan.reason = f"the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) does not fit the {g.stroke_m * 1000:.0f} mm stroke across x or y"
         return plan
-    # rules 2 + 5: the centre, raised 2 cm along the table normal
-    p = c + PAPER_RAISE_M * UP
+    # rules 2 + 5: the centre, at least 2 cm above the table
+    p = c.copy()
+    p[2] = max(p[2], table_z + PAPER_RAISE_M)
     # adaptation to the fingers' length (not in the paper): a part deeper than the fingers reach is
     # grasped nearer its visible side, or the palm would hit it
     p, moved = limit_depth(p, c, approach, R, box, g)
     if moved:
         plan.notes.append("grasp point moved towards the visible side: the fingers are shorter than the part is deep")
-    p[2] = max(p[2], table_z + g.finger_tip_m + 0.003)  # never drive the fingertips into the table
     T_g = tcp_pose(p, approach, closing, g.finger_axis_tcp)
+    # never drive the fingers into the table (their lowest corner, at the full opening, 3 mm above it)
+    dz = table_z + 0.003 - lowest_z(T_g, g, g.stroke_m)
+    if dz > 0:
+        T_g[:3, 3] += dz * UP
+        plan.notes.append(f"grasp point raised {dz * 1000:.0f} mm to keep the fingers above the table")
     plan.T_grasp = T_g
     plan.T_pre, plan.T_lift = waypoints(T_g)
     plan.width_m = float(box[axis])

@@ -47,13 +47,25 @@ def test_rule1_objects_ordered_by_camera_depth():
     assert [n for n, _ in order_by_depth(items, lambda it: it[1])] == ["near", "mid", "far"]
 
 
-def test_rules_2_and_5_grasp_point_is_the_centre_raised_2cm():
+def test_rules_2_and_5_grasp_point_is_the_centre_at_least_2cm_above_the_table():
     # object tilted 40 deg about x (inside [20, 60]: no clamp); box centre offset from the origin
+    size = (0.05, 0.06, 0.03)  # shallow: the palm clearance does not move the point
     T = make_T(Rx(40), [0.5, 0.0, 0.05])
     centre_obj = np.array([0.0, 0.0, 0.01])
-    plan = plan_paper("o", T, (0.05, 0.06, 0.08), centre_obj, box_points_top(T, (0.05, 0.06, 0.08)), CAM, gripper=G)
+    plan = plan_paper("o", T, size, centre_obj, box_points_top(T, size), CAM, gripper=G)
     c = T[:3, :3] @ centre_obj + T[:3, 3]
-    np.testing.assert_allclose(plan.T_grasp[:3, 3], c + [0.0, 0.0, PAPER_RAISE_M], atol=1e-12)
+    np.testing.assert_allclose(plan.T_grasp[:3, 3], c, atol=1e-12)  # the centre, already above 2 cm
+    # a centre 1.2 cm above the table is raised to 2 cm (thin short fingers: the finger-table
+    # clearance, checked separately below, does not raise it further)
+    thin = GripperModel(finger_tip_m=0.0, finger_half_width_m=0.001, finger_thickness_m=0.001)
+    T_low = make_T(Rx(40), [0.5, 0.0, 0.012])
+    plan_low = plan_paper("o", T_low, size, np.zeros(3), box_points_top(T_low, size), CAM, gripper=thin)
+    np.testing.assert_allclose(plan_low.T_grasp[:3, 3], [0.5, 0.0, PAPER_RAISE_M], atol=1e-12)
+    # with the real fingers the point rises until their lowest corner clears the table by 3 mm
+    from sinref_app.grasping.planners import lowest_z
+
+    plan_f = plan_paper("o", T_low, size, np.zeros(3), box_points_top(T_low, size), CAM, gripper=G)
+    assert plan_f.T_grasp[2, 3] > PAPER_RAISE_M and lowest_z(plan_f.T_grasp, G, G.stroke_m) == pytest.approx(0.003)
 
 
 def test_rule3_approach_along_object_z_from_the_visible_side():
