@@ -111,10 +111,10 @@ def fit_table_plane(depth: np.ndarray, xyz: np.ndarray, cfg: ProposalConfig) -> 
     v, u = np.nonzero(depth > 0)
     if len(u) < 200:
         raise InvalidDepthError(f"query depth has only {len(u)} valid pixels; too few to find the table")
-    sel = np.linspace(0, len(u) - 1, min(len(u), 6000)).astype(int)
+    sel = np.linspace(0, len(u) - 1, min(len(u), 4000)).astype(int)
     P = xyz[v[sel], u[sel]]
     rng = np.random.default_rng(0)
-    idx = rng.integers(0, len(P), size=(500, 3))
+    idx = rng.integers(0, len(P), size=(400, 3))
     N = np.cross(P[idx[:, 1]] - P[idx[:, 0]], P[idx[:, 2]] - P[idx[:, 0]])
     norm = np.linalg.norm(N, axis=1)
     ok = norm > 1e-12
@@ -309,15 +309,25 @@ def propose_instances(
     H, W = depth.shape
     v, u = np.indices(depth.shape, dtype=np.float64)
     xyz = np.stack([(u - intrinsics.cx) * depth / intrinsics.fx, (v - intrinsics.cy) * depth / intrinsics.fy, depth], axis=-1)
+    del u, v
     if plane is None:
         plane, inliers = fit_table_plane(depth, xyz, cfg)
     else:
         flat = xyz[depth > 0]
         inliers = flat[np.abs(flat @ plane.normal - plane.offset) < cfg.plane_dist_m][::7]
-    obj = _object_pixels(depth, xyz, plane, cfg, inliers)
-    if not np.any(obj):
+    obj_full = _object_pixels(depth, xyz, plane, cfg, inliers)
+    if not np.any(obj_full):
         return []
-    cut = _cut_edges(depth, xyz, intrinsics.fx, cfg)
+    # everything below runs on the crop around the object pixels (often a fraction of the frame)
+    ys, xs = np.nonzero(obj_full)
+    pad = 8
+    y0, y1 = max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, H)
+    x0, x1 = max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, W)
+    obj = obj_full[y0:y1, x0:x1]
+    d_c = depth[y0:y1, x0:x1]
+    xyz_c = xyz[y0:y1, x0:x1]
+    rgb_c = np.asarray(rgb)[y0:y1, x0:x1]
+    cut = _cut_edges(d_c.astype(np.float32), xyz_c.astype(np.float32), intrinsics.fx, cfg)
     core = (obj & ~cut).astype(np.uint8)
     n_lab, lab = cv2.connectedComponents(core, connectivity=4)
     min_px = max(cfg.min_points_abs, int(cfg.min_points_frac * H * W))
@@ -326,59 +336,54 @@ def propose_instances(
     small = counts < max(8, min_px // 8)
     small[0] = True
     lab[small[lab]] = 0
-    lab = _grow_labels(lab, obj, depth)
-    lab = _merge_fragments(lab, depth, intrinsics.fx, cfg, min_px)
-    proposals: list[InstanceProposal] = []
-    img_border = np.zeros((H, W), bool)
-    img_border[:2, :] = img_border[-2:, :] = img_border[:, :2] = img_border[:, -2:] = True
+    lab = _grow_labels(lab, obj, d_c)
+    lab = _merge_fragments(lab, d_c, intrinsics.fx, cfg, min_px)
+    from scipy import ndimage
+
     masks: list[np.ndarray] = []
-    for k in range(1, lab.max() + 1):
-        m = lab == k
-        if m.sum() < min_px:
+    areas = np.bincount(lab.ravel())
+    for k, sl in enumerate(ndimage.find_objects(lab), start=1):
+        if sl is None or areas[k] < min_px:
             continue
-        big = cfg.colour_split_above_m is not None and _extent(xyz[m & (depth > 0)])[0] > cfg.colour_split_above_m
-        masks += _split_by_colour(m, rgb, min_px) if big else [m]
+        m = np.zeros(lab.shape, bool)
+        m[sl] = lab[sl] == k
+        big = cfg.colour_split_above_m is not None and _extent(xyz_c[m & (d_c > 0)])[0] > cfg.colour_split_above_m
+        masks += _split_by_colour(m, rgb_c, min_px) if big else [m]
+    proposals: list[InstanceProposal] = []
     for m in masks:
         m = _fill_holes(m)
-        valid = m & (depth > 0)
+        valid = m & (d_c > 0)
         n = int(valid.sum())
         if n < min_px:
             continue
-        P = xyz[valid]
-        ys, xs = np.nonzero(m)
-        bbox = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
-        edge_share = float((m & img_border).sum()) / max(1.0, np.sqrt(m.sum()))
-        score = float(np.clip(1.0 - 0.5 * edge_share, 0.0, 1.0))
-        proposals.append(InstanceProposal(m, bbox, n, P.mean(axis=0), _extent(P), score))
+        P = xyz_c[valid]
+        my, mx = np.nonzero(m)
+        bx0, by0, bx1, by1 = int(mx.min()) + x0, int(my.min()) + y0, int(mx.max()) + x0, int(my.max()) + y0
+        # pixels on the image border: the object probably continues outside the view
+        on_border = int((my + y0 <= 1).sum() + (my + y0 >= H - 2).sum() + (mx + x0 <= 1).sum() + (mx + x0 >= W - 2).sum())
+        score = float(np.clip(1.0 - 0.5 * on_border / max(1.0, np.sqrt(len(my))), 0.0, 1.0))
+        full = np.zeros((H, W), bool)
+        full[y0:y1, x0:x1] = m
+        proposals.append(InstanceProposal(full, (bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1), n, P.mean(axis=0), _extent(P), score))
     proposals.sort(key=lambda p: (-p.score, -p.n_points))
     return proposals[: cfg.max_proposals]
 
 
-def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, iterations: int = 6) -> np.ndarray:
-    """Give unlabelled object pixels the label of a labelled 8-neighbour with the closest depth,
-    a few rings at a time (the pixels removed as edges, small fragments)."""
+def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, max_px: float = 6.0) -> np.ndarray:
+    """Give unlabelled object pixels (the pixels removed as edges, small fragments) the label of
+    the nearest labelled pixel within ``max_px`` (a distance transform that carries labels)."""
+    import cv2
+
     lab = lab.copy()
-    H, W = lab.shape
-    for _ in range(iterations):
-        todo = obj & (lab == 0)
-        if not np.any(todo):
-            break
-        best_lab = np.zeros_like(lab)
-        best_dz = np.full((H, W), np.inf)
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                if dy == 0 and dx == 0:
-                    continue
-                nl = np.roll(np.roll(lab, dy, axis=0), dx, axis=1)
-                nd = np.roll(np.roll(depth, dy, axis=0), dx, axis=1)
-                dz = np.abs(nd - depth)
-                better = todo & (nl > 0) & (dz < best_dz)
-                best_lab[better] = nl[better]
-                best_dz[better] = dz[better]
-        got = todo & (best_lab > 0)
-        if not np.any(got):
-            break
-        lab[got] = best_lab[got]
+    todo = obj & (lab == 0)
+    if not np.any(todo) or not np.any(lab > 0):
+        return lab
+    unlabelled = (lab == 0).astype(np.uint8)
+    dist, idx = cv2.distanceTransformWithLabels(unlabelled, cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
+    # DIST_LABEL_PIXEL numbers the zero pixels (here: the labelled ones) 1.. in raster order
+    lut = np.concatenate([[0], lab[unlabelled == 0]])
+    grow = todo & (dist <= max_px)
+    lab[grow] = lut[idx[grow]]
     return lab
 
 
@@ -395,14 +400,17 @@ def _merge_fragments(lab: np.ndarray, depth: np.ndarray, fx: float, cfg: Proposa
     H, W = lab.shape
     limit_px = cfg.fragment_px_frac * H * W
     kernel = np.ones((3, 3), np.uint8)
+    from scipy import ndimage
+
     for _ in range(50):
         areas = np.bincount(lab.ravel())
         order = [k for k in np.argsort(areas) if k > 0 and 0 < areas[k] < limit_px]
+        slices = ndimage.find_objects(lab)
         merged = False
         for k in order:
-            ys, xs = np.nonzero(lab == k)
-            y0, y1 = max(ys.min() - 2, 0), min(ys.max() + 3, H)
-            x0, x1 = max(xs.min() - 2, 0), min(xs.max() + 3, W)
+            sy, sx = slices[k - 1]
+            y0, y1 = max(sy.start - 2, 0), min(sy.stop + 2, H)
+            x0, x1 = max(sx.start - 2, 0), min(sx.stop + 2, W)
             L = lab[y0:y1, x0:x1]
             D = depth[y0:y1, x0:x1]
             mk = (L == k).astype(np.uint8)
