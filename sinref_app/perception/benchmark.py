@@ -104,7 +104,7 @@ def bench_frames(dataset: BopDataset, references: dict[int, ReferenceRecord], fr
 
 def bench_real_frame(folder: str | Path, min_visib: float = 0.1) -> dict:
     """Proposal recall and IoU against the masks of a real BOP scene folder (e.g. the LM-O frame)."""
-    from sinref_app.io.bop import BopScene
+    from sinref_app.io.bop import BopScene, load_json
     from sinref_app.perception.proposals import propose_instances
 
     folder = Path(folder)
@@ -119,14 +119,16 @@ def bench_real_frame(folder: str | Path, min_visib: float = 0.1) -> dict:
         t.append(time.perf_counter() - t0)
         out["frames"] += 1
         infos = scene.gt_info(im)
-        for gi, inst in enumerate(scene.gt(im)):
+        # only the object ids and masks are needed: read them without the poses
+        entries = load_json(folder / "scene_gt.json").get(str(im), [])
+        for gi, entry in enumerate(entries):
             vis = float(infos[gi].get("visib_fract", 1.0)) if infos and gi < len(infos) else 1.0
             if vis < min_visib:
                 continue
             gt = scene.load_mask_visib(im, gi) > 0
             best = max([mask_iou(p.mask, gt) for p in props], default=0.0)
             ious.append(best)
-            out["objects"].append({"im_id": im, "obj_id": inst.obj_id, "visib_fract": vis, "best_iou": best})
+            out["objects"].append({"im_id": im, "obj_id": int(entry["obj_id"]), "visib_fract": vis, "best_iou": best})
         out.setdefault("proposals", []).append(len(props))
     b = np.asarray(ious)
     out["proposal_recall"] = float(np.mean(b >= IOU_HIT) * 100) if len(b) else float("nan")
