@@ -21,6 +21,7 @@ Common query options: ``timeout`` (seconds per reply). Every ``open_*`` raises
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from urllib.parse import parse_qs
 
@@ -29,6 +30,9 @@ from sinref_app.errors import DriverError
 CAMERA_SCHEMES = ("sim", "realsense", "replay")
 ROBOT_SCHEMES = ("sim", "hses", "ur")
 GRIPPER_SCHEMES = ("sim", "dh-modbus", "dh-modbus-tcp", "dh-can")
+#: the longest reply timeout a URL may ask for (seconds): longer is a typo, and a "nan" or "1e308"
+#: would wait forever (or overflow the socket's timeval)
+MAX_TIMEOUT_S = 60.0
 
 
 class DeviceUrlError(DriverError):
@@ -59,10 +63,16 @@ class DeviceUrl:
             raise DeviceUrlError(f"{self.raw}: port {port!r} is not a number") from None
 
     def get_float(self, key: str, default: float) -> float:
+        """A finite, non-negative number; ``timeout`` (seconds) also in (0, MAX_TIMEOUT_S]."""
         try:
-            return float(self.query.get(key, default))
+            v = float(self.query.get(key, default))
         except ValueError:
             raise DeviceUrlError(f"{self.raw}: {key}={self.query[key]!r} is not a number") from None
+        if not math.isfinite(v) or v < 0:
+            raise DeviceUrlError(f"{self.raw}: {key}={self.query.get(key)!r} must be a finite, non-negative number")
+        if key == "timeout" and not 0 < v <= MAX_TIMEOUT_S:
+            raise DeviceUrlError(f"{self.raw}: timeout={self.query.get(key)!r} must lie in (0, {MAX_TIMEOUT_S:g}] seconds")
+        return v
 
     def get_int(self, key: str, default: int) -> int:
         v = self.query.get(key)
