@@ -42,10 +42,10 @@ def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_windo
     assert objects.names() == [name], [t for _, t in win.log_lines][-5:]
     assert not session.sim.in_bin(name)
 
-    asked = []
-    win.ctl.asker = lambda title, text: asked.append(title) or True
     grasp = win.sections["grasp"]
     win.show_section("grasp")
+    asked = []
+    win.ctl.asker = lambda title, text: asked.append(title) or True
     grasp.grasp_btn.click()
     assert asked == ["Grasp all"]  # the confirmation dialog came first, and only it
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=180_000)

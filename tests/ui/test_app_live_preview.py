@@ -1,0 +1,43 @@
+"""Live and plan preview on the simulated cell: an object taught with "Teach on board" (the teach
+flow: staged on the board, camera over it, the annotator's proposal), found on demand with its pose
+drawn, continuous mode re-finding, and the grasp plan preview listing it."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt
+
+
+def test_teach_then_live_find_continuous_and_plan_preview(qtbot, make_window, connect):
+    url = "sim://ui-live?objects=ycb:005&scale=0.5"
+    win = make_window(url)
+    session = connect(win)
+    objects = win.sections["objects"]
+    name = next(iter(session.sim.cell.objects))
+    objects.ask_name = lambda title, default: default
+    qtbot.keyClick(win, Qt.Key.Key_T, Qt.KeyboardModifier.ControlModifier)  # Teach on board
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=60_000)
+    assert objects.names() == [name], win.log_lines[-4:]
+
+    live = win.sections["live"]
+    win.show_section("live")
+    qtbot.keyClick(win, Qt.Key.Key_F, Qt.KeyboardModifier.ControlModifier)
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=60_000)
+    assert live.last_report is not None, win.log_lines[-4:]
+    assert [o.name for o in live.last_report.accepted] == [name]
+    assert (live.last_overlay != live.last_report.rgb).any()  # the pose overlay was drawn
+    assert live.table.item(0, 1).text() == "accepted"
+    first = live.last_report
+    live.continuous.setChecked(True)  # finds again and again on the worker until unticked
+    qtbot.waitUntil(lambda: live.last_report is not first, timeout=60_000)
+    win.stop()  # STOP also ends continuous mode
+    assert not live.continuous.isChecked()
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=60_000)
+    win.ctl.acknowledge()
+
+    grasp = win.sections["grasp"]
+    win.show_section("grasp")
+    qtbot.keyClick(win, Qt.Key.Key_P, Qt.KeyboardModifier.ControlModifier)
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=60_000)
+    assert grasp.last_plans is not None, win.log_lines[-4:]
+    assert [p.name for p in grasp.last_plans] == [name] and grasp.plan_table.rowCount() == 1
+    assert grasp.image.image is not None
