@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         win.grab().save(str(path))
         print(f"saved {path}")
 
+    a.out.mkdir(parents=True, exist_ok=True)
     win.sections["devices"].connect_devices()
     wait(lambda: win.ctl.session is not None)
     idle()
@@ -70,7 +71,22 @@ def main(argv: list[str] | None = None) -> int:
     grab("calibration")
     session = win.ctl.session
     objs = win.sections["objects"]
-    for name in session.sim.cell.objects:
+    win.show_section("objects")
+    for k, name in enumerate(session.sim.cell.objects):
+        if k == 0 and objs.annotate_btn.isEnabled():  # the first one through the annotator widget
+            objs.annotate(name)
+            wait(lambda: objs.annotator is not None or not win.ctl.runner.busy)
+            if objs.annotator is not None:
+                dlg = objs.annotator_dialog
+                objs.annotator.render_preview_now()
+                for _ in range(20):
+                    app.processEvents()
+                    time.sleep(0.01)
+                dlg.grab().save(str(a.out / "app_annotate.png"))
+                print(f"saved {a.out / 'app_annotate.png'}")
+                objs.annotator.save()  # the proposal as it is
+                idle()
+                continue
         objs.teach(name)
         idle()
     grab("objects")
