@@ -102,8 +102,16 @@ class AppController(QObject):
         self.info(f"project: {self.project.folder} ({len(self.project.object_names())} objects)")
         self.project_changed.emit(self.project)
 
+    def default_project_folder(self) -> Path:
+        """Where a first start keeps its project: ``projects/default`` beside the settings file."""
+        from sinref_app.app.settings import default_settings_path
+
+        return (self.settings_path or default_settings_path()).parent / "projects" / "default"
+
     def open_last_project(self, default: Path | None = None) -> None:
-        folder = self.settings.last_project or (str(default) if default else None)
+        """The last project, else ``default`` (else :meth:`default_project_folder`), so a first start
+        with no configuration can onboard objects at once."""
+        folder = self.settings.last_project or str(default or self.default_project_folder())
         if not folder:
             return
         try:
