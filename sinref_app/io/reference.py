@@ -28,7 +28,7 @@ import numpy as np
 from sinref_app.errors import CorruptFileError, InvalidDepthError, InvalidMaskError, MissingFileError
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid, masked_point_cloud
 from sinref_app.geometry.transforms import apply_T, check_T, invert_T, orthonormalize
-from sinref_app.io.atomic import atomic_write_image, atomic_write_json, backup_existing
+from sinref_app.io.atomic import atomic_write_image, atomic_write_json
 from sinref_app.io.bop import load_json
 from sinref_app.io.images import read_depth_raw, read_mask, read_rgb
 
@@ -97,12 +97,48 @@ class ReferenceRecord:
 
 
 def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_previous: bool = True) -> Path:
-    """Validate and write ``record`` into ``folder`` (created); returns the folder."""
+    """Validate and write ``record`` as ``folder``; returns the folder.
+
+    Written whole or not at all: the new version is written into a hidden sibling
+    (``.NAME.saving-XXXX``, ``record.json`` last), then swapped in by two renames (the previous
+    version to ``NAME.<time>.bak`` — kept when ``keep_previous``, else removed — and the new one to
+    ``NAME``). A process killed at any moment leaves either the previous complete record or the
+    new complete one; killed between the two renames, ``NAME`` is missing and
+    :func:`load_reference` puts the newest complete version back (:func:`recover_reference`).
+    """
+    import shutil
+    import uuid
+
+    from sinref_app.io.atomic import _fsync_dir, backup_name
+
     record.validate()
     folder = Path(folder)
-    if keep_previous and (folder / "record.json").exists():
-        backup_existing(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    recover_reference(folder)  # a save killed between its renames: its newest version comes back first
+    for pat in (f".{folder.name}.saving-*", f".{folder.name}.replaced-*"):  # left by a save that was killed
+        for stale in folder.parent.glob(pat):
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = folder.parent / f".{folder.name}.saving-{uuid.uuid4().hex[:8]}"
+    try:
+        _write_record_files(record, tmp)
+        if folder.exists():
+            old = backup_name(folder) if keep_previous else folder.parent / f".{folder.name}.replaced-{uuid.uuid4().hex[:8]}"
+            os.rename(folder, old)
+            os.rename(tmp, folder)
+            _fsync_dir(folder.parent)
+            if not keep_previous:
+                shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, folder)
+            _fsync_dir(folder.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder
+
+
+def _write_record_files(record: ReferenceRecord, folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=False)
     atomic_write_image(folder / "rgb.png", np.asarray(record.rgb, np.uint8))
     raw = np.clip(np.round(np.nan_to_num(record.depth_m) / DEPTH_SCALE_M), 0, 65535).astype(np.uint16)
     atomic_write_image(folder / "depth.png", raw)
@@ -123,12 +159,29 @@ def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_p
         "notes": record.notes,
     }
     atomic_write_json(folder / "record.json", meta)  # last: marks the record complete
-    return folder
+
+
+def recover_reference(folder: str | os.PathLike) -> bool:
+    """If ``folder`` is missing because a save was killed between its two renames, put the newest
+    complete version back: the new one (``.NAME.saving-*`` or ``.NAME.replaced-*`` holding a
+    ``record.json``) or else the newest ``NAME.*.bak``. Returns whether anything was recovered."""
+    folder = Path(folder)
+    if folder.exists() or not folder.parent.is_dir():
+        return False
+    cands = [p for pat in (f".{folder.name}.saving-*", f".{folder.name}.replaced-*", f"{folder.name}.*.bak")
+             for p in folder.parent.glob(pat) if (p / "record.json").is_file()]
+    if not cands:
+        return False
+    newest = max(cands, key=lambda p: (p / "record.json").stat().st_mtime_ns)
+    os.rename(newest, folder)
+    return True
 
 
 def load_reference(folder: str | os.PathLike) -> ReferenceRecord:
     """Load and validate a reference record folder."""
     folder = Path(folder)
+    if not folder.is_dir():
+        recover_reference(folder)
     if not folder.is_dir():
         raise MissingFileError(f"reference folder not found: {folder}")
     meta = load_json(folder / "record.json")
