@@ -46,12 +46,15 @@ class CalibrationSection(QWidget):
         xy.addWidget(self.board_y)
         self.over_btn = QPushButton("Camera over the board")
         self.detect_btn = QPushButton("Detect board (Ctrl+B)")
+        self.live_detect = QCheckBox("Live detection")
+        self.live_detect.setToolTip("detect the board again after each result while no other job runs")
         self.board_label = QLabel("-")
         self.board_label.setWordWrap(True)
         bf.addRow("Board", self.board)
         bf.addRow("Centre x, y (m, base)", xy)
         bf.addRow(self.over_btn)
         bf.addRow(self.detect_btn)
+        bf.addRow(self.live_detect)
         bf.addRow(self.board_label)
         self.over_btn.clicked.connect(self.camera_over_board)
         self.detect_btn.clicked.connect(self.detect)
@@ -128,6 +131,13 @@ class CalibrationSection(QWidget):
         lay.addWidget(lw)
         lay.addLayout(right, 1)
         ctl.project_changed.connect(lambda p: self.show_stored())
+        from PySide6.QtCore import QTimer
+
+        self._live_timer = QTimer(self)
+        self._live_timer.setSingleShot(True)
+        self._live_timer.timeout.connect(self._live_again)
+        self.live_detect.toggled.connect(lambda on: self.detect() if on and not ctl.runner.busy else None)
+        ctl.stopped.connect(lambda r: self.live_detect.setChecked(False))
         self._update_buttons()
         self.show_stored()
 
@@ -204,8 +214,17 @@ class CalibrationSection(QWidget):
 
         self.ctl.run_job("detect board", job, on_done=self._detected)
 
+    def _live_again(self) -> None:
+        if self.live_detect.isChecked() and self.ctl.session is not None:
+            if self.ctl.runner.busy:  # another job runs: try again later
+                self._live_timer.start(int(self.ctl.settings.live_period_s * 1000))
+            else:
+                self.detect()
+
     def _detected(self, out) -> None:
         view, T = out
+        if self.live_detect.isChecked():
+            self._live_timer.start(int(self.ctl.settings.live_period_s * 1000))
         self.board_view, self.board_T_flange2base = view, T
         self.image.set_image(view.overlay)
         if view.T_board2cam is None:

@@ -167,6 +167,11 @@ def test_handeye_wizard_through_the_window_recovers_the_mount(qtbot, make_window
     cal.camera_over_board()
     qtbot.waitUntil(lambda: cal.board_view is not None and not win.ctl.runner.busy, timeout=60_000)
     assert cal.board_view.T_board2cam is not None, cal.board_view.reason
+    first = cal.board_view
+    cal.live_detect.setChecked(True)  # live detection: a new view after each result
+    qtbot.waitUntil(lambda: cal.board_view is not first, timeout=30_000)
+    cal.live_detect.setChecked(False)
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
     cal.run_handeye()
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=120_000)
     assert "hand_eye" in cal.pending, win.log_lines[-5:]
