@@ -300,7 +300,9 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                 break
             say(len(done) / n, f"find ({len(done)}/{n} done)")
             try:
-                fr = find_all(session, references, estimator=est, min_score=min_score, cancel=cancel)
+                # re-estimate only what is still to pick (each pose costs about half a second)
+                todo = {k: v for k, v in references.items() if k not in done}
+                fr = find_all(session, todo, estimator=est, min_score=min_score, cancel=cancel)
             except SinrefError as e:  # cannot get to the find view / capture: the run ends here
                 if cancelled() or isinstance(e, SafetyViolation) and "stopped by the operator" in str(e):
                     break
@@ -324,7 +326,7 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                     out.outcome, out.reason = "not found", o.reason
                 elif not o.accepted:
                     out.outcome, out.reason = "rejected", o.reason
-            plans = plan_grasps(fr, references, planner=planner, session=session, skip=done)
+            plans = plan_grasps(fr, todo, planner=planner, session=session, skip=done)
             for p in plans:
                 if not p.ok:
                     outcomes[p.name].outcome, outcomes[p.name].reason = (

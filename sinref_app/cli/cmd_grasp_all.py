@@ -81,6 +81,7 @@ def run_real(args: argparse.Namespace) -> int:
         raise InputError("a real cell needs --camera, --robot and --gripper URLs (or --sim for the simulated trials)")
     if not args.references:
         raise InputError("--references FOLDER (the onboarded objects' records) is required at a real cell")
+    bin_drop = _floats(args.bin, 3, "--bin") if args.bin else None  # checked before anything opens
     limits = None
     if args.workspace:
         from sinref_app.drivers.safety import Box, SafetyLimits
@@ -96,7 +97,7 @@ def run_real(args: argparse.Namespace) -> int:
     session = CellSession.open(args.camera, args.robot, args.gripper, limits=limits,
                                confirm=None if args.confirm else _ask, assume_yes=args.confirm,
                                handeye=args.handeye, tcp=args.tcp,
-                               bin_drop=_floats(args.bin, 3, "--bin") if args.bin else None)
+                               bin_drop=bin_drop)
     try:
         report = run_grasp_all(session, refs, planner="paper" if args.planner == "both" else args.planner,
                                estimator=args.estimator, progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))
@@ -246,6 +247,8 @@ def run_sim_trials(args: argparse.Namespace) -> int:
                 scene = setup_trial(session.sim, i, args.seed, args.placement, avail, dis)
                 rec = run_trial(session, scene, refs, ref2model, planner, est)
                 records.append(rec)
+                if args.json:  # after every trial: a killed run keeps what it did
+                    _write(args.json, out, records, planners, t0, partial=True)
                 bar.update(1)
                 bar.set_postfix({p: f"{summarise(records, p)['trial_success']}/{summarise(records, p)['trials']}" for p in planners})
         bar.close()
@@ -256,16 +259,20 @@ def run_sim_trials(args: argparse.Namespace) -> int:
     finally:
         session.close()
         close_cell(url)
+    _write(args.json, out, records, planners, t0, partial=interrupted)
+    _print_summary(out, planners)
+    return 130 if interrupted else 0
+
+
+def _write(path, out: dict, records: list, planners, t0: float, *, partial: bool) -> None:
     out["trials"] = records
     out["summary"] = [summarise(records, p) for p in planners]
     out["seconds"] = round(time.perf_counter() - t0, 1)
-    out["interrupted"] = interrupted
-    _print_summary(out, planners)
-    if args.json:
+    out["interrupted"] = partial
+    if path:
         from sinref_app.io.atomic import atomic_write_json
 
-        atomic_write_json(args.json, out)
-    return 130 if interrupted else 0
+        atomic_write_json(path, out)
 
 
 def _print_summary(out: dict, planners) -> None:
