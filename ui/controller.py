@@ -120,12 +120,23 @@ class AppController(QObject):
             self.warn(f"could not open the last project {folder}: {e}")
 
     # ------------------------------------------------------------------ session
-    def connect_devices(self, on_done: Callable[[Any], None] | None = None) -> None:
-        """Open the cell on a worker (the sim cell takes a second to build)."""
+    def connect_devices(self, on_done: Callable[[Any], None] | None = None,
+                        on_error: Callable[[str], None] | None = None) -> None:
+        """Open the cell on a worker (the sim cell takes seconds to build).
+
+        The project's accepted calibrations are used: ``calibrations/hand_eye.json`` gives
+        ``T_cam2flange`` and ``calibrations/tcp.json`` the TCP (a real cell needs both; on
+        ``sim://`` the simulated mount and hand stand in until they exist)."""
         if self.session is not None:
             return
         s = self.settings
         from sinref_app.app.cell import CellSession
+
+        handeye = tcp = None
+        if self.project is not None:
+            he, tc = self.project.calibration_path("hand_eye"), self.project.calibration_path("tcp")
+            handeye = he if he.exists() else None
+            tcp = tc if tc.exists() else None
 
         def job(state: TaskState):
             state.progress(0.1, "opening devices")
@@ -133,18 +144,22 @@ class AppController(QObject):
             if not s.robot_url.startswith("sim://"):
                 lim = s.limits.safety_limits()
             return CellSession.open(s.camera_url, s.robot_url, s.gripper_url, limits=lim,
-                                    confirm=self.confirm_motion, on_event=self._safety_event)
+                                    confirm=self.confirm_motion, on_event=self._safety_event, handeye=handeye,
+                                    tcp=tcp)
 
         def done(session) -> None:
             self.session = session
             self.info(f"connected: camera {s.camera_url}, robot {s.robot_url}, gripper {s.gripper_url}")
+            for what, path in (("hand-eye", handeye), ("TCP", tcp)):
+                if path is not None:
+                    self.info(f"{what} calibration from {path}")
             for note in getattr(session, "stand_ins", []):
                 self.warn(f"stand-in: {note}")
             self.session_changed.emit(session)
             if on_done is not None:
                 on_done(session)
 
-        self.run_job("connect", job, on_done=done)
+        self.run_job("connect", job, on_done=done, on_error=on_error)
 
     def disconnect_devices(self) -> None:
         if self.session is None:

@@ -146,7 +146,7 @@ class DevicesSection(QWidget):
             self.ctl.error(str(e))
             return
         self.conn_label.setText("connecting ...")
-        self.ctl.connect_devices()
+        self.ctl.connect_devices(on_error=lambda msg: self.conn_label.setText(f"not connected: {msg.splitlines()[0]}"))
 
     def toggle_connection(self) -> None:
         if self.ctl.session is None:

@@ -196,3 +196,20 @@ def test_screenshot_command_saves_each_section(tmp_path, section, monkeypatch):
 
     img = QImage(str(out))
     assert img.width() >= 800 and img.height() >= 500
+
+
+# CellSession.open does not close the robot it opened when a later step refuses (reported to its
+# owner): the HSES socket is reclaimed by the garbage collector with a ResourceWarning
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_device_that_cannot_be_reached_is_reported_and_the_app_stays_usable(qtbot, make_window):
+    """A real-robot URL without the project's calibrations: one clear line, nothing half-open."""
+    win = make_window()
+    dev = win.sections["devices"]
+    dev.url_edits["robot"].setCurrentText("hses://127.0.0.1:9?timeout=0.1&retries=0")
+    dev.connect_devices()
+    qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
+    assert win.ctl.session is None and dev.connect_btn.isEnabled()
+    assert dev.conn_label.text().startswith("not connected:")
+    errors = [t for level, t in win.log_lines if level == "error"]
+    assert len(errors) == 1 and errors[0].startswith("connect failed: "), errors
+    assert win.ctl.settings.robot_url.startswith("hses://")  # what was tried is remembered
