@@ -23,7 +23,7 @@ from typing import Any
 from PySide6.QtCore import QObject, Signal, Slot
 from PySide6.QtWidgets import QMessageBox, QWidget
 
-from sinref_app.app.settings import AppSettings, load_settings, save_settings
+from sinref_app.app.settings import load_settings, save_settings
 from sinref_app.errors import SinrefError
 from sinref_app.ui.worker import JobRunner, TaskState
 
