@@ -20,7 +20,7 @@ import numpy as np
 from sinref_app.annotation.box import BOX_EDGES, Box, Rz, points_in_box
 
 NEAR_BOX_M = 0.05
-MAX_POINTS = 20000
+MAX_POINTS = 6000  # 20000 points cost ~110 ms CPU per render here, 6000 ~80 ms; the preview shows shape, not detail
 TURN_DEG = 50.0
 ELEV_DEG = 35.0
 BACKGROUND = (0.12, 0.12, 0.14, 1.0)

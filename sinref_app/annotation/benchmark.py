@@ -41,6 +41,10 @@ class ObjectRun:
     save_s: float = 0.0
     press_s: list[float] = field(default_factory=list)
     preview_s: list[float] = field(default_factory=list)
+    #: CPU seconds of this process (all its threads, llvmpipe's included): what the step costs on
+    #: cores of its own, meaningful on a shared, loaded machine where wall time is not
+    press_cpu_s: list[float] = field(default_factory=list)
+    preview_cpu_s: list[float] = field(default_factory=list)
     add_annot: list[float] = field(default_factory=list)  # ADD(-S) / diameter per query
     add_gt: list[float] = field(default_factory=list)
 
@@ -75,14 +79,16 @@ def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=No
     timed: list[float] = []
 
     def press(session, a):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         session.apply(a)
         draw_annotation(session.rgb, session.intrinsics, session.observation.T_board2cam, session.box, session.mask())
         timed.append(time.perf_counter() - t)
+        run.press_cpu_s.append(time.process_time() - c)
         if preview is not None:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             preview.render(session)
             run.preview_s.append(time.perf_counter() - t)
+            run.preview_cpu_s.append(time.process_time() - c)
 
     op = SimulatedOperator(truth, press=press)
     try:
@@ -218,6 +224,8 @@ def summarise(runs: list[ObjectRun]) -> dict:
         "save_ms": {k: v * 1000 if k != "n" else v for k, v in stats(save_s).items()},
         "load_average_1min": __import__("os").getloadavg()[0],
         "preview_render_ms": {k: v * 1000 if k != "n" else v for k, v in stats(prev_s).items()},
+        "press_cpu_ms": {k: v * 1000 if k != "n" else v for k, v in stats([t for r in ok for t in r.press_cpu_s]).items()},
+        "preview_cpu_ms": {k: v * 1000 if k != "n" else v for k, v in stats([t for r in ok for t in r.preview_cpu_s]).items()},
         "queries": len(a),
         "recall_annotator": float(np.mean(np.array(a) < ADD_THRESHOLD)) if a else None,
         "recall_gt_reference": float(np.mean(np.array(g) < ADD_THRESHOLD)) if g else None,
