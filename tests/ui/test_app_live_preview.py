@@ -41,3 +41,10 @@ def test_teach_then_live_find_continuous_and_plan_preview(qtbot, make_window, co
     assert grasp.last_plans is not None, win.log_lines[-4:]
     assert [p.name for p in grasp.last_plans] == [name] and grasp.plan_table.rowCount() == 1
     assert grasp.image.image is not None
+    # "Grasp all" declined in its dialog: no job, nothing moves
+    win.ctl.asker = lambda title, text: False
+    before = session.T_flange2base()
+    grasp.grasp_btn.click()
+    assert not win.ctl.runner.busy and grasp.last_report is None
+    assert (session.T_flange2base() == before).all()
+    assert any("declined by the operator" in t for _, t in win.log_lines)
