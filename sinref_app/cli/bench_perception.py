@@ -34,6 +34,7 @@ def register_bench(bsub) -> None:
     p.add_argument("--min-visib", type=float, default=0.1)
     p.add_argument("--no-pose", action="store_true", help="perception numbers only (no pose recall)")
     p.add_argument("--real", default=None, help="real BOP scene folder to score proposals on (default: shared real/lmo_scene2_im3)")
+    p.add_argument("--find-frames", type=int, default=5, help="three-object frames to time find_objects with poses on")
     p.add_argument("--anchor", action="store_true", help="also time shared/bench/baseline_kp.py on the same targets")
     p.add_argument("--anchor-script", default=None, help="path of baseline_kp.py (default: shared/bench/baseline_kp.py)")
     p.add_argument("--out", default="bench_perception", help="folder for the report JSON and results CSVs")
@@ -105,11 +106,47 @@ def run(args: argparse.Namespace) -> int:
         reasons = rows["auto"]["predict_stats"]["reasons"]
         if reasons:
             print("auto masks, no estimate: " + "; ".join(f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:5]))
+        report["find_frame"] = _find_frame_timing(dataset, references, keys, estimator, args, rows["gt"])
         if args.anchor:
             report["speed"] = _anchor_speed(args, dataset, targets, out, rows["gt"])
     atomic_write_json(out / "report.json", report)
     print(f"\nreport: {out / 'report.json'}", file=sys.stderr)
     return 0
+
+
+def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: dict) -> dict:
+    """find_objects with poses on up to ``--find-frames`` frames showing exactly three onboarded
+    objects: its total time against the median time of one pose (GT-mask run, same targets)."""
+    from sinref_app.perception.find import find_objects
+
+    named = {str(o): r for o, r in references.items()}
+    picked = []
+    for sid, im in dict.fromkeys((s, i) for s, i, _ in keys):
+        scene = dataset.scene(sid, args.split)
+        infos = scene.gt_info(im)
+        vis = [g.obj_id for k, g in enumerate(scene.gt(im))
+               if g.obj_id in references and (not infos or float(infos[k].get("visib_fract", 1.0)) >= args.min_visib)]
+        if len(vis) == 3:
+            picked.append((sid, im))
+        if len(picked) >= args.find_frames:
+            break
+    totals, stages, n_poses = [], [], []
+    for sid, im in picked:
+        scene = dataset.scene(sid, args.split)
+        res = find_objects(named, scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics, estimator)
+        totals.append(res.timings["total"])
+        stages.append(res.timings)
+        n_poses.append(sum(o.estimate is not None for o in res.objects))
+    one = gt_report["mean"]["median_time_s"]
+    if not totals:
+        return {}
+    med = float(np.median(totals))
+    share = {k: float(np.median([t[k] for t in stages])) for k in ("proposals", "identify", "poses")}
+    print(f"\n== find on {len(totals)} three-object frames ==\nproposals + identification + poses: median {med:.3f} s "
+          f"(proposals {share['proposals']:.3f}, identification {share['identify']:.3f}, poses {share['poses']:.3f}; "
+          f"{np.mean(n_poses):.1f} poses per frame) = {med / one:.2f}x one pose ({one:.3f} s; target <= 3x)")
+    return {"frames": len(totals), "median_total_s": med, "median_stage_s": share, "poses_per_frame": float(np.mean(n_poses)),
+            "one_pose_s": one, "ratio": med / one}
 
 
 def _anchor_speed(args, dataset, targets, out: Path, gt_report: dict) -> dict:
@@ -131,20 +168,35 @@ def _anchor_speed(args, dataset, targets, out: Path, gt_report: dict) -> dict:
         [{"scene_id": s, "im_id": i, "obj_id": o, "inst_count": n} for (s, i, o), n in counts.items()]))
     csv = out / "results_anchor_kp.csv"
     print(f"\nanchor: {script} on the same {len(counts)} targets ...", file=sys.stderr)
+    from tqdm import tqdm
+
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, str(script), "--data", str(view), "--out", str(csv), "--split", args.split],
-                          cwd=script.parent, capture_output=True, text=True)
+    tail: list[str] = []
+    proc = subprocess.Popen([sys.executable, str(script), "--data", str(view), "--out", str(csv), "--split", args.split],
+                            cwd=script.parent, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        with tqdm(total=len(counts), desc="anchor [baseline_kp]", unit="query") as bar:
+            for line in proc.stdout:  # one line per target
+                tail = (tail + [line.rstrip()])[-5:]
+                if line.startswith("scene "):
+                    bar.update(1)
+        proc.wait()
+    except KeyboardInterrupt:
+        proc.terminate()
+        proc.wait()
+        return {"error": "cancelled"}
     if proc.returncode != 0:
-        print(f"anchor failed: {proc.stderr[-500:]}", file=sys.stderr)
-        return {"error": proc.stderr[-500:]}
+        print("anchor failed: " + " | ".join(tail), file=sys.stderr)
+        return {"error": " | ".join(tail)}
     anchor = read_results(csv)
     a_med = float(np.median([r.time_s for r in anchor]))
     g_med = gt_report["mean"]["median_time_s"]
     from sinref_app.metrics.evaluation import evaluate_results
 
-    a_rep = evaluate_results(dataset, anchor, args.split, None, None, args.min_visib, None, vsd=False)
+    keys = {(s.scene_id, im, gi) for s, im, gi, _ in targets}  # scored on the same targets as the estimator
+    a_rep = evaluate_results(dataset, anchor, args.split, None, None, args.min_visib, keys, vsd=False)
     print(f"\n== speed, same targets ==\ngeometric {g_med:.3f} s/pose (ADD(-S)-0.1d {gt_report['mean']['add_s_01d']:.1f} %)  "
           f"anchor baseline_kp {a_med:.3f} s/pose ({a_rep['mean']['add_s_01d']:.1f} %)  ratio {g_med / a_med:.2f}x (target <= 1.3x); "
           f"anchor wall {time.perf_counter() - t0:.0f} s")
     return {"geometric_median_s": g_med, "anchor_median_s": a_med, "ratio": g_med / a_med,
-            "anchor_add_s_01d": a_rep["mean"]["add_s_01d"], "anchor_stdout_tail": proc.stdout[-300:]}
+            "anchor_add_s_01d": a_rep["mean"]["add_s_01d"], "anchor_stdout_tail": tail}
