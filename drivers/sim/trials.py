@@ -31,6 +31,9 @@ BIN_WALL_T = 0.01
 #: where trial scenes are laid out (the objects' centres within ``TRIAL_RADIUS`` of it)
 TRIAL_CENTRE = np.array([0.52, 0.0, 0.0])
 TRIAL_RADIUS = 0.13
+#: targets farther than this from the trial centre (m) would leave the find view: re-drawn
+MAX_TARGET_OFFSET_M = 0.2
+MAX_LAYOUT_TRIES = 6
 
 #: graspable objects (box fits the PGI-140-80's 80 mm stroke one way, <= 70 mm for the pads)
 GRASPABLE = ("ycb:004", "ycb:005", "ycb:006", "ycb:010", "lm:6", "lm:11", "pybullet:duck", "pybullet:jenga")
@@ -338,24 +341,36 @@ def setup_trial(hooks: SimCellHooks, index: int, seed: int, placement: str, targ
     nd = int(rng.integers(n_distractors[0], n_distractors[1] + 1))
     dis = [distractors[i] for i in rng.choice(len(distractors), size=min(nd, len(distractors)), replace=False)]
     cfg = LayoutConfig(radius_m=TRIAL_RADIUS, clutter=0.2, nonplanar_fraction=1.0 if placement == "non-planar" else 0.0)
-    for _ in range(50):  # a layout in which every target can be grasped at all (see graspable_pose)
-        placements, props = sample_layout(rng, chosen, dis, cfg, centre=TRIAL_CENTRE)
-        if all(graspable_pose(pl.asset, pl.T_init[:3, :3]) for pl in placements if pl.role == "target"):
-            break
-    hooks.clear_objects()
-    hooks.park_robot()
-    scene = TrialScene(index, placement)
     cell = hooks.cell
-    with cell.lock:
-        for pr in props:
-            hooks._trial_bodies.append(add_prop(cell.client, pr))
-        for pl in placements:
-            hooks.cell.add_asset(pl.asset, pl.T_init, name=pl.asset.name)
-            hooks.assets[pl.asset.name] = pl.asset
-            scene.objects.append(TrialObject(pl.asset.name, pl.kind, pl.role))
-    cell.step(480)  # settle
-    # anything that fell off the table or into another part is left as it lies: that is the scene
-    for o in scene.objects:
+    for attempt in range(MAX_LAYOUT_TRIES):
+        # a layout in which every target can be grasped at all (see graspable_pose) and lies inside
+        # the find view's area (the randomiser widens a layout when props need room)
+        for _ in range(50):
+            placements, props = sample_layout(rng, chosen, dis, cfg, centre=TRIAL_CENTRE)
+            tg = [pl for pl in placements if pl.role == "target"]
+            if (all(graspable_pose(pl.asset, pl.T_init[:3, :3]) for pl in tg)
+                    and all(np.linalg.norm(pl.T_init[:2, 3] - TRIAL_CENTRE[:2]) < MAX_TARGET_OFFSET_M for pl in tg)):
+                break
+        hooks.clear_objects()
+        hooks.park_robot()
+        scene = TrialScene(index, placement)
+        with cell.lock:
+            for pr in props:
+                hooks._trial_bodies.append(add_prop(cell.client, pr))
+            for pl in placements:
+                hooks.cell.add_asset(pl.asset, pl.T_init, name=pl.asset.name)
+                hooks.assets[pl.asset.name] = pl.asset
+                scene.objects.append(TrialObject(pl.asset.name, pl.kind, pl.role))
+        cell.step(480)  # settle
+        # a target that rolled off its wedge or out of the area: lay the scene out again
+        ok = True
+        for o in scene.objects:
+            T = cell.object_pose(o.name)
+            if o.role == "target" and (T[2, 3] < -0.02 or np.linalg.norm(T[:2, 3] - TRIAL_CENTRE[:2]) > MAX_TARGET_OFFSET_M + 0.03):
+                ok = False
+        if ok:
+            break
+    for o in scene.objects:  # a distractor that fell off the table is taken away
         T = cell.object_pose(o.name)
         if T[2, 3] < -0.05:
             with cell.lock:

@@ -104,6 +104,11 @@ class CellSession:
             if sim_hooks is None:
                 raise SafetyViolation("a real robot needs safety limits (workspace box); none were given")
             limits = sim_hooks.default_limits()
+        elif sim_hooks is not None and limits.joint_lower is None:
+            import dataclasses
+
+            sim_lim = sim_hooks.default_limits()  # the sim arm's joint limits, so views are reached by joint moves
+            limits = dataclasses.replace(limits, joint_lower=sim_lim.joint_lower, joint_upper=sim_lim.joint_upper)
 
         def event(msg: str) -> None:
             events.append(msg)
