@@ -112,7 +112,10 @@ class SimCellHooks:
         T = np.asarray(T_flange2base, float)
         if np.linalg.norm(T[:3, 3] - [0.0, 0.0, SHOULDER_Z]) > self.cell.effective_reach_m:
             return False
-        return self.robot._ik.solve(T, self.cell.joints()) is not None
+        from sinref_app.drivers.sim.cell import HOME_JOINTS
+
+        # pybullet's IK converges from a nearby seed; a second seed (home) avoids false "unreachable"
+        return any(self.robot._ik.solve(T, q) is not None for q in (self.cell.joints(), HOME_JOINTS))
 
     def view_pose(self, target, azim_deg: float, elev_deg: float, dist: float, up=(0.0, 0.0, 1.0)) -> np.ndarray:
         """Flange pose whose wrist camera looks at ``target`` from (azimuth, elevation, distance)."""

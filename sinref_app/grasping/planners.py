@@ -47,6 +47,7 @@ PAPER_TILT_RANGE_DEG = (20.0, 60.0)
 PAPER_TILT_CLAMP_DEG = 30.0
 PRE_GRASP_M = 0.10  # approach waypoint: this far back along the approach
 LIFT_M = 0.15  # retreat: straight up by this much
+OWN_POINTS_MARGIN_M = 0.018  # scene points this close to the part's box count as the part
 
 
 @dataclass(frozen=True)
@@ -344,8 +345,9 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
     if scene_points_base is not None and len(scene_points_base):
         pts = np.asarray(scene_points_base, float)
         pts = pts[pts[:, 2] > table_z + 0.01]  # the table (and its depth noise) is checked separately
-        # the part's own points stay out of the check, with a margin for the pose's error (~1 cm)
-        others = points_outside_box(pts, T, box, box_center_m, 0.012)
+        # the part's own points stay out of the check, with a margin for the pose's error (poses on
+        # the sim cell were off by up to ~2 cm; the open fingers' inner faces are further out)
+        others = points_outside_box(pts, T, box, box_center_m, OWN_POINTS_MARGIN_M)
     scored = []
     R = T[:3, :3]
     for a, c, i, label in cands:
