@@ -23,7 +23,11 @@ An estimate becomes ``PoseEstimate.none(reason)`` when
 - the centre's depth lies outside the depth range of the query's own masked points, widened by
   the object's half-diagonal and :data:`DEPTH_MARGIN_M` (a pose that cannot explain the points
   it was fitted to);
-- its score is 0 (nothing of the posed object agrees with the query).
+- (with the score gate, ``make_estimator(..., reject_zero_score=True)``) its score is 0.
+
+The score gate is not on by default: measured on the bench set (first 10 targets per object, 180
+queries), the geometric estimator returned 28 poses scoring exactly 0, 14 of them right (ADD(-S)
+< 0.1 d): the gate would take recall from 76.1 to 68.3 %. The other gates rejected no pose there.
 """
 
 from __future__ import annotations
@@ -122,7 +126,7 @@ def gate_estimate(estimate, reference, depth_m: np.ndarray, mask: np.ndarray, *,
     return PoseEstimate(None, 0.0, dict(estimate.timings), f"implausible pose rejected: {reason}", details)
 
 
-def gate_estimator(estimator, *, score_gate: bool = True):
+def gate_estimator(estimator, *, score_gate: bool = False):
     """Put the gates around ``estimator.estimate``: the query depth is checked first
     (:func:`check_metric_depth`), the result after (:func:`gate_estimate`).
 

@@ -16,16 +16,20 @@ def available_estimators() -> tuple[str, ...]:
     return CLASSICAL + LEARNED
 
 
-def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None) -> PoseEstimator:
+def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None, *,
+                   reject_zero_score: bool = False) -> PoseEstimator:
     """Build an estimator by name; ``weights`` is a checkpoint path for the learned ones.
 
     Every estimator built here carries the plausibility gates
     (:mod:`sinref_app.estimation.plausibility`): a query depth that cannot be metric depth is
-    refused, a pose behind the camera, away from the query's points or scoring 0 is "no estimate"."""
+    refused, a pose behind the camera or away from the query's points is "no estimate".
+    ``reject_zero_score`` adds the score gate (a pose scoring 0 is "no estimate"); it is off by
+    default because the geometric estimator's score is 0 for right poses as often as for wrong
+    ones (bench, first 10 targets per object: 28 such poses, 14 right; recall 76.1 -> 68.3 %)."""
     from sinref_app.estimation.plausibility import gate_estimator
 
-    # the centroid baseline does not score its poses (its 0.0 means "unscored"): geometric gates only
-    return gate_estimator(_build(name, weights), score_gate=name != "centroid")
+    # the centroid baseline does not score its poses at all (its 0.0 means "unscored")
+    return gate_estimator(_build(name, weights), score_gate=reject_zero_score and name != "centroid")
 
 
 def _build(name: str, weights: str | None) -> PoseEstimator:

@@ -151,6 +151,21 @@ def test_every_estimator_from_the_registry_is_gated(name):
     assert type(est).__name__ != "function" and est.name == name
 
 
+def test_the_score_gate_is_opt_in():
+    d, m = _query()
+    zero = PoseEstimate(make_T(np.eye(3), [0, 0, 0.6]), 0.0)
+
+    class Zero:
+        name = "zero"
+
+        def estimate(self, *args):
+            return zero
+
+    rgb = np.zeros((H, W, 3), np.uint8)
+    assert gate_estimator(Zero()).estimate(_reference(d, m), rgb, d, K, m) is zero
+    assert "scores 0" in gate_estimator(Zero(), score_gate=True).estimate(_reference(d, m), rgb, d, K, m).reason
+
+
 def test_the_gate_runs_before_and_after_the_estimator():
     calls = []
 
@@ -161,7 +176,7 @@ def test_the_gate_runs_before_and_after_the_estimator():
             calls.append(1)
             return PoseEstimate(make_T(np.eye(3), [0, 0, -0.006]), 0.0)
 
-    est = gate_estimator(Behind())
+    est = gate_estimator(Behind(), score_gate=True)
     d, m = _query()
     rgb = np.zeros((H, W, 3), np.uint8)
     out = est.estimate(_reference(d, m), rgb, d, K, m)
