@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     report: dict = {"dataset": str(dataset.root), "limit": args.limit, "targets": len(keys)}
 
     print(f"perception over {len(frames_of(keys))} frames ({len(keys)} targets, {len(references)} onboarded objects)", file=sys.stderr)
+    estimator = None if args.no_pose else make_estimator(args.estimator)
     perc = bench_frames(dataset, references, frames_of(keys), args.split, args.min_visib)
     report["perception"] = perc
     print("\n== perception (no ground truth used; scored against mask_visib) ==")
@@ -84,8 +85,7 @@ def run(args: argparse.Namespace) -> int:
               f"({len(r['objects'])} objects, {r['proposals'][0]} proposals, {r['median_s']:.3f} s)")
         print("  " + "  ".join(f"obj {o['obj_id']} ({o['visib_fract']:.2f} visible): {o['best_iou']:.2f}" for o in r["objects"]))
 
-    if not args.no_pose:
-        estimator = make_estimator(args.estimator)
+    if estimator is not None:
         rows = {}
         for masks in ("gt", "auto"):
             results, stats = predict_dataset(dataset, estimator, refs, args.split, masks, args.min_visib, args.limit,
