@@ -126,7 +126,18 @@ def fit_plane(xyz_up: np.ndarray, valid: np.ndarray, board: BoardSpec, rng_seed:
     n, d = n / norm, d / norm
     if n[2] < np.cos(np.radians(10)):  # the depth disagrees with the board by >10 deg: trust the board
         return Plane((0.0, 0.0, 1.0), 0.0, 0)
-    return Plane(tuple(float(v) for v in n), float(d), len(inl))
+    # least-squares refits on the points within 3 mm: Open3D's RANSAC runs on several threads and
+    # its sample varies from run to run; the refit lands on the same inlier set, so the same plane
+    inl = np.zeros(0, int)
+    for _ in range(5):
+        inl = np.flatnonzero(np.abs(P @ n + d) < 0.003)
+        if len(inl) < 50:
+            break
+        c = P[inl].mean(axis=0)
+        n = np.linalg.svd(P[inl] - c, full_matrices=False)[2][2]
+        n = n if n[2] > 0 else -n
+        d = -float(n @ c)
+    return Plane(tuple(float(v) for v in n), float(d), int(len(inl)))
 
 
 def frame_geometry(depth_m: np.ndarray, intrinsics: CameraIntrinsics, T_board2cam: np.ndarray,
