@@ -80,8 +80,9 @@ def _id(v, what: str, minimum: int = 1) -> int:
 
 def _rotation(v, what: str) -> np.ndarray:
     R = _finite(v, (3, 3), what)
-    # BOP files hold rotations rounded to ~1e-6; anything far from orthonormal is not a rotation
-    if np.any(np.abs(R) > 1.001) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3) or np.linalg.det(R) <= 0:
+    # annotated BOP rotations are not exactly orthonormal (LM-O: up to 2e-3 off); a damaged or
+    # made-up matrix is off by O(1): 1e-2 tells them apart
+    if np.any(np.abs(R) > 1.01) or not np.allclose(R.T @ R, np.eye(3), atol=1e-2) or np.linalg.det(R) <= 0:
         raise ValueError(f"{what} is not a rotation matrix: {R.ravel().tolist()}")
     return orthonormalize(R)
 

@@ -199,7 +199,7 @@ def load_reference(folder: str | os.PathLike) -> ReferenceRecord:
         if T.shape != (4, 4):
             raise CorruptFileError(f"T_obj2cam must be 4x4, got shape {T.shape}")
         R = T[:3, :3]
-        if not np.all(np.isfinite(T)) or np.any(np.abs(R) > 1.001) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3):
+        if not np.all(np.isfinite(T)) or np.any(np.abs(R) > 1.01) or not np.allclose(R.T @ R, np.eye(3), atol=1e-2):
             raise CorruptFileError(f"T_obj2cam in {folder / 'record.json'} is not a rigid transform: {T.tolist()}")
         T[:3, :3] = orthonormalize(R)  # undo the rounding of the stored numbers only
         scale = meta.get("depth_scale_m", DEPTH_SCALE_M)

@@ -77,7 +77,7 @@ def _read_rows(path: Path, reader, out: list[PoseResult]) -> list[PoseResult]:
             if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and all(np.isfinite(nums))):
                 raise ValueError("non-finite number (nan / inf)")
             R = R.reshape(3, 3)
-            if np.any(np.abs(R) > 1.001) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3) or np.linalg.det(R) <= 0:
+            if np.any(np.abs(R) > 1.01) or not np.allclose(R.T @ R, np.eye(3), atol=1e-2) or np.linalg.det(R) <= 0:
                 raise ValueError(f"R is not a rotation matrix: {R.ravel().tolist()}")
             ids = tuple(int(row[k]) for k in ("scene_id", "im_id", "obj_id"))
             if min(ids) < 0:
