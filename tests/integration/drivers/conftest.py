@@ -63,7 +63,7 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
-GRIPPER_BACKENDS = ["dh-modbus-tcp", "dh-modbus-serial-url", "dh-can",
+GRIPPER_BACKENDS = ["dh-modbus-tcp", "dh-modbus-tcp-mbap", "dh-modbus-serial-url", "dh-can",
                     pytest.param("sim", marks=pytest.mark.skipif(not SIM_PRESENT, reason=SIM_REASON)),
                     pytest.param("hardware", marks=pytest.mark.hardware)]
 
@@ -87,9 +87,9 @@ def gripper_and_emu(request):
     if kind == "dh-can":
         emu = DhCanEmulator(f"sinref-{uuid.uuid4().hex[:8]}", full_stroke_s=0.3, init_s=0.05).start()
         url = emu.url + "&timeout=0.2"
-    else:
-        emu = DhModbusEmulator(full_stroke_s=0.3, init_s=0.05).start()
-        url = (emu.url if kind == "dh-modbus-tcp" else emu.serial_url) + "&timeout=0.3"
+    else:  # dh-modbus-tcp: RTU over raw TCP; -mbap: Modbus TCP framing (a gateway)
+        emu = DhModbusEmulator(full_stroke_s=0.3, init_s=0.05, framing="tcp" if kind.endswith("mbap") else "rtu").start()
+        url = (emu.url if kind.startswith("dh-modbus-tcp") else emu.serial_url) + "&timeout=0.3"
     g = registry.open_gripper(url)
     try:
         yield g, emu
