@@ -63,7 +63,10 @@ class GripperModel:
 
     stroke_m: float = 0.080
     finger_axis_tcp: tuple[float, float, float] = (0.0, 1.0, 0.0)
-    pad_margin_m: float = 0.008  # the box side must be this much narrower than the stroke
+    #: the box side must be this much narrower than the stroke: the pads sit 4 mm inside each finger's
+    #: travel (72 mm between them fully open) and an annotated box from one view can be ~1 cm short
+    pad_margin_m: float = 0.018
+    pad_inset_m: float = 0.004
     finger_half_width_m: float = 0.014
     finger_thickness_m: float = 0.020
     finger_tip_m: float = 0.011  # beyond the TCP along the approach
@@ -209,25 +212,33 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
     if abs(s) < 1e-6:
         s = -float(np.dot(z, UP)) or 1.0  # perpendicular: take the downward-pointing sign
     approach = np.sign(s) * z
-    # rule 6
+    # rule 4: fingers close along the object's x axis. Where x does not fit the stroke (or would
+    # close vertically, putting the lower finger into the table) the rule cannot hold: the next box
+    # axis (y, then z) that fits and closes roughly horizontally is used, said in the notes
+    def usable(i: int) -> bool:
+        v = R[:, i] - np.dot(R[:, i], approach) * approach
+        return g.fits(box[i]) and np.linalg.norm(v) > 0.2 and abs(unit(v)[2]) < 0.7
+
+    axis = next((i for i in range(3) if usable(i)), None)
+    if axis is None:
+        plan.reason = (f"no side of the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) fits the "
+                       f"{g.stroke_m * 1000:.0f} mm stroke and closes horizontally")
+        return plan
+    if axis != 0:
+        plan.notes.append(f"box x ({box[0] * 1000:.0f} mm) cannot be the closing axis here: closing along {'xyz'[axis]}")
+    closing = R[:, axis] - np.dot(R[:, axis], approach) * approach
+    # rule 6; a vertical approach is tilted about the closing axis (the fingers stay level, so they
+    # do not sweep into an upright part's sides), towards the robot's side
     radial = np.array([c[0], c[1], 0.0])
-    approach, clamped = clamp_tilt(approach, radial_hint=radial)
+    side = np.cross(unit(closing), UP)
+    if np.linalg.norm(side) > 1e-6:
+        side = unit(side) * (1.0 if np.dot(side, radial) >= 0 else -1.0)
+    else:
+        side = radial
+    approach, clamped = clamp_tilt(approach, radial_hint=side)
     if clamped:
         plan.notes.append(f"approach clamped to {PAPER_TILT_CLAMP_DEG:.0f} deg from the table's inward normal")
-    # rule 4: fingers close along the object's x axis
-    axis = 0
-    if not g.fits(box[0]):
-        axis = 1
-        plan.notes.append(f"box x ({box[0] * 1000:.0f} mm) does not fit the stroke: closing along y")
-    closing = R[:, axis] - np.dot(R[:, axis], approach) * approach
-    if np.linalg.norm(closing) < 0.2:  # the axis runs along the approach
-        other = 1 - axis if axis in (0, 1) else 0
-        closing = R[:, other] - np.dot(R[:, other], approach) * approach
-        plan.notes.append("closing axis along the approach: the other horizontal box axis used")
-        axis = other
-    if not g.fits(box[axis]):
-        plan.reason = f"the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) does not fit the {g.stroke_m * 1000:.0f} mm stroke across x or y"
-        return plan
+    closing = closing - np.dot(closing, approach) * approach
     # rules 2 + 5: the centre, at least 2 cm above the table
     p = c.copy()
     p[2] = max(p[2], table_z + PAPER_RAISE_M)
@@ -254,7 +265,7 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
 
 def _finger_boxes(g: GripperModel, opening_m: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """Finger and palm volumes as (lo, hi) corners in a TCP frame whose y is the finger axis."""
-    h = opening_m / 2
+    h = opening_m / 2 - g.pad_inset_m
     fx, ft = g.finger_half_width_m, g.finger_thickness_m
     z0, z1 = -g.finger_back_m, g.finger_tip_m
     boxes = [(np.array([-fx, h, z0]), np.array([fx, h + ft, z1])),
