@@ -336,7 +336,7 @@ def propose_instances(
     small = counts < max(8, min_px // 8)
     small[0] = True
     lab[small[lab]] = 0
-    lab = _grow_labels(lab, obj, d_c)
+    lab = _grow_labels(lab, obj, d_c, intrinsics.fx, cfg)
     lab = _merge_fragments(lab, d_c, intrinsics.fx, cfg, min_px)
     from scipy import ndimage
 
@@ -369,9 +369,12 @@ def propose_instances(
     return proposals[: cfg.max_proposals]
 
 
-def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, max_px: float = 6.0) -> np.ndarray:
+def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, fx: float, cfg: ProposalConfig,
+                 max_px: float = 6.0) -> np.ndarray:
     """Give unlabelled object pixels (the pixels removed as edges, small fragments) the label of
-    the nearest labelled pixel within ``max_px`` (a distance transform that carries labels)."""
+    the nearest labelled pixel within ``max_px`` (a distance transform that carries labels) when
+    their depth continues that pixel's: a crease pixel joins its object, the far side of a depth
+    edge (mixed pixels, the table or the object behind) does not."""
     import cv2
 
     lab = lab.copy()
@@ -382,7 +385,9 @@ def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, max_px: fl
     dist, idx = cv2.distanceTransformWithLabels(unlabelled, cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
     # DIST_LABEL_PIXEL numbers the zero pixels (here: the labelled ones) 1.. in raster order
     lut = np.concatenate([[0], lab[unlabelled == 0]])
-    grow = todo & (dist <= max_px)
+    lut_z = np.concatenate([[0.0], depth[unlabelled == 0]])
+    thr = np.maximum(cfg.jump_min_m, cfg.jump_px * depth / fx) * (1.0 + dist)
+    grow = todo & (dist <= max_px) & (np.abs(depth - lut_z[idx]) < thr)
     lab[grow] = lut[idx[grow]]
     return lab
 
