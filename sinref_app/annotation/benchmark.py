@@ -39,6 +39,7 @@ class ObjectRun:
     within: bool = False
     proposal_s: float = 0.0
     save_s: float = 0.0
+    proposal_cpu_s: float = 0.0
     press_s: list[float] = field(default_factory=list)
     preview_s: list[float] = field(default_factory=list)
     #: CPU seconds of this process (all its threads, llvmpipe's included): what the step costs on
@@ -92,9 +93,10 @@ def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=No
 
     op = SimulatedOperator(truth, press=press)
     try:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         s = AnnotationSession.start(snap.rgb, snap.depth_m, snap.intrinsics, board or BOARD, name=name)
         run.proposal_s = time.perf_counter() - t
+        run.proposal_cpu_s = time.process_time() - c
         if out_root is not None:  # the product path: autosave after every press, atomic save at the end
             saver = Autosaver(out_root / f"{name}_{seed}")
             saver.write_frame(s)
@@ -224,6 +226,7 @@ def summarise(runs: list[ObjectRun]) -> dict:
         "save_ms": {k: v * 1000 if k != "n" else v for k, v in stats(save_s).items()},
         "load_average_1min": __import__("os").getloadavg()[0],
         "preview_render_ms": {k: v * 1000 if k != "n" else v for k, v in stats(prev_s).items()},
+        "proposal_cpu_ms": {k: v * 1000 if k != "n" else v for k, v in stats([r.proposal_cpu_s for r in ok]).items()},
         "press_cpu_ms": {k: v * 1000 if k != "n" else v for k, v in stats([t for r in ok for t in r.press_cpu_s]).items()},
         "preview_cpu_ms": {k: v * 1000 if k != "n" else v for k, v in stats([t for r in ok for t in r.preview_cpu_s]).items()},
         "queries": len(a),
