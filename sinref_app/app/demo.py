@@ -8,8 +8,9 @@
 2. **re-arrange** (simulated cell only, scene set-up by the sim driver): the parts are put down
    elsewhere, as parts arriving on a tray between teaching and production;
 3. **grasp all** (:func:`sinref_app.app.grasp_all.run_grasp_all`): find (proposals,
-   identification, poses, the transform chain and its confidence gate), plan (the paper's
-   strategy by default), pick into the bin, re-find after every pick.
+   identification, poses, the transform chain and its confidence gate), plan (the pose-conditioned
+   planner by default here, the one that did better in the sim trials; ``planner="paper"`` for the
+   paper's strategy, the default of ``sinref grasp-all``), pick into the bin, re-find after every pick.
 
 No ground truth is used anywhere in the loop; ``report.json`` lists what still stands in for
 hardware (``stand_ins``) and every safety event. Every motion goes through the SafeRobot.
@@ -24,7 +25,7 @@ from pathlib import Path
 
 from sinref_app.errors import SinrefError
 
-DEFAULT_CELL = "sim://demo?objects=ycb:010,lm:11,ycb:006&board=1"
+DEFAULT_CELL = "sim://demo?objects=ycb:010,lm:6,ycb:006&board=1"
 
 
 @dataclass
@@ -49,7 +50,7 @@ class DemoReport:
                 "safety_events_count": len(self.safety_events), "safety_events": self.safety_events[-50:]}
 
 
-def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, planner: str = "paper",
+def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, planner: str = "pose",
              estimator: str = "geometric", confirm: Callable | None = None, assume_yes: bool = False,
              handeye: str | Path | None = None, progress: Callable[[float, str], None] | None = None) -> DemoReport:
     """Run the job (see module docstring) on the cell at ``cell_url``; returns the report (also

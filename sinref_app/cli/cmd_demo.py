@@ -15,7 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="demo_out", help="folder for references, overlay and report")
     p.add_argument("--cell", default=DEFAULT_CELL, help="sim:// cell URL (objects=..., board=1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the re-arrangement between teaching and grasping")
-    p.add_argument("--planner", choices=("paper", "pose"), default="paper")
+    p.add_argument("--planner", choices=("paper", "pose"), default="pose",
+                   help="grasp planner (default pose: it did better in the sim trials; paper = the paper's strategy)")
     p.add_argument("--estimator", default="geometric")
     p.add_argument("--handeye", default=None, help="hand-eye calibration file (default: the sim camera mount, a stand-in)")
     p.add_argument("--confirm", action="store_true", help="allow robot motion without asking (required: headless)")

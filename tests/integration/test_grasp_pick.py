@@ -51,7 +51,7 @@ def test_one_pick_ends_in_the_bin_through_the_safety_layer(taught):
     session, refs, requests = taught
     name = next(iter(refs))
     n_before = len(requests)
-    report = run_grasp_all(session, refs, planner="paper")
+    report = run_grasp_all(session, refs, planner="pose")
     assert isinstance(session.robot, SafeRobot)
     # every motion of the run was a confirmed request of the safety layer (pre-grasp, approach,
     # lift, bin, views): the robot was never commanded around it
