@@ -87,6 +87,15 @@ def _rotation(v, what: str) -> np.ndarray:
     return orthonormalize(R)
 
 
+def _diameter_m(v) -> float:
+    """models_info diameter (mm) in metres; under a micrometre is no object (and 5e-324 mm would
+    underflow to a zero diameter in metres)."""
+    d = _positive(v, "diameter")
+    if d < 1e-3:
+        raise ValueError(f"diameter {d} mm is smaller than a micrometre")
+    return d / MM_PER_M
+
+
 def _positive(v, what: str) -> float:
     x = float(_finite(v, (1,), what)[0])
     if x <= 0:
@@ -198,8 +207,10 @@ def parse_models_info(raw: dict) -> dict[int, ModelInfo]:
                 if not isinstance(sym, dict):
                     raise ValueError(f"continuous symmetry of object {k} must be an object")
                 axis = _finite(sym.get("axis"), (3,), "symmetry axis")
-                if np.linalg.norm(axis) == 0:
+                big = float(np.abs(axis).max())
+                if big == 0:
                     raise ValueError(f"continuous symmetry of object {k} has a zero axis")
+                axis = axis / big  # only the direction counts; scaled first so that its norm cannot overflow
                 cont.append({**sym, "axis": axis.tolist(), "offset": _finite(sym.get("offset", [0, 0, 0]), (3,), "symmetry offset").tolist()})
             mins = tuple(_finite(v[a], (1,), a)[0] / MM_PER_M for a in ("min_x", "min_y", "min_z")) if "min_x" in v else None
             sizes = tuple(_finite(v[a], (1,), a)[0] / MM_PER_M for a in ("size_x", "size_y", "size_z")) if "size_x" in v else None
@@ -207,7 +218,7 @@ def parse_models_info(raw: dict) -> dict[int, ModelInfo]:
                 raise ValueError(f"object {k} has a negative size {sizes}")
             out[obj_id] = ModelInfo(
                 obj_id=obj_id,
-                diameter=_positive(v["diameter"], "diameter") / MM_PER_M,
+                diameter=_diameter_m(v["diameter"]),
                 min_xyz=mins,  # type: ignore[arg-type]
                 size_xyz=sizes,  # type: ignore[arg-type]
                 symmetries_discrete=tuple(disc),
