@@ -55,10 +55,12 @@ def _rng(seed: int, k: int) -> np.random.Generator:
 
 
 def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=None, preview=None,
-               board=None, out_root=None) -> ObjectRun:
+               board=None, out_root=None, widget=None) -> ObjectRun:
     """One object, one seed (see the module docstring). ``preview``: a renderer with
     ``render(session) -> image`` timed per press, or None. ``out_root``: a folder; the press time
-    then includes the autosave (as in the product) and the record is saved there."""
+    then includes the autosave (as in the product) and the record is saved there. ``widget``: an
+    :class:`~sinref_app.ui.annotator_widget.AnnotatorWidget`; presses are then key events sent to it
+    (press time = key event to updated image view; preview time = its 3-D preview render)."""
     from sinref_app.annotation.draw import draw_annotation
     from sinref_app.annotation.session import AnnotationSession
     from sinref_app.annotation.sim_operator import SimulatedOperator
@@ -80,6 +82,24 @@ def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=No
     timed: list[float] = []
 
     def press(session, a):
+        if widget is not None:  # through the widget: the key event -> model -> image view (synchronous)
+            from PySide6.QtCore import Qt
+            from PySide6.QtTest import QTest
+
+            from sinref_app.annotation.nudges import binding_for
+            from sinref_app.ui.annotator_widget import qt_key_for
+
+            key, coarse = binding_for(a)
+            mod = Qt.KeyboardModifier.ShiftModifier if coarse else Qt.KeyboardModifier.NoModifier
+            t, c = time.perf_counter(), time.process_time()
+            QTest.keyClick(widget, qt_key_for(key), mod)
+            timed.append(time.perf_counter() - t)
+            run.press_cpu_s.append(time.process_time() - c)
+            t, c = time.perf_counter(), time.process_time()
+            widget.render_preview_now()
+            run.preview_s.append(time.perf_counter() - t)
+            run.preview_cpu_s.append(time.process_time() - c)
+            return
         t, c = time.perf_counter(), time.process_time()
         session.apply(a)
         draw_annotation(session.rgb, session.intrinsics, session.observation.T_board2cam, session.box, session.mask())
@@ -102,6 +122,9 @@ def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=No
             saver.write_frame(s)
             s.on_change.append(saver)
         run.proposal_error = op.box_error(s.proposal.box).to_dict()
+        if widget is not None:
+            widget.set_session(s)
+            widget.render_preview_now()
         run.presses = op(s)
         fe = op.box_error(s.box)
         run.final_error, run.within = fe.to_dict(), fe.within()
@@ -149,7 +172,7 @@ def run_object(cell, asset, seed: int, k: int, *, queries: int = 2, estimator=No
 
 
 def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, scale: float = 1.0,
-                  estimator_name: str = "geometric", preview: bool = False,
+                  estimator_name: str = "geometric", preview: bool = False, widget: bool = False,
                   progress: Callable | None = None) -> list[ObjectRun]:
     """Every object x seed (see the module docstring). Ctrl-C keeps the runs done so far."""
     from sinref_app.drivers.sim import staging
@@ -164,11 +187,20 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
     specs = resolve_objects(objects)
     assets = [load_asset(s) for s in specs]
     estimator = make_estimator(estimator_name)
-    renderer = None
-    if preview:
+    renderer = w = None
+    if preview or widget:
         from sinref_app.ui.preview3d import PreviewRenderer
 
         renderer = PreviewRenderer()
+    if widget:
+        from PySide6.QtWidgets import QApplication
+
+        from sinref_app.ui.annotator_widget import AnnotatorWidget
+
+        app = QApplication.instance() or QApplication([])  # noqa: F841 - kept alive for the widget
+        w = AnnotatorWidget(preview=renderer)
+        w.resize(1200, 620)
+        w.show()
     import tempfile
     from pathlib import Path
 
@@ -185,7 +217,7 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
                         cell.add_asset(a, make_T(np.eye(3), np.array(PARK_POSITION) + [0.5 * k, 0, 0]), name=a.name)
                         staging.park(cell, a.name)
                     runs.append(run_object(cell, a, seed, k, queries=queries, estimator=estimator, preview=renderer,
-                                           out_root=Path(tmp.name)))
+                                           out_root=Path(tmp.name), widget=w))
                     if bar is not None:
                         bar.update(1)
                         bar.set_postfix_str(f"{a.name} presses={runs[-1].presses}")

@@ -14,6 +14,9 @@ def register_bench(bsub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale", type=float, default=1.0, help="image scale of the sim camera (1.0 = 640x480)")
     p.add_argument("--estimator", default="geometric")
     p.add_argument("--preview", action="store_true", help="also time the Open3D 3-D preview render per press")
+    p.add_argument("--widget", action="store_true",
+                   help="send the presses as key events to the annotator widget (offscreen Qt): press time = key to"
+                        " updated image view, preview time = its 3-D preview")
     p.add_argument("--json", default=None, help="write the summary and the runs to this JSON file")
     p.set_defaults(func=run)
 
@@ -32,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise InputError(f"--seeds must be comma-separated integers: {e}") from e
     runs = run_benchmark([t for t in args.objects.split(",") if t], seeds, queries=args.queries, scale=args.scale,
-                         estimator_name=args.estimator, preview=args.preview,
+                         estimator_name=args.estimator, preview=args.preview, widget=args.widget,
                          progress=lambda total: tqdm(total=total, desc="annotate", unit="object"))
     print(f"{'object':24s} seed presses  proposal err pos/size/yaw   final   proposal  press(med)  ADD/d annot | gt")
     for r in runs:
