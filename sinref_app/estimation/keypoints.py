@@ -130,24 +130,31 @@ def _affine_view(gray: np.ndarray, mask: np.ndarray, tilt: float, angle_deg: flo
 
 def _approx_sq_dists(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(d2, bound): squared L2 distances between the rows of ``A`` (n, d) and ``B`` (m, d) through
-    one float64 matrix product (fast), and a bound on its rounding error that holds whatever
-    order or FMA use a BLAS picks.
+    one float32 matrix product (fast), and a per-row bound (n, 1) on their rounding error that
+    holds whatever order or FMA use a BLAS picks.
 
     The expansion |a|^2 + |b|^2 - 2 a.b cancels for near-equal descriptors, so ``d2`` alone must
     not decide which neighbour is nearer: :func:`nearest_neighbours` only uses it to shortlist
     and re-ranks the shortlist exactly. Bound (Higham, Accuracy and Stability, sec. 3.1): every
     dot product of length d, in any summation order, errs by at most gamma_d * sum|a_i b_i| <=
-    gamma_d (|a|^2 + |b|^2) / 2, with gamma_d = d eps / (1 - d eps); with the two norms and the
-    final sums this gives (2 gamma_{d+2} + 4 eps) (|a|^2 + |b|^2), doubled here for safety.
+    gamma_d (|a|^2 + |b|^2) / 2, with gamma_d = d u / (1 - d u), u = eps / 2; with the two norms,
+    the final sums and the conversion of the inputs to float32 this stays below
+    (2 gamma_{d+2} + 6 eps)(|a|^2 + |b|^2); taken twice, with max |b|^2 for every b of the row.
     """
-    A = np.asarray(A, np.float64)
-    B = np.asarray(B, np.float64)
-    na, nb = (A * A).sum(1), (B * B).sum(1)
-    d2 = na[:, None] + nb[None, :] - 2.0 * (A @ B.T)
-    eps = np.finfo(np.float64).eps
-    n = A.shape[1] + 2
+    A32 = np.asarray(A, np.float32)
+    B32 = np.asarray(B, np.float32)
+    na, nb = np.einsum("ij,ij->i", A32, A32), np.einsum("ij,ij->i", B32, B32)
+    d2 = A32 @ B32.T
+    d2 *= -2.0
+    d2 += na[:, None]
+    d2 += nb[None, :]
+    eps = float(np.finfo(np.float32).eps)
+    n = A32.shape[1] + 2
     gamma = n * eps / (1.0 - n * eps)
-    bound = 2.0 * (2.0 * gamma + 4.0 * eps) * (na[:, None] + nb[None, :])
+    scale = float(np.abs(np.concatenate([A32.ravel(), B32.ravel()])).max(initial=0.0)) ** 2 * A32.shape[1]
+    # inputs that are not exactly float32 round on conversion: up to eps relative per entry
+    conv = 0.0 if (np.asarray(A).dtype == np.float32 and np.asarray(B).dtype == np.float32) else 4.0 * eps * scale
+    bound = 2.0 * ((2.0 * gamma + 6.0 * eps) * (na.astype(np.float64)[:, None] + float(nb.max(initial=0.0))) + conv)
     return d2, bound
 
 
@@ -166,11 +173,12 @@ def nearest_neighbours(A: np.ndarray, B: np.ndarray, k: int) -> tuple[np.ndarray
     """(idx, d2), both (n, k): the ``k`` rows of ``B`` nearest to each row of ``A`` (squared L2),
     nearest first, ties broken by the lower index of ``B``.
 
-    The same on every CPU and BLAS: a float64 matrix product shortlists every row of ``B`` that
+    The same on every CPU and BLAS: a float32 matrix product shortlists every row of ``B`` that
     can be among the k nearest given its rounding-error bound (:func:`_approx_sq_dists`), and
-    the shortlist is ranked on distances computed by subtracting first. The shortlist is the
-    true k nearest plus the few that come within the bound of them, so this costs little more
-    than the matrix product.
+    the shortlist is ranked on distances computed in float64 by subtracting first. The shortlist
+    is the true k nearest plus the few that come within the bound of them (near-duplicates), so
+    this costs about what the old float32 matcher did (400 x 4000 SIFT descriptors, k = 8: the
+    same time within noise on this machine).
     """
     A = np.asarray(A)
     B = np.asarray(B)
@@ -179,13 +187,26 @@ def nearest_neighbours(A: np.ndarray, B: np.ndarray, k: int) -> tuple[np.ndarray
     if len(A) == 0:
         return np.zeros((0, k), np.int64), np.zeros((0, k))
     d2, bound = _approx_sq_dists(A, B)
-    lo, hi = d2 - bound, d2 + bound  # the true distance lies in [lo, hi]
-    # t: the k-th smallest upper bound; every true k-nearest row has lo <= its distance <= t
-    t = np.partition(hi, k - 1, axis=1)[:, k - 1]
-    short = lo <= t[:, None]
-    width = int(short.sum(1).max())
-    # the shortlisted columns, padded to a common width with the nearest-by-lo columns
-    cand = np.argsort(np.where(short, lo, np.inf), axis=1, kind="stable")[:, :width]
+    bound = np.asarray(bound, np.float64)
+    if bound.ndim == 2 and bound.shape[1] == 1:
+        # one bound per row: the true distance lies in [d2 - b, d2 + b]; every true k-nearest row
+        # has d2 <= (k-th smallest d2) + 2 b, and the `width` smallest d2 hold all such columns.
+        # The threshold is rounded up into d2's dtype, so the comparison stays in that dtype.
+        t = np.partition(d2, k - 1, axis=1)[:, k - 1:k].astype(np.float64) + 2.0 * bound
+        t = np.nextafter(t.astype(d2.dtype), np.inf)
+        short = d2 <= t
+        width = int(short.sum(1).max())
+        cand = np.argpartition(d2, width - 1, axis=1)[:, :width] if width < d2.shape[1] else \
+            np.broadcast_to(np.arange(d2.shape[1]), d2.shape).copy()
+    else:  # a bound per pair (another implementation of the product)
+        d2 = np.asarray(d2, np.float64)
+        lo, hi = d2 - bound, d2 + bound
+        t = np.partition(hi, k - 1, axis=1)[:, k - 1:k]
+        short = lo <= t
+        width = int(short.sum(1).max())
+        key = np.where(short, lo, np.inf)
+        cand = np.argpartition(key, width - 1, axis=1)[:, :width] if width < key.shape[1] else \
+            np.broadcast_to(np.arange(key.shape[1]), key.shape).copy()
     valid = np.take_along_axis(short, cand, axis=1)
     exact = np.where(valid, _exact_sq_dists(A, B, cand), np.inf)
     # rank by exact distance, then by column index (lexsort: last key first)
