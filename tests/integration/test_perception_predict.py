@@ -93,3 +93,16 @@ def test_cli_masks_auto_and_bad_mask_sources(rendered_set, tmp_path):
         r = subprocess.run(cmd[:-6] + ["--masks", bad, "--out", str(tmp_path / "x.csv")], capture_output=True, text=True, timeout=300)
         assert r.returncode == 2
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_bench_perception_prints_and_writes_its_numbers(rendered_set, tmp_path):
+    ds, _ = rendered_set
+    out = tmp_path / "bench"
+    r = subprocess.run([sys.executable, "-m", "sinref_app", "bench", "perception", "--dataset", str(ds.root), "--limit", "1",
+                        "--no-pose", "--real", str(tmp_path / "no_real_frame"), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "proposal recall" in r.stdout and "identification accuracy" in r.stdout
+    rep = json.loads((out / "report.json").read_text())["perception"]
+    assert rep["visible_objects"] > 0
+    assert 0.0 <= rep["proposal_recall"] <= 100.0 and 0.0 <= rep["mean_best_iou"] <= 1.0
