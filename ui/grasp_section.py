@@ -15,7 +15,7 @@ from sinref_app.errors import SinrefError
 from sinref_app.ui.images import ImageView
 from sinref_app.ui.overlays import draw_find_report, draw_grasp_plan
 
-PLANNERS = ("paper", "pose")
+PLANNERS = ("pose", "paper")  # the first is the default (the grasp flows' choice for the demo)
 
 
 def pick_rows(report) -> list:
@@ -58,6 +58,8 @@ class GraspSection(QWidget):
         self.messages: list[str] = []
         self.planner = QComboBox()
         self.planner.addItems(PLANNERS)
+        self.planner.setToolTip("pose: grasp axes from the annotated box and the gripper's stroke, candidates checked for"
+                                " reach and collision; paper: the SinRef-6D paper's strategy")
         self.preview_btn = QPushButton("Preview plan (Ctrl+P)")
         self.grasp_btn = QPushButton("Grasp all (Ctrl+G)")
         self.grasp_btn.setStyleSheet("QPushButton { font-weight: bold; padding: 6px 18px; }")

@@ -22,7 +22,7 @@ def register_bench(bsub: argparse._SubParsersAction) -> None:
     p.add_argument("--url", default="sim://bench-app?objects=ycb:005,ycb:009",
                    help="simulated cell for the grasp-all and STOP runs")
     p.add_argument("--stops", type=int, default=5, help="STOP trials (default 5)")
-    p.add_argument("--planner", default="paper", choices=("paper", "pose"))
+    p.add_argument("--planner", default="pose", choices=("pose", "paper"))
     p.add_argument("--skip-run", action="store_true", help="only the launch timing")
     p.add_argument("--json", default=None, help="write the numbers to this JSON file")
     p.set_defaults(func=run)

@@ -14,7 +14,7 @@ def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_windo
     from sinref_app.annotation.sim_operator import operator_for_sim_object
     from sinref_app.ui.annotator_widget import qt_key_for
 
-    url = "sim://ui-flow?objects=ycb:005&scale=0.5"
+    url = "sim://ui-flow?objects=ycb:010&board=1&scale=0.5&seed=3"  # the grasp flow's own pick scenario
     win = make_window(url)
     session = connect(win)
     assert session.urls["robot"] == url
@@ -41,9 +41,11 @@ def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_windo
     qtbot.waitUntil(lambda: objects.annotator is None and not win.ctl.runner.busy, timeout=60_000)
     assert objects.names() == [name], [t for _, t in win.log_lines][-5:]
     assert not session.sim.in_bin(name)
+    session.sim.rearrange([name], seed=1)  # scene set-up: the part arrives elsewhere, turned
 
     grasp = win.sections["grasp"]
     win.show_section("grasp")
+    assert grasp.planner.currentText() == "pose"  # the default planner
     asked = []
     win.ctl.asker = lambda title, text: asked.append(title) or True
     grasp.grasp_btn.click()
