@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="mode", required=True)
     sub.add_parser("launch")
     r = sub.add_parser("run")
-    r.add_argument("--url", default="sim://bench-app?objects=ycb:005,ycb:009")
+    r.add_argument("--url", default="sim://bench-app?objects=ycb:010,ycb:009")
     r.add_argument("--stops", type=int, default=5)
     r.add_argument("--planner", default="pose")
     a = p.parse_args(argv)

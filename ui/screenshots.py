@@ -20,7 +20,7 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sinref_app.ui.screenshots")
     p.add_argument("out", type=Path)
-    p.add_argument("--url", default="sim://docs?objects=ycb:005,ycb:009")
+    p.add_argument("--url", default="sim://docs?objects=ycb:010,ycb:009")
     a = p.parse_args(argv)
     from PySide6.QtWidgets import QApplication
 

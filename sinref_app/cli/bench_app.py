@@ -19,7 +19,7 @@ import time
 def register_bench(bsub: argparse._SubParsersAction) -> None:
     p = bsub.add_parser("app", help="operator window: launch -> usable, event-loop stall in grasp all, STOP latency")
     p.add_argument("--launches", type=int, default=3, help="cold launches to time (default 3)")
-    p.add_argument("--url", default="sim://bench-app?objects=ycb:005,ycb:009",
+    p.add_argument("--url", default="sim://bench-app?objects=ycb:010,ycb:009",
                    help="simulated cell for the grasp-all and STOP runs")
     p.add_argument("--stops", type=int, default=5, help="STOP trials (default 5)")
     p.add_argument("--planner", default="pose", choices=("pose", "paper"))
