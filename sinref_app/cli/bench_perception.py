@@ -142,11 +142,14 @@ def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: di
         return {}
     med = float(np.median(totals))
     share = {k: float(np.median([t[k] for t in stages])) for k in ("proposals", "identify", "poses")}
+    # one pose timed inside the same calls: on a shared machine the load moves between the GT run and this one
+    inside = float(np.median([t["poses"] / n for t, n in zip(stages, n_poses) if n > 0])) if any(n_poses) else float("nan")
     print(f"\n== find on {len(totals)} three-object frames ==\nproposals + identification + poses: median {med:.3f} s "
           f"(proposals {share['proposals']:.3f}, identification {share['identify']:.3f}, poses {share['poses']:.3f}; "
-          f"{np.mean(n_poses):.1f} poses per frame) = {med / one:.2f}x one pose ({one:.3f} s; target <= 3x)")
+          f"{np.mean(n_poses):.1f} poses per frame) = {med / inside:.2f}x one pose timed in the same calls ({inside:.3f} s), "
+          f"{med / one:.2f}x the GT run's median pose ({one:.3f} s); target <= 3x")
     return {"frames": len(totals), "median_total_s": med, "median_stage_s": share, "poses_per_frame": float(np.mean(n_poses)),
-            "one_pose_s": one, "ratio": med / one}
+            "one_pose_s": one, "ratio": med / one, "one_pose_in_find_s": inside, "ratio_in_find": med / inside}
 
 
 def _anchor_speed(args, dataset, targets, out: Path, gt_report: dict) -> dict:
