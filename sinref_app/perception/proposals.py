@@ -13,8 +13,9 @@ Pipeline, all in the query camera frame (metres) and pixel grid:
    pixel grid where neighbouring depths jump (a depth edge: one object in front of another) or
    where the surface folds inwards (a concave crease: two objects touching side by side), the
    jump threshold scaled with the pixel footprint at that depth.
-4. **Clean-up**: cut pixels are given back to the adjacent component, holes closed (missing depth
-   on dark or shiny print), components below ``min_points`` valid points dropped.
+4. **Clean-up**: cut pixels are given back to the adjacent component, holes closed where the depth
+   is missing (dark or shiny print; not where it shows the table through a handle), components
+   below ``min_points`` valid points dropped.
 
 Colour is used where depth alone cannot tell two touching objects apart: a component larger than
 any onboarded object (``colour_split_above_m``) whose pixels fall into two well separated colour
@@ -350,8 +351,11 @@ def propose_instances(
         big = cfg.colour_split_above_m is not None and _extent(xyz_c[m & (d_c > 0)])[0] > cfg.colour_split_above_m
         masks += _split_by_colour(m, rgb_c, min_px) if big else [m]
     proposals: list[InstanceProposal] = []
+    unclaimed = (d_c <= 0) | (obj & (lab == 0))  # no depth, or an object pixel no component took
     for m in masks:
-        m = _fill_holes(m)
+        # close gaps and holes only where the depth does not show something else: the table seen
+        # through a handle is not part of the can (its points would be metres of "object")
+        m = m | (_fill_holes(m) & unclaimed)
         valid = m & (d_c > 0)
         n = int(valid.sum())
         if n < min_px:
