@@ -207,7 +207,15 @@ def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str,
     grip = session.gripper
     grip.open()
     step[0] = "pre-grasp"
-    session.move(fl(plan.T_pre), TRAVEL_SPEED)
+    try:
+        session.move(fl(plan.T_pre), TRAVEL_SPEED)
+    except DeviceFaultError as e:
+        # the straight line from the find view leaves the arm's reach (refused before anything
+        # moved): on the sim cell get there as to a view, straight up and a joint move
+        if session.sim is None or "inverse-kinematics" not in str(e) or session.stopped.is_set():
+            raise
+        session.robot.acknowledge_fault()
+        session.go_to_view(fl(plan.T_pre))
     step[0] = "approach"
     session.move(fl(plan.T_grasp), APPROACH_SPEED)
     step[0] = "close"
