@@ -14,7 +14,9 @@ def test_escape_during_a_move_stops_the_arm_and_the_app_stays_usable(qtbot, make
     win.show_section("calibration")
     start = session.T_flange2base()[:3, 3].copy()
     cal.camera_over_board()  # a ~0.4 m move, confirmed through the (patched) dialog
-    qtbot.waitUntil(lambda: session.robot.status().moving, timeout=30_000)
+    # STOP once the arm is on its way (moving and 5 mm from where it started)
+    qtbot.waitUntil(lambda: session.robot.status().moving
+                    and np.linalg.norm(session.T_flange2base()[:3, 3] - start) > 0.005, timeout=30_000)
     qtbot.keyClick(win, Qt.Key.Key_Escape)
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
     assert win.ctl.stop_times, "Esc did not reach STOP"
