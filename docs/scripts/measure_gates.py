@@ -3,9 +3,9 @@
 targets per object of a BOP set (GT used for scoring only). Usage: .venv/bin/python docs/scripts/measure_gates.py data/bench 10  (docs/reliability.md)"""
 import sys, collections, numpy as np
 from sinref_app.io.bop import BopDataset
-from sinref_app.metrics.evaluation import load_refs
+from sinref_app.io.bop_protocol import load_refs
 from sinref_app.metrics.pose_errors import add_or_adds
-from sinref_app.estimation.predict import build_references
+from sinref_app.bench.predict import build_references
 from sinref_app.estimation.registry import _build
 from sinref_app.estimation.plausibility import gate_estimate
 ds = BopDataset(sys.argv[1]); refs = load_refs(ds); references = build_references(ds, refs, "test")

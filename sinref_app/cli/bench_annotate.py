@@ -1,5 +1,5 @@
 """``sinref bench annotate``: the annotator on the bench objects in the sim cell (see
-:mod:`sinref_app.annotation.benchmark`); prints the numbers as JSON plus a per-run table."""
+:mod:`sinref_app.bench.annotate`); prints the numbers as JSON plus a per-run table."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from sinref_app.annotation.benchmark import run_benchmark, summarise
+    from sinref_app.bench.annotate import run_benchmark, summarise
     from sinref_app.cli.common import print_json
     from sinref_app.errors import InputError
 

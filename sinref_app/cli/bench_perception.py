@@ -2,7 +2,7 @@
 
 One run, the same targets for every row:
 
-1. perception over the targets' frames (:func:`sinref_app.perception.benchmark.bench_frames`):
+1. perception over the targets' frames (:func:`sinref_app.bench.perception.bench_frames`):
    proposal recall (IoU >= 0.5), identification accuracy, mean mask IoU, false finds, time/frame;
 2. pose recall ADD(-S)-0.1d of the estimator with ``--masks gt`` and with ``--masks auto``;
 3. the real LM-O frame (``--real``, default the shared data's ``real/lmo_scene2_im3``): proposal
@@ -44,13 +44,13 @@ def register_bench(bsub) -> None:
 def run(args: argparse.Namespace) -> int:
     from sinref_app.cli.common import open_dataset_with_refs
     from sinref_app.errors import SinrefError
-    from sinref_app.estimation.predict import build_references, iter_targets, limit_per_object_targets, predict_dataset
+    from sinref_app.bench.predict import build_references, iter_targets, limit_per_object_targets, predict_dataset
     from sinref_app.estimation.registry import make_estimator
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.results_csv import write_results
     from sinref_app.metrics.evaluation import evaluate_results
     from sinref_app.paths import shared_data_root
-    from sinref_app.perception.benchmark import bench_frames, bench_real_frame, frames_of
+    from sinref_app.bench.perception import bench_frames, bench_real_frame, frames_of
 
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     out = Path(args.out)

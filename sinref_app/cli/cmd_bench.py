@@ -3,7 +3,7 @@
 ``bench pose`` runs several estimators over the same single-reference BOP set in one run and
 prints ADD(-S)-0.1d recall, AUC, BOP AR_MSSD/AR_MSPD and median time per pose for each, writes
 the full report as JSON and an accuracy-vs-threshold plot. ``bench second-view`` measures what a
-second reference view per object would change (:mod:`sinref_app.estimation.predict_second_view`).
+second reference view per object would change (:mod:`sinref_app.bench.predict_second_view`).
 """
 
 from __future__ import annotations
@@ -85,11 +85,12 @@ def _environment() -> dict:
 
 def run_pose(args: argparse.Namespace) -> int:
     from sinref_app.cli.common import open_dataset_with_refs
-    from sinref_app.estimation.predict import build_references, predict_dataset
+    from sinref_app.bench.predict import build_references, predict_dataset
     from sinref_app.estimation.registry import make_estimator
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.results_csv import write_results
-    from sinref_app.metrics.evaluation import evaluate_results, format_table, iter_targets
+    from sinref_app.metrics.evaluation import evaluate_results, format_table
+    from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import LOW_OVERLAP, reference_overlaps
 
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
@@ -141,11 +142,12 @@ def _print_summary(reports: dict, label: str) -> None:
 
 def run_second_view(args: argparse.Namespace) -> int:
     from sinref_app.cli.common import open_dataset_with_refs
-    from sinref_app.estimation.predict_second_view import PROTOCOLS, choose_second_views, predict_second_view
+    from sinref_app.bench.predict_second_view import PROTOCOLS, choose_second_views, predict_second_view
     from sinref_app.estimation.registry import make_estimator
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.results_csv import write_results
-    from sinref_app.metrics.evaluation import evaluate_results, iter_targets
+    from sinref_app.metrics.evaluation import evaluate_results
+    from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import reference_overlaps
 
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)

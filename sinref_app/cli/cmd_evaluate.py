@@ -7,7 +7,8 @@ import argparse
 from sinref_app.io.atomic import atomic_write_json
 from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import read_results
-from sinref_app.metrics.evaluation import evaluate_results, format_table, load_refs
+from sinref_app.metrics.evaluation import evaluate_results, format_table
+from sinref_app.io.bop_protocol import load_refs
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from sinref_app.cli.common import open_dataset_with_refs
-from sinref_app.estimation.predict import predict_dataset
+from sinref_app.bench.predict import predict_dataset
 from sinref_app.estimation.registry import DEFAULT_ESTIMATOR, available_estimators, make_estimator
 from sinref_app.io.results_csv import write_results
 

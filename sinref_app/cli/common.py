@@ -72,7 +72,7 @@ def open_dataset_with_refs(root: str | Path, refs_path: str | Path | None):
     without references (no --refs and no refs.json in ROOT) is a DatasetError."""
     from sinref_app.errors import DatasetError
     from sinref_app.io.bop import BopDataset
-    from sinref_app.metrics.evaluation import load_refs
+    from sinref_app.io.bop_protocol import load_refs
 
     dataset = BopDataset(root)
     refs = load_refs(dataset, refs_path)

@@ -26,7 +26,7 @@ N_SURFACE_POINTS = 1000
 
 def reference_overlaps(dataset: BopDataset, refs: dict[int, tuple[int, int]], targets, split: str = "test") -> dict[tuple[int, int, int], float]:
     """{(scene_id, im_id, gt_index): overlap in [0, 1]} for ``targets`` = iterable of
-    (scene, im_id, gt_index, instance) as :func:`sinref_app.metrics.evaluation.iter_targets` yields.
+    (scene, im_id, gt_index, instance) as :func:`sinref_app.io.bop_protocol.iter_targets` yields.
     A query that sees none of the model gets 0."""
     surface: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
     out: dict[tuple[int, int, int], float] = {}

@@ -149,7 +149,7 @@ def test_camera_json(content):
 @given(content=file_contents({"1": {"scene_id": 1, "im_id": 0}, "5": {"scene_id": 2, "im_id": 3}}))
 def test_refs_json(content):
     from sinref_app.io.bop import BopDataset
-    from sinref_app.metrics.evaluation import load_refs
+    from sinref_app.io.bop_protocol import load_refs
 
     root = _case_dir()
     (root / "models").mkdir()

@@ -8,10 +8,11 @@ clearly beat the centroid baseline, and its score must tell right poses from wro
 import numpy as np
 import pytest
 
-from sinref_app.estimation.predict import predict_dataset
+from sinref_app.bench.predict import predict_dataset
 from sinref_app.estimation.registry import make_estimator
 from sinref_app.io.bop import BopDataset
-from sinref_app.metrics.evaluation import evaluate_results, load_refs
+from sinref_app.metrics.evaluation import evaluate_results
+from sinref_app.io.bop_protocol import load_refs
 from sinref_app.metrics.pose_errors import add_or_adds
 
 
@@ -32,7 +33,7 @@ def _cracker_reference(ds, refs):
     """(obj_id, reference record) of the printed cracker box in the rendered set."""
     import json
 
-    from sinref_app.estimation.predict import build_references
+    from sinref_app.bench.predict import build_references
 
     names = json.loads((ds.root / "objects.json").read_text())
     oid = next(int(k) for k, v in names.items() if "cracker" in v["name"])
@@ -94,7 +95,7 @@ def test_score_separates_right_from_wrong_poses(rendered_set):
 
 
 def test_reference_overlap_is_one_for_the_reference_view_and_splits_the_recall(rendered_set):
-    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import reference_overlaps
 
     ds, refs = rendered_set
@@ -116,7 +117,7 @@ def test_reference_overlaps_read_each_query_frame_depth_once(rendered_set, monke
     """Targets come frame by frame: a frame showing several objects is read once, not per object
     (plus one read of each object's reference frame), and the overlaps are those of separate calls."""
     from sinref_app.io.bop import BopScene
-    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import reference_overlaps
 
     ds, refs = rendered_set
@@ -184,7 +185,7 @@ def test_point_to_plane_icp_converges_from_further_than_the_foot_point_step(rend
     end nearer the truth than 8 Procrustes steps onto tangent-plane feet (the old solver). (A
     few slide off where the view constrains little; see ``GeometricBackend._icp``.)"""
     from sinref_app.estimation.geometric import GeometricBackend, GeometricConfig, GeometricEstimator
-    from sinref_app.estimation.predict import build_references
+    from sinref_app.bench.predict import build_references
     from sinref_app.geometry.transforms import make_T, rotvec_to_R
 
     ds, refs = rendered_set
@@ -343,7 +344,7 @@ def test_global_alignment_returns_the_best_ranked_pose_of_all_rounds(rendered_se
 
 def test_threaded_grid_search_gives_the_same_pose_as_one_thread(rendered_set):
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
-    from sinref_app.estimation.predict import build_references
+    from sinref_app.bench.predict import build_references
 
     ds, refs = rendered_set
     references = build_references(ds, refs, "test")
@@ -458,7 +459,7 @@ def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
 def test_evaluation_reports_ar_vsd_from_the_rendered_models(rendered_set):
     """Ground truth as results scores AR_VSD 100 %; the centroid baseline far less."""
     from sinref_app.io.results_csv import PoseResult
-    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.io.bop_protocol import iter_targets
 
     ds, refs = rendered_set
     gt_results = [PoseResult(scene.scene_id, im_id, inst.obj_id, 1.0, inst.T_obj2cam, 0.0)
@@ -541,7 +542,7 @@ def test_a_chosen_pose_stands_when_the_refinement_has_nothing_to_pull_on(rendere
 
 def _reference_frame_queries(ds, refs):
     """(obj_id, reference record, query args) with each object's reference frame as the query."""
-    from sinref_app.estimation.predict import build_references
+    from sinref_app.bench.predict import build_references
 
     for oid, (sid, im) in sorted(refs.items()):
         reference = build_references(ds, {oid: (sid, im)}, "test")[oid]
@@ -568,8 +569,8 @@ def test_the_tuned_open3d_baseline_recovers_the_reference_frame_as_query(rendere
 def test_second_views_show_what_the_first_reference_saw_least(rendered_set):
     """Each object's second reference is a clean query frame (visible >= 85 %, enough depth) with
     the least overlap with its first reference, never the first reference itself."""
-    from sinref_app.estimation.predict_second_view import MIN_DEPTH_PX, MIN_VISIB_FRACT, choose_second_views
-    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.bench.predict_second_view import MIN_DEPTH_PX, MIN_VISIB_FRACT, choose_second_views
+    from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import reference_overlaps
 
     ds, refs = rendered_set
@@ -594,9 +595,9 @@ def test_estimate_with_references_returns_the_best_ranked_view(rendered_set):
     view whose pose ranks higher; on demand with a threshold below the first rank runs one view."""
     from sinref_app.estimation.geometric import GeometricEstimator
     from sinref_app.estimation.multi_reference import estimate_rank, estimate_with_references
-    from sinref_app.estimation.predict import build_references
-    from sinref_app.estimation.predict_second_view import choose_second_views
-    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.bench.predict import build_references
+    from sinref_app.bench.predict_second_view import choose_second_views
+    from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import reference_overlaps
 
     ds, refs = rendered_set
@@ -642,7 +643,7 @@ def test_second_view_bench_from_the_command_line(rendered_set, tmp_path):
 def test_a_cancelled_second_view_run_keeps_what_it_tried(rendered_set):
     """Stopping the second-view run early keeps the queries done so far, and the targets it reports
     are exactly those, so that the evaluation does not count the untried ones as failures."""
-    from sinref_app.estimation.predict_second_view import PROTOCOLS, predict_second_view
+    from sinref_app.bench.predict_second_view import PROTOCOLS, predict_second_view
 
     ds, refs = rendered_set
     calls = iter(range(1000))
@@ -669,7 +670,7 @@ def test_an_unreadable_frame_image_costs_only_its_own_targets(rendered_set, tmp_
     decoding failure as the reason, and every other target is still estimated."""
     import shutil
 
-    from sinref_app.metrics.evaluation import iter_targets
+    from sinref_app.io.bop_protocol import iter_targets
 
     ds, refs = rendered_set
     root = tmp_path / "copy"

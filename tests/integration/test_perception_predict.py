@@ -12,11 +12,11 @@ import sys
 import numpy as np
 import pytest
 
-from sinref_app.estimation.predict import predict_dataset
+from sinref_app.bench.predict import predict_dataset
 from sinref_app.estimation.registry import make_estimator
 from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import read_results
-from sinref_app.metrics.evaluation import load_refs
+from sinref_app.io.bop_protocol import load_refs
 
 
 @pytest.fixture(scope="module")

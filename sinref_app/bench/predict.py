@@ -19,7 +19,7 @@ from sinref_app.io.bop import BopDataset
 from sinref_app.io.bop_reference import reference_from_bop
 from sinref_app.io.reference import ReferenceRecord
 from sinref_app.io.results_csv import PoseResult
-from sinref_app.metrics.evaluation import iter_targets
+from sinref_app.io.bop_protocol import iter_targets
 
 
 def build_references(dataset: BopDataset, refs: dict[int, tuple[int, int]], split: str) -> dict[int, ReferenceRecord]:

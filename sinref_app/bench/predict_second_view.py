@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 from sinref_app.estimation.interface import PoseEstimate, PoseEstimator
 from sinref_app.estimation.multi_reference import DEFAULT_SECOND_BELOW, estimate_rank, pick_reference
-from sinref_app.estimation.predict import add_reason, build_references, for_each_target, limit_per_object_targets
+from sinref_app.bench.predict import add_reason, build_references, for_each_target, limit_per_object_targets
 from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import PoseResult
-from sinref_app.metrics.evaluation import iter_targets
+from sinref_app.io.bop_protocol import iter_targets
 
 PROTOCOLS = ("one view", "best of two", "on demand")
 MIN_VISIB_FRACT = 0.85
@@ -84,7 +84,7 @@ def predict_second_view(
     cancelled: Callable[[], bool] = lambda: False,
 ) -> tuple[dict[str, list[PoseResult]], dict]:
     """({protocol: results}, stats) over every target except both reference frames; stats as
-    :func:`sinref_app.estimation.predict.for_each_target` returns them, plus ``second_view_runs``,
+    :func:`sinref_app.bench.predict.for_each_target` returns them, plus ``second_view_runs``,
     how often the second view ran."""
     first = build_references(dataset, refs, split)
     second = build_references(dataset, second_refs, split)
