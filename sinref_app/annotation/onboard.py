@@ -85,9 +85,19 @@ class AddViewResult:
     session: AnnotationSession
     presses: int
     saved: Path | None = None
+    estimator_name: str = "geometric"
 
 
-def register_view(object_dir: str | os.PathLike, session: AnnotationSession, *, estimator: str = "geometric") -> AddViewResult:
+def default_registration_estimator():
+    """The geometric estimator with the plausibility gates: what registers a further view unless
+    the caller (the app, through its estimator registry) passes another one."""
+    from sinref_app.estimation.geometric import GeometricEstimator
+    from sinref_app.estimation.plausibility import gate_estimator
+
+    return gate_estimator(GeometricEstimator())
+
+
+def register_view(object_dir: str | os.PathLike, session: AnnotationSession, *, estimator=None) -> AddViewResult:
     """Register the annotated view ``session`` (its box gives the mask) against the first view of
     the object in ``object_dir``: ``T_obj2cam`` in the FIRST view's object frame, plus the overlay
     for the operator's check. Nothing is stored (see :func:`accept_view`).
@@ -99,12 +109,12 @@ def register_view(object_dir: str | os.PathLike, session: AnnotationSession, *, 
     """
     from sinref_app.annotation.store import load_object_views
     from sinref_app.estimation.overlay import draw_pose_overlay
-    from sinref_app.estimation.registry import make_estimator
 
+    estimator = estimator if estimator is not None else default_registration_estimator()
     first = load_object_views(object_dir)[0]
     mask = session.mask()
     intr = session.intrinsics
-    est = make_estimator(estimator).estimate(first, session.rgb, session.depth_m, intr, mask)
+    est = estimator.estimate(first, session.rgb, session.depth_m, intr, mask)
     if not est.ok:
         raise EstimationError(f"the new view could not be registered against {object_dir}: {est.reason}")
     pts, _ = first.cloud_obj()
@@ -112,26 +122,27 @@ def register_view(object_dir: str | os.PathLike, session: AnnotationSession, *, 
     rec = ReferenceRecord(name=first.name, rgb=session.rgb, depth_m=session.depth_m, mask=mask, intrinsics=intr,
                           T_obj2cam=np.asarray(est.T_obj2cam), box_size_m=first.box_size_m,
                           box_center_m=first.box_center_m, obj_id=first.obj_id, symmetric=first.symmetric,
-                          notes=f"further view registered with {estimator} (score {est.score:.3f})")
+                          notes=f"further view registered with {estimator.name} (score {est.score:.3f})")
     rec.validate()
-    return AddViewResult(rec, est, overlay, session, session.presses)
+    return AddViewResult(rec, est, overlay, session, session.presses, estimator_name=estimator.name)
 
 
-def accept_view(result: AddViewResult, object_dir: str | os.PathLike, estimator: str = "geometric") -> Path:
+def accept_view(result: AddViewResult, object_dir: str | os.PathLike) -> Path:
     """Store a registered view as ``object_dir/views/<k>`` (atomic); returns its folder."""
     from sinref_app.annotation.store import save_view
 
     hist = result.session.history()
-    hist["registration"] = {"estimator": estimator, **result.estimate.to_json()}
+    hist["registration"] = {"estimator": result.estimator_name, **result.estimate.to_json()}
     result.saved = save_view(result.record, hist, object_dir)
     return result.saved
 
 
 def add_view(object_dir: str | os.PathLike, rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
-             board, *, operator=None, estimator: str = "geometric", accept: bool | None = True) -> AddViewResult:
+             board, *, operator=None, estimator=None, accept: bool | None = True) -> AddViewResult:
     """Annotate another view of the object in ``object_dir`` (``operator`` nudges its box, which
     gives the mask), register it against the first view (:func:`register_view`) and, if ``accept``,
-    store it (:func:`accept_view`).
+    store it (:func:`accept_view`). ``estimator``: a :class:`~sinref_app.estimation.interface.PoseEstimator`
+    (default :func:`default_registration_estimator`).
 
     Raises
     ------
@@ -146,5 +157,5 @@ def add_view(object_dir: str | os.PathLike, rgb: np.ndarray, depth_m: np.ndarray
         operator(session)
     res = register_view(object_dir, session, estimator=estimator)
     if accept:
-        accept_view(res, object_dir, estimator)
+        accept_view(res, object_dir)
     return res
