@@ -1,7 +1,7 @@
 """``sinref bench app``: the operator window's launch time, event-loop stall during "grasp all" and
 STOP latency on the simulated cell.
 
-The measurements run in child processes (``python -m sinref_app.ui.bench``) so that the command
+The measurements run in child processes (``python -m sinref_app.bench.app``) so that the command
 line never imports Qt and each launch is a cold start. Targets (issue 29): usable window < 3 s on
 2 cores, longest stall during "grasp all" < 100 ms, STOP -> arm halted < 100 ms.
 """
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     launches = []
     for _ in tqdm(range(args.launches), desc="launch", unit="run", file=sys.stderr):
         t0 = time.time()
-        r = subprocess.run([sys.executable, "-m", "sinref_app.ui.bench", "launch"], capture_output=True, text=True,
+        r = subprocess.run([sys.executable, "-m", "sinref_app.bench.app", "launch"], capture_output=True, text=True,
                            env=_child_env(), timeout=120)
         lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
         if r.returncode != 0 or not lines:
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
           f"max {max(launches):.2f} s over {len(launches)} cold starts (target < 3 s)")
     if not args.skip_run:
         print(f"grasp all + STOP on {args.url} (this takes a minute) ...", file=sys.stderr)
-        r = subprocess.run([sys.executable, "-m", "sinref_app.ui.bench", "run", "--url", args.url, "--stops",
+        r = subprocess.run([sys.executable, "-m", "sinref_app.bench.app", "run", "--url", args.url, "--stops",
                             str(args.stops), "--planner", args.planner], stdout=subprocess.PIPE, text=True,
                            env=_child_env(), timeout=1800)
         lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]

@@ -1,9 +1,12 @@
 """Measurements of the operator window (run by ``sinref bench app`` in a child process).
 
-``python -m sinref_app.ui.bench launch``: builds and shows the window (no devices), lets the event
+Bench layer (above :mod:`sinref_app.ui`): it drives the window and times the simulated camera's
+renders, which the window itself never imports.
+
+``python -m sinref_app.bench.app launch``: builds and shows the window (no devices), lets the event
 loop run once and prints ``{"usable_at": <epoch s>}``: the parent times launch -> usable window.
 
-``python -m sinref_app.ui.bench run --url URL``: in one window on the simulated cell,
+``python -m sinref_app.bench.app run --url URL``: in one window on the simulated cell,
 
 - connects, teaches every object of the cell through the Objects section (the teach flow);
 - **event-loop stall**: a 5 ms ``QTimer`` heartbeat runs during "Grasp all" (confirmed through the
@@ -69,7 +72,7 @@ def _record_renders(intervals: list) -> None:
     Python meanwhile; the bench reports the stalls with and without those intervals."""
     import functools
 
-    import pybullet
+    import pybullet  # the bench layer may (the window may not): instrumentation only
 
     f = pybullet.getCameraImage
 
@@ -192,7 +195,7 @@ def run(url: str, stops: int, planner: str) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sinref_app.ui.bench")
+    p = argparse.ArgumentParser(prog="python -m sinref_app.bench.app")
     sub = p.add_subparsers(dest="mode", required=True)
     sub.add_parser("launch")
     r = sub.add_parser("run")
