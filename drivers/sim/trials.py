@@ -233,29 +233,6 @@ class SimCellHooks:
 
         staging.restore(self.cell, token[0], token[1])
 
-    def sim_operator(self, name: str):
-        """The simulated operator for annotating ``name`` (H1's, when present; None otherwise)."""
-        try:
-            from sinref_app.annotation import sim_operator
-        except ImportError:  # the annotator's simulated operator is not installed in this build
-            return None
-        make = getattr(sim_operator, "for_sim_cell", None)
-        return make(self.cell, name) if make is not None else None
-
-    def reference_from_truth(self, name: str, frame):
-        """STAND-IN until the annotator lands: a reference record from the simulator's ground truth."""
-        from sinref_app.io.reference import ReferenceRecord
-
-        truth = self.camera.last_truth
-        a = self.asset(name)
-        mask = truth.seg == self.cell.objects[name]
-        if mask.sum() < 50:
-            raise SimulationError(f"{name} is not visible in the teach view")
-        return ReferenceRecord(name=name, rgb=frame.rgb, depth_m=frame.depth_m, mask=mask, intrinsics=frame.intrinsics,
-                               T_obj2cam=invert_T(truth.T_cam2world) @ self.cell.object_pose(name),
-                               box_size_m=a.bbox_size, box_center_m=a.bbox_min + a.bbox_size / 2,
-                               notes="taught in the simulated cell (ground-truth stand-in)")
-
     def clear_objects(self) -> None:
         """Remove every object and prop a trial added (and the cell's own objects)."""
         import pybullet as p

@@ -91,7 +91,12 @@ def teach_object(session: CellSession, name: str, *, board=None, operator=None, 
         session.check_stopped()
         say(0.6, f"teach {name}: annotate")
         if operator is None and sim is not None:
-            operator = sim.sim_operator(name)
+            # the simulated operator stands in for the person at the keyboard: it knows the
+            # simulator's truth and presses, each time, the key that reduces the box error most
+            from sinref_app.annotation.sim_operator import operator_for_sim_object
+
+            operator = operator_for_sim_object(sim.cell, name, asset=sim.asset(name))
+            result.stand_ins.append("annotator key presses from the simulated operator (it knows the simulator's truth)")
         rec, presses, notes = _annotate(session, name, frame, board, operator, out_dir)
         result.presses = presses
         result.stand_ins.extend(notes)
@@ -111,14 +116,8 @@ def teach_object(session: CellSession, name: str, *, board=None, operator=None, 
 
 def _annotate(session, name, frame, board, operator, out_dir):
     """Run the annotator on the frame; returns (record or None, presses, stand-in notes)."""
-    try:
-        from sinref_app.annotation.onboard import onboard_view
-    except ModuleNotFoundError as e:
-        if e.name != "sinref_app.annotation.onboard" or session.sim is None:
-            raise
-        # the annotator is being built in parallel: a record from one rendered view (issue 28 item 5)
-        rec = session.sim.reference_from_truth(name, frame)
-        return rec, 0, ["teach annotation from the simulator's ground truth (annotator not available)"]
+    from sinref_app.annotation.onboard import onboard_view
+
     try:
         res = onboard_view(frame.rgb, frame.depth_m, frame.intrinsics, board, name=name, operator=operator,
                            out=None)

@@ -1,6 +1,7 @@
 """The headless end-to-end job on the simulated cell: teach (annotator + simulated operator), grasp all.
 
-No ground truth in the loop: the report's stand-ins list only the camera mount (no hand-eye file).
+No ground truth in the loop: the report's stand-ins list only the camera mount (no hand-eye file) and
+the simulated operator who presses the annotator's keys in place of a person.
 """
 
 import json
@@ -22,8 +23,14 @@ def test_demo_teaches_and_grasps_on_the_simulated_cell(tmp_path):
         assert t["ok"], t
         rec = load_reference(tmp_path / "references" / name)
         assert rec.name == name and rec.mask.any()
-    # what still stands in: only the camera mount (the annotator and perception are the real ones)
-    assert len(report.stand_ins) == 1 and "T_cam2flange" in report.stand_ins[0]
+    # what still stands in: the camera mount and the person at the keyboard (the annotator's model,
+    # perception and estimation are the real ones)
+    assert len(report.stand_ins) == 2, report.stand_ins
+    assert any("T_cam2flange" in s for s in report.stand_ins)
+    assert any("simulated operator" in s for s in report.stand_ins)
+    # the simulated operator really nudged the proposals (the cat's one-view footprint gives a yaw
+    # and size off by far more than the 5 mm / 2 deg tolerance: bench annotate needs 14-20 presses)
+    assert report.taught["lm_cat"]["presses"] > 0
     g = report.grasp
     assert g["of"] == 2 and sum(g["tally"].values()) == 2 and not g["stopped"]
     # each object has an outcome of the flow's vocabulary, and a reason unless it was placed (how
