@@ -101,10 +101,10 @@ class GraspSection(QWidget):
         session = self.ctl.require_session()
         if self.ctl.project is None:
             raise SinrefError("open a project with onboarded objects first (Ctrl+O)")
-        refs = self.ctl.project.load_references()
-        if not refs:
+        names = self.ctl.project.object_names()
+        if not names:
             raise SinrefError("no onboarded objects: teach or import one in the Objects section")
-        return session, refs
+        return session, self.ctl.project, names  # the records are loaded by the job, off the GUI thread
 
     def _progress(self, fraction: float, message: str) -> None:
         name = self.ctl.runner.name or ""
@@ -116,7 +116,7 @@ class GraspSection(QWidget):
     # ------------------------------------------------------------------ preview
     def preview(self) -> None:
         try:
-            session, refs = self._inputs()
+            session, project, _names = self._inputs()
         except SinrefError as e:
             self.ctl.error(str(e))
             return
@@ -126,16 +126,18 @@ class GraspSection(QWidget):
         planner = self.planner.currentText()
 
         def job(state):
+            refs = project.load_references()
             rep = find_all(session, refs, progress=lambda f, m: state.progress(0.9 * f, m), cancel=state.cancel)
             state.progress(0.95, "planning grasps")
-            return rep, plan_grasps(rep, refs, planner=planner, session=session)
-
-        def done(out) -> None:
-            rep, plans = out
-            self.last_plans = plans
+            plans = plan_grasps(rep, refs, planner=planner, session=session)
             base = draw_find_report(rep, refs, labels=False)
             rep_img = type("R", (), {"rgb": base, "intrinsics": rep.intrinsics, "T_cam2base": rep.T_cam2base})
-            self.image.set_image(draw_grasp_plan(rep_img, plans))
+            return rep, plans, draw_grasp_plan(rep_img, plans)
+
+        def done(out) -> None:
+            rep, plans, image = out
+            self.last_plans = plans
+            self.image.set_image(image)
             self.plan_table.setRowCount(len(plans))
             for k, p in enumerate(plans):
                 desc = (f"width {p.width_m * 1000:.0f} mm, score {p.score:.2f}" if p.ok else f"no grasp: {p.reason}")
@@ -148,7 +150,7 @@ class GraspSection(QWidget):
     # ------------------------------------------------------------------ grasp all
     def grasp_all(self) -> None:
         try:
-            session, refs = self._inputs()
+            session, project, names = self._inputs()
         except SinrefError as e:
             self.ctl.error(str(e))
             return
@@ -156,7 +158,7 @@ class GraspSection(QWidget):
             self.ctl.warn(f"busy with {self.ctl.runner.name!r}")
             return
         planner = self.planner.currentText()
-        if not self.ctl.asker("Grasp all", f"Pick all {len(refs)} onboarded objects ({', '.join(refs)}) and put "
+        if not self.ctl.asker("Grasp all", f"Pick all {len(names)} onboarded objects ({', '.join(names)}) and put "
                                            f"them in the bin with the {planner!r} planner?\n\nThe robot will move "
                                            "without asking again; STOP (Esc) halts it at any time."):
             self.ctl.info("grasp all: declined by the operator")
@@ -169,6 +171,7 @@ class GraspSection(QWidget):
         self.tally.setText("running ...")
 
         def job(state):
+            refs = project.load_references()
             return run_grasp_all(session, refs, planner=planner, progress=state.progress, cancel=state.cancel)
 
         def failed(msg: str) -> None:

@@ -75,26 +75,28 @@ class LiveSection(QWidget):
         session = self.ctl.require_session()
         if self.ctl.project is None:
             raise SinrefError("open a project with onboarded objects first (Ctrl+O)")
-        refs = self.ctl.project.load_references()
-        if not refs:
+        project = self.ctl.project
+        if not project.object_names():
             raise SinrefError("no onboarded objects: teach or import one in the Objects section")
         est = self.estimator.currentText()
 
-        def job(state):
-            return find_all(session, refs, estimator=est, progress=state.progress, cancel=state.cancel,
-                            move_to_view=move)
+        def job(state):  # records loaded and the overlay drawn here, off the GUI thread
+            refs = project.load_references()
+            report = find_all(session, refs, estimator=est, progress=state.progress, cancel=state.cancel,
+                              move_to_view=move)
+            return report, draw_find_report(report, refs)
 
-        def done(report) -> None:
-            self.show_report(report, refs)
+        def done(out) -> None:
+            self.show_report(*out)
             if self.continuous.isChecked():
                 self._again.start(int(self.ctl.settings.live_period_s * 1000))
 
         if self.ctl.run_job("find", job, on_done=done, on_error=lambda m: self.continuous.setChecked(False)) is None:
             self.continuous.setChecked(False)
 
-    def show_report(self, report, refs) -> None:
+    def show_report(self, report, overlay) -> None:
         self.last_report = report
-        self.last_overlay = draw_find_report(report, refs)
+        self.last_overlay = overlay
         self.image.set_image(self.last_overlay)
         self.table.setRowCount(len(report.objects))
         for r, fo in enumerate(report.objects):
