@@ -16,7 +16,7 @@ def estimator_names() -> list[str]:
     try:
         from sinref_app.app.registry import available_estimators
     except ImportError:
-        from sinref_app.estimation.registry import available_estimators
+        from sinref_app.app.estimators import available_estimators
     return list(available_estimators())
 
 

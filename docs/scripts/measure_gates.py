@@ -6,7 +6,7 @@ from sinref_app.io.bop import BopDataset
 from sinref_app.io.bop_protocol import load_refs
 from sinref_app.metrics.pose_errors import add_or_adds
 from sinref_app.bench.predict import build_references
-from sinref_app.estimation.registry import _build
+from sinref_app.app.estimators import _build
 from sinref_app.estimation.plausibility import gate_estimate
 ds = BopDataset(sys.argv[1]); refs = load_refs(ds); references = build_references(ds, refs, "test")
 est = _build("geometric", None); infos = ds.models_info

@@ -76,7 +76,7 @@ def _estimator(name_or_obj):
     try:
         from sinref_app.app.registry import make_estimator  # where issue 29 moves the registry
     except ModuleNotFoundError:
-        from sinref_app.estimation.registry import make_estimator
+        from sinref_app.app.estimators import make_estimator
     return make_estimator(name_or_obj)
 
 

@@ -177,7 +177,7 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
     """Every object x seed (see the module docstring). Ctrl-C keeps the runs done so far."""
     from sinref_app.drivers.sim import staging
     from sinref_app.drivers.sim.cell import close_cell, get_cell
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.app.estimators import make_estimator
     from sinref_app.geometry.transforms import make_T
     from sinref_app.sim.objects import load_asset, resolve_objects
     from sinref_app.sim.scene import PARK_POSITION

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from sinref_app.cli.common import open_dataset_with_refs
     from sinref_app.errors import SinrefError
     from sinref_app.bench.predict import build_references, iter_targets, limit_per_object_targets, predict_dataset
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.app.estimators import make_estimator
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.results_csv import write_results
     from sinref_app.metrics.evaluation import evaluate_results

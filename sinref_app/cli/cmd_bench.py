@@ -86,7 +86,7 @@ def _environment() -> dict:
 def run_pose(args: argparse.Namespace) -> int:
     from sinref_app.cli.common import open_dataset_with_refs
     from sinref_app.bench.predict import build_references, predict_dataset
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.app.estimators import make_estimator
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.results_csv import write_results
     from sinref_app.metrics.evaluation import evaluate_results, format_table
@@ -143,7 +143,7 @@ def _print_summary(reports: dict, label: str) -> None:
 def run_second_view(args: argparse.Namespace) -> int:
     from sinref_app.cli.common import open_dataset_with_refs
     from sinref_app.bench.predict_second_view import PROTOCOLS, choose_second_views, predict_second_view
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.app.estimators import make_estimator
     from sinref_app.io.atomic import atomic_write_json
     from sinref_app.io.results_csv import write_results
     from sinref_app.metrics.evaluation import evaluate_results

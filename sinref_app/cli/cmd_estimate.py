@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from sinref_app.cli.common import load_camera_file, print_json
-from sinref_app.estimation.registry import DEFAULT_ESTIMATOR, available_estimators, make_estimator
+from sinref_app.app.estimators import DEFAULT_ESTIMATOR, available_estimators, make_estimator
 from sinref_app.geometry.camera import depth_to_metres
 from sinref_app.io.images import read_depth_raw, read_mask, read_rgb
 from sinref_app.io.reference import load_reference

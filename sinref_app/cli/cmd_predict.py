@@ -7,7 +7,7 @@ import sys
 
 from sinref_app.cli.common import open_dataset_with_refs
 from sinref_app.bench.predict import predict_dataset
-from sinref_app.estimation.registry import DEFAULT_ESTIMATOR, available_estimators, make_estimator
+from sinref_app.app.estimators import DEFAULT_ESTIMATOR, available_estimators, make_estimator
 from sinref_app.io.results_csv import write_results
 
 

@@ -1,7 +1,7 @@
 """Plausibility gates: a query depth that cannot be metric depth is refused, an estimate that
 cannot be the object's pose is "no estimate" — with the reason, never a silent wrong pose.
 
-Applied to every estimator that :func:`sinref_app.estimation.registry.make_estimator` builds
+Applied to every estimator that :func:`sinref_app.app.estimators.make_estimator` builds
 (:func:`gate_estimator`), so ``estimate``, ``predict``, the benchmarks, the grasp demo and the app
 all get the same gates.
 

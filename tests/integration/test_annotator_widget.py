@@ -50,7 +50,7 @@ def _rel_add(T_est_q, T_ref_annot, T_r_true, T_q_true, pts):
 def test_widget_reaches_tolerance_saves_and_the_reference_finds_the_object(qtbot, cell, tmp_path):
     from sinref_app.drivers.sim import staging
     from sinref_app.drivers.sim.staging import asset_for
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.app.estimators import make_estimator
 
     snap, T_r = staging.staged_view(cell, NAME, yaw=0.5)
     out = tmp_path / "sugar"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sinref_app.bench.predict import predict_dataset
-from sinref_app.estimation.registry import make_estimator
+from sinref_app.app.estimators import make_estimator
 from sinref_app.io.bop import BopDataset
 from sinref_app.metrics.evaluation import evaluate_results
 from sinref_app.io.bop_protocol import load_refs

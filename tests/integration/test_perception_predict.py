@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sinref_app.bench.predict import predict_dataset
-from sinref_app.estimation.registry import make_estimator
+from sinref_app.app.estimators import make_estimator
 from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import read_results
 from sinref_app.io.bop_protocol import load_refs

@@ -99,7 +99,7 @@ def test_an_object_taken_away_is_not_in_view_and_the_others_are_found(cell_and_r
 
 
 def test_find_objects_estimates_poses_on_its_own_masks(cell_and_refs):
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.app.estimators import make_estimator
     from sinref_app.geometry.transforms import apply_T
     from sinref_app.perception import find_objects
 
@@ -121,7 +121,7 @@ def test_find_objects_estimates_poses_on_its_own_masks(cell_and_refs):
 
 
 def test_cancel_stops_before_the_poses(cell_and_refs):
-    from sinref_app.estimation.registry import make_estimator
+    from sinref_app.app.estimators import make_estimator
     from sinref_app.perception import find_objects
 
     cell, intr, refs = cell_and_refs

@@ -13,7 +13,7 @@ import pytest
 from sinref_app.errors import InvalidDepthError
 from sinref_app.estimation.interface import PoseEstimate
 from sinref_app.estimation.plausibility import check_metric_depth, gate_estimate, gate_estimator
-from sinref_app.estimation.registry import CLASSICAL, make_estimator
+from sinref_app.app.estimators import CLASSICAL, make_estimator
 from sinref_app.geometry import CameraIntrinsics, make_T
 from sinref_app.io.atomic import atomic_write_image, atomic_write_json
 from sinref_app.io.images import read_depth_raw

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 
 from sinref_app.estimation.baselines import TUNED_O3D_RANSAC, Open3dRansacBaseline, Open3dRansacConfig
-from sinref_app.estimation.registry import available_estimators, make_estimator
+from sinref_app.app.estimators import available_estimators, make_estimator
 
 
 def test_the_default_baseline_keeps_the_tutorial_parameters():

@@ -88,7 +88,7 @@ def test_bad_inputs_are_typed_errors(frame, sinref, tmp_path):
     mask = sc.load_mask_visib(3, 3)
     holes = np.where(mask, 0.0, depth)
     for name in ("sinref", "geometric"):
-        from sinref_app.estimation.registry import make_estimator as make_any
+        from sinref_app.app.estimators import make_estimator as make_any
 
         est = (sinref if name == "sinref" else make_any(name)).estimate(_reference(frame, 3), rgb, holes, K, mask)
         assert not est.ok and est.T_obj2cam is None and "valid depth" in est.reason, (name, est.reason)

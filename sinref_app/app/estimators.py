@@ -1,4 +1,7 @@
-"""Estimators by name: ``geometric`` (default); the baselines ``centroid``, ``o3d-ransac``,
+"""The estimator registry. It lives in the app layer because it builds the learned network as well
+as the classical estimators, so neither ``estimation`` nor ``model`` needs to import the other.
+
+Estimators by name: ``geometric`` (default); the baselines ``centroid``, ``o3d-ransac``,
 ``o3d-ransac-tuned`` and ``asift-icp`` (see :mod:`sinref_app.estimation.baselines`); the learned
 ``sinref`` / ``hybrid`` from :mod:`sinref_app.model` (imported lazily: torch loads only if used)."""
 
