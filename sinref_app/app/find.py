@@ -73,10 +73,8 @@ class FindReport:
 def _estimator(name_or_obj):
     if not isinstance(name_or_obj, str):
         return name_or_obj
-    try:
-        from sinref_app.app.registry import make_estimator  # where issue 29 moves the registry
-    except ModuleNotFoundError:
-        from sinref_app.app.estimators import make_estimator
+    from sinref_app.app.estimators import make_estimator
+
     return make_estimator(name_or_obj)
 
 
@@ -124,39 +122,14 @@ def find_all(session: CellSession, references: dict, *, estimator="geometric", m
 
 def _find_objects(session, report: FindReport, references: dict, est, say, cancel) -> dict:
     """``{name: FoundObject-like}`` from perception (identified objects only)."""
-    try:
-        from sinref_app.perception.find import find_objects
-    except ModuleNotFoundError as e:
-        if e.name != "sinref_app.perception.find" or session.sim is None:
-            raise
-        return _truth_masks_stand_in(session, report, references, est)
+    from sinref_app.perception.find import find_objects
+
     res = find_objects(references, report.rgb, report.depth_m, report.intrinsics, est,
                        progress=(lambda m, f: say(0.1 + 0.8 * float(f), m)),
                        cancel=(cancel.is_set if cancel is not None else None))
     report.timings_s.update({f"find_{k}": float(v) for k, v in res.timings.items()})
     # an object perception did not see in the frame has no mask: "not found"
     return {fo.name: fo for fo in res.objects if fo.name in references and fo.mask is not None}
-
-
-@dataclass
-class _StandIn:
-    name: str
-    mask: np.ndarray
-    identity_score: float
-    estimate: object
-    reason: str = ""
-
-
-def _truth_masks_stand_in(session, report: FindReport, references: dict, est) -> dict:
-    """TEMPORARY (perception is being built in parallel): the renderer's masks; flagged in the report."""
-    report.stand_ins.append("query masks from the renderer's segmentation (perception not available)")
-    out = {}
-    for name, rec in references.items():
-        m = session.sim.truth_visible_mask(name)
-        if m is None or m.sum() < 50:
-            continue
-        out[name] = _StandIn(name, m, 1.0, est.estimate(rec, report.rgb, report.depth_m, report.intrinsics, m))
-    return out
 
 
 __all__ = ["FindReport", "FoundPose", "find_all"]

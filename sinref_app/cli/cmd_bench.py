@@ -60,17 +60,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     pm.add_argument("--configs", default="cpu-small,paper")
     pm.set_defaults(func=run_model)
     for name in EXTRA_BENCH_MODULES:
-        try:
-            module = importlib.import_module(f"sinref_app.cli.{name}")
-        except ModuleNotFoundError as e:
-            if e.name == f"sinref_app.cli.{name}":  # a benchmark under construction in parallel work
-                continue
-            raise
-        module.register_bench(bsub)
+        importlib.import_module(f"sinref_app.cli.{name}").register_bench(bsub)
 
 
 #: benchmarks that live in their own module (``sinref_app.cli.<name>`` defining ``register_bench(bsub)``)
-EXTRA_BENCH_MODULES = ("bench_annotate", "bench_perception", "bench_grasp", "bench_app")
+EXTRA_BENCH_MODULES = ("bench_annotate", "bench_perception", "bench_app")
 
 
 def _environment() -> dict:

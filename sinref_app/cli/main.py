@@ -45,14 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"sinref_app.cli.cmd_{name}")
-        except ModuleNotFoundError as e:
-            # Sub-commands under construction in parallel work are listed before they exist.
-            if e.name == f"sinref_app.cli.cmd_{name}":
-                continue
-            raise
-        module.register(sub)
+        importlib.import_module(f"sinref_app.cli.cmd_{name}").register(sub)
     return parser
 
 
