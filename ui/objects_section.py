@@ -303,37 +303,14 @@ class ObjectsSection(QWidget):
 
 
 def prepare_annotation_view(state, session, name: str):
-    """Worker: the object on the board in the camera's view; returns ``(frame, staged, T_back)``.
+    """Worker: the app's teach view (:func:`sinref_app.app.teach.prepare_teach_view`)."""
+    from sinref_app.app.teach import prepare_teach_view
 
-    On ``sim://`` the simulated cell stands the object on the board (what a person does at the
-    cell) and the camera goes over the board through the safety layer (the teach flow's views);
-    at a real cell the operator has placed object and camera, and the frame is taken as is."""
-    from sinref_app.app.teach import TEACH_VIEWS, move_to_first_reachable
-
-    T_back = session.T_flange2base()
-    staged = None
-    sim = getattr(session, "sim", None)
-    if sim is not None:
-        state.progress(0.2, f"{name}: onto the board")
-        staged = sim.stage_on_board(name)
-        try:
-            views = [sim.view_pose(sim.board_centre(), az, el, d, up=(-1.0, 0.0, 0.0)) for az, el, d in TEACH_VIEWS]
-            state.progress(0.4, f"{name}: camera over the board")
-            move_to_first_reachable(session, views)
-        except BaseException:
-            sim.restore(staged)
-            raise
-    state.progress(0.8, "capture")
-    return session.capture(), staged, T_back
+    return prepare_teach_view(session, name, state.progress)
 
 
 def restore_after_annotation(state, session, staged, T_back) -> None:
-    """Worker: the camera back where it was and (sim) the object back where it stood."""
-    if session is None:
-        return
-    try:
-        if getattr(session, "sim", None) is not None:
-            session.move(T_back)
-    finally:
-        if staged is not None:
-            session.sim.restore(staged)
+    """Worker: :func:`sinref_app.app.teach.finish_teach_view`."""
+    from sinref_app.app.teach import finish_teach_view
+
+    finish_teach_view(session, staged, T_back)

@@ -61,6 +61,44 @@ def move_to_first_reachable(session: CellSession, poses: list[np.ndarray]) -> np
     raise DeviceFaultError(f"none of the {len(poses)} views is reachable: {last}")
 
 
+def prepare_teach_view(session: CellSession, name: str,
+                       progress: Callable[[float, str], None] | None = None) -> tuple:
+    """The object on the board in the camera's view; returns ``(frame, staged, T_back)`` for
+    :func:`finish_teach_view`.
+
+    On ``sim://`` the simulated cell stands the object on the board (what a person does at the
+    cell) and the camera goes over the board through the safety layer (the teach views); at a real
+    cell the operator has placed object and camera, and the frame is taken as is."""
+    say = progress or (lambda f, m: None)
+    T_back = session.T_flange2base()
+    staged = None
+    sim = session.sim
+    if sim is not None:
+        say(0.2, f"{name}: onto the board")
+        staged = sim.stage_on_board(name)
+        try:
+            views = [sim.view_pose(sim.board_centre(), az, el, d, up=(-1.0, 0.0, 0.0)) for az, el, d in TEACH_VIEWS]
+            say(0.4, f"{name}: camera over the board")
+            move_to_first_reachable(session, views)
+        except BaseException:
+            sim.restore(staged)
+            raise
+    say(0.8, "capture")
+    return session.capture(), staged, T_back
+
+
+def finish_teach_view(session: CellSession | None, staged, T_back) -> None:
+    """Undo :func:`prepare_teach_view`: the camera back where it was and (sim) the object back."""
+    if session is None:
+        return
+    try:
+        if session.sim is not None:
+            session.move(T_back)
+    finally:
+        if staged is not None:
+            session.sim.restore(staged)
+
+
 def teach_object(session: CellSession, name: str, *, board=None, operator=None, out_dir: str | Path,
                  progress: Callable[[float, str], None] | None = None) -> TeachResult:
     """Onboard ``name`` (see module docstring). Raises :class:`SinrefError` subclasses on bad
@@ -126,4 +164,4 @@ def _annotate(session, name, frame, board, operator, out_dir):
     return getattr(res, "record", None), int(getattr(res, "presses", 0) or 0), []
 
 
-__all__ = ["TEACH_VIEWS", "TeachResult", "move_to_first_reachable", "teach_object"]
+__all__ = ["TEACH_VIEWS", "TeachResult", "finish_teach_view", "move_to_first_reachable", "prepare_teach_view", "teach_object"]
