@@ -10,10 +10,11 @@ Layout of an annotated object (``OUT`` = the folder given to the annotator)::
     .OUT.annotation-wip/     beside OUT: the work in progress (frame + state.json), autosaved
                              after every change and removed once the record is saved
 
-A save writes the new record into a fresh sibling folder and then swaps it in (the old folder is
-renamed to ``OUT.<stamp>.bak``): a crash or ``kill -9`` at any moment leaves the previous record
-intact, either in ``OUT`` or, in the instant between the two renames, in its ``.bak`` (which
-:func:`recover_interrupted_save` moves back).
+A save is :func:`sinref_app.io.reference.save_reference` with the annotation's own files written
+into the same new version: a hidden sibling folder swapped in by two renames (the old folder kept as
+``OUT.<stamp>.bak``). A crash or ``kill -9`` at any moment leaves the previous complete object or
+the new complete one; killed between the two renames, :func:`sinref_app.io.reference.load_reference`
+puts the newest complete version back.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 from sinref_app.annotation.session import AnnotationSession, frame_fingerprint
 from sinref_app.errors import AutosaveMismatchError, CorruptFileError, MissingFileError, OutputNotWritableError
 from sinref_app.geometry.camera import CameraIntrinsics
-from sinref_app.io.atomic import _fsync_dir, atomic_write_image, atomic_write_json, backup_name
+from sinref_app.io.atomic import atomic_write_image, atomic_write_json, backup_name
 from sinref_app.io.images import read_depth_raw, read_rgb
 from sinref_app.io.reference import DEPTH_SCALE_M, ReferenceRecord, load_reference, save_reference
 
@@ -171,33 +172,16 @@ def resume_session(out: str | os.PathLike, board=None) -> AnnotationSession:
 # -- saving --------------------------------------------------------------------------------------
 
 
-def _write_record_folder(record: ReferenceRecord, history: dict, folder: Path) -> None:
-    save_reference(record, folder, keep_previous=False)
-    atomic_write_json(folder / "annotation.json", history)
+def _annotation_files(history: dict, views_from: Path | None = None):
+    """The ``extra`` writer of :func:`save_reference`: ``annotation.json`` (and an object's
+    ``views/`` carried over from its previous version)."""
 
+    def write(folder: Path) -> None:
+        atomic_write_json(folder / "annotation.json", history)
+        if views_from is not None and views_from.is_dir():
+            shutil.copytree(views_from, folder / "views")
 
-def swap_in(new: Path, out: Path) -> Path | None:
-    """Replace folder ``out`` by the complete folder ``new``; the old one becomes ``out.<stamp>.bak``."""
-    bak = None
-    if out.exists():
-        bak = backup_name(out)
-        os.rename(out, bak)
-    os.rename(new, out)
-    _fsync_dir(out.parent)
-    return bak
-
-
-def recover_interrupted_save(out: str | os.PathLike) -> bool:
-    """If a save was killed between its two renames (``out`` missing, a ``.bak`` present), move the
-    newest backup back. Returns whether anything was recovered."""
-    out = Path(out)
-    if out.exists():
-        return False
-    baks = sorted(out.parent.glob(f"{out.name}.*.bak"), key=lambda p: p.stat().st_mtime)
-    if not baks:
-        return False
-    os.rename(baks[-1], out)
-    return True
+    return write
 
 
 def save_annotation(session: AnnotationSession, out: str | os.PathLike, *, extra: dict | None = None,
@@ -215,14 +199,9 @@ def save_annotation(session: AnnotationSession, out: str | os.PathLike, *, extra
     if extra:
         history.update(extra)
     check_writable(out)
-    tmp = out.parent / f".{out.name}.saving-{uuid.uuid4().hex[:8]}"
     try:
-        _write_record_folder(record, history, tmp)
-        if keep_views and (out / "views").is_dir():
-            shutil.copytree(out / "views", tmp / "views")
-        swap_in(tmp, out)
+        save_reference(record, out, extra=_annotation_files(history, out / "views" if keep_views else None))
     except OSError as e:
-        shutil.rmtree(tmp, ignore_errors=True)
         raise _writable_error(out, e) from e
     wip = wip_dir(out)
     if wip.exists():
@@ -242,12 +221,9 @@ def save_view(record: ReferenceRecord, history: dict, object_dir: str | os.PathL
     k = 1 + max([int(p.name) for p in views.glob("*") if p.name.isdigit()] or [0])
     dest = views / str(k)
     check_writable(dest)
-    tmp = views / f".{k}.saving-{uuid.uuid4().hex[:8]}"
     try:
-        _write_record_folder(record, history, tmp)
-        swap_in(tmp, dest)
+        save_reference(record, dest, extra=_annotation_files(history))
     except OSError as e:
-        shutil.rmtree(tmp, ignore_errors=True)
         raise _writable_error(dest, e) from e
     return dest
 

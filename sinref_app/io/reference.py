@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -96,8 +97,13 @@ class ReferenceRecord:
         return float(np.linalg.norm(self.box_size_m))
 
 
-def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_previous: bool = True) -> Path:
+def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_previous: bool = True,
+                   extra: Callable[[Path], None] | None = None) -> Path:
     """Validate and write ``record`` as ``folder``; returns the folder.
+
+    ``extra(tmp_folder)`` writes further files of the same version (the annotator's
+    ``annotation.json`` and ``views/``) into the new folder before ``record.json``, so they are
+    swapped in with it, all or nothing.
 
     Written whole or not at all: the new version is written into a hidden sibling
     (``.NAME.saving-XXXX``, ``record.json`` last), then swapped in by two renames (the previous
@@ -120,7 +126,7 @@ def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_p
             shutil.rmtree(stale, ignore_errors=True)
     tmp = folder.parent / f".{folder.name}.saving-{uuid.uuid4().hex[:8]}"
     try:
-        _write_record_files(record, tmp)
+        _write_record_files(record, tmp, extra)
         if folder.exists():
             old = backup_name(folder) if keep_previous else folder.parent / f".{folder.name}.replaced-{uuid.uuid4().hex[:8]}"
             os.rename(folder, old)
@@ -137,8 +143,10 @@ def save_reference(record: ReferenceRecord, folder: str | os.PathLike, *, keep_p
     return folder
 
 
-def _write_record_files(record: ReferenceRecord, folder: Path) -> None:
+def _write_record_files(record: ReferenceRecord, folder: Path, extra: Callable[[Path], None] | None = None) -> None:
     folder.mkdir(parents=True, exist_ok=False)
+    if extra is not None:
+        extra(folder)
     atomic_write_image(folder / "rgb.png", np.asarray(record.rgb, np.uint8))
     raw = np.clip(np.round(np.nan_to_num(record.depth_m) / DEPTH_SCALE_M), 0, 65535).astype(np.uint16)
     atomic_write_image(folder / "depth.png", raw)

@@ -1,4 +1,6 @@
-"""``kill -9`` during a save leaves the previous record intact (a real child process, SIGKILL).
+"""``kill -9`` during a save leaves a complete record: the previous one, or (killed between the
+two renames of the folder swap, where the new version is already complete) the new one, which
+``load_reference`` puts back — never a mix (a real child process, SIGKILL).
 
 The child saves a new version of the record and stops at a chosen point of the save (inside the
 new record's file writes, or between the two renames of the folder swap), tells the parent so on
@@ -20,7 +22,7 @@ import pytest
 
 from sinref_app.annotation.nudges import Action
 from sinref_app.annotation.session import AnnotationSession
-from sinref_app.annotation.store import recover_interrupted_save, save_annotation
+from sinref_app.annotation.store import save_annotation
 from sinref_app.io.reference import load_reference
 
 BOARD = "opencv_tutorial_5x7"
@@ -93,6 +95,7 @@ def test_kill_9_during_a_save_keeps_the_previous_record(snap, tmp_path, where):
     out = save_annotation(s, tmp_path / "ref")  # version A
     before = _digest(out)
     T_a = load_reference(out).T_obj2cam
+    box_size_a = load_reference(out).box_size_m
     i = snap.intrinsics
     np.savez(tmp_path / "frame.npz", rgb=snap.rgb, depth=snap.depth_m, K=[i.fx, i.fy, i.cx, i.cy], wh=[i.width, i.height])
     child = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path / "frame.npz"), str(out), where],
@@ -105,9 +108,14 @@ def test_kill_9_during_a_save_keeps_the_previous_record(snap, tmp_path, where):
         child.kill()
         child.wait()
     assert child.returncode == -signal.SIGKILL
-    if where == "renames":
-        assert not out.exists()  # killed between the renames: the previous record is the .bak
-        assert recover_interrupted_save(out)
-    assert _digest(out) == before
-    rec = load_reference(out)
-    assert np.allclose(rec.T_obj2cam, T_a)
+    if where == "files":  # killed inside the new version's writes: the previous record, untouched
+        assert _digest(out) == before
+        assert np.allclose(load_reference(out).T_obj2cam, T_a)
+        return
+    assert not out.exists()  # killed between the renames: the previous is the .bak, the new one complete
+    rec = load_reference(out)  # puts the newest complete version back: B, whose writes had all finished
+    assert (out / "annotation.json").is_file()
+    assert _digest(out) != before
+    # B is 4 coarse grow steps (5 mm each) taller than A; the proposal's own float rounding of the
+    # box faces moves that by far less than 1 mm
+    assert abs(float(rec.box_size_m[2]) - float(box_size_a[2]) - 0.02) < 1e-3
