@@ -116,7 +116,8 @@ class Project:
         if not self.references_dir.is_dir():
             return []
         return sorted(p.name for p in self.references_dir.iterdir()
-                      if p.is_dir() and not p.name.endswith(".bak") and (p / "record.json").is_file())
+                      if p.is_dir() and not p.name.startswith(".") and not p.name.endswith(".bak")
+                      and (p / "record.json").is_file())  # hidden: a save's new version not yet swapped in
 
     def objects(self) -> list[ObjectEntry]:
         from sinref_app.io.bop import load_json

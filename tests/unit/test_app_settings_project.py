@@ -121,3 +121,14 @@ def test_thumbnail_is_square_and_centred_on_the_mask():
     th = make_thumbnail(rec.rgb, rec.mask, 32)
     assert th.shape == (32, 32, 3)
     assert th[16, 16, 0] == 200  # the object's colour at the centre
+
+
+def test_a_killed_saves_hidden_new_version_is_not_listed_as_an_object(tmp_path):
+    """A save killed before its swap leaves ``.NAME.saving-*`` (a complete record.json inside):
+    not an object of the project; the record itself is still the previous one."""
+    import shutil
+
+    proj = Project.open(tmp_path / "p")
+    proj.add_object(_record("box"))
+    shutil.copytree(proj.references_dir / "box", proj.references_dir / ".box.saving-1234abcd")
+    assert proj.object_names() == ["box"]
