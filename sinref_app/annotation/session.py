@@ -113,14 +113,7 @@ class AnnotationSession:
 
     def apply(self, action: Action) -> Box:
         """Nudge the current box; drops any redo tail."""
-        new = apply_action(self.box, action)
-        del self.boxes[self.index + 1:]
-        del self.actions[self.index + 1:]
-        self.boxes.append(new)
-        self.actions.append(action)
-        self.index += 1
-        self._changed()
-        return new
+        return self.set_box(apply_action(self.box, action), action)
 
     def set_box(self, box: Box, action: Action | None = None) -> Box:
         """Replace the current box by ``box`` as one history step (e.g. restoring a state)."""
