@@ -16,6 +16,7 @@ import numpy as np
 from sinref_app.annotation.box import T_UP2BOARD, Box, Rz, points_in_box
 from sinref_app.calibration.boards import BoardSpec
 from sinref_app.errors import InvalidDepthError, ObjectNotFoundError
+from sinref_app.estimation.support_plane import ransac_plane
 from sinref_app.geometry.camera import CameraIntrinsics, check_depth_valid
 from sinref_app.geometry.transforms import apply_T, invert_T
 
@@ -101,12 +102,11 @@ def _in_rect(P: np.ndarray, lo: np.ndarray, hi: np.ndarray, grow: float = 0.0) -
 
 
 def fit_plane(xyz_up: np.ndarray, valid: np.ndarray, board: BoardSpec, rng_seed: int = 0) -> Plane:
-    """Refine the board plane (z = 0 in the up frame) from the depth with Open3D's RANSAC.
+    """Refine the board plane (z = 0 in the up frame) from the depth
+    (:func:`sinref_app.estimation.support_plane.ransac_plane`).
 
     Uses the points within :data:`PLANE_BAND_M` of z = 0 over the board's rectangle; falls back to
     the board pose's plane where too few are visible (board mostly hidden)."""
-    import open3d as o3d
-
     lo, hi = board_rectangle_up(board)
     step = 2  # every other row and column: plenty of board points, a quarter of the work
     P = xyz_up[::step, ::step][valid[::step, ::step]]
@@ -116,27 +116,15 @@ def fit_plane(xyz_up: np.ndarray, valid: np.ndarray, board: BoardSpec, rng_seed:
         return Plane((0.0, 0.0, 1.0), 0.0, 0)
     if len(P) > PLANE_MAX_POINTS:  # a fixed stride keeps it deterministic and fast
         P = P[:: int(np.ceil(len(P) / PLANE_MAX_POINTS))]
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
-    o3d.utility.random.seed(rng_seed)
-    (a, b, c, d), inl = pc.segment_plane(distance_threshold=0.003, ransac_n=3, num_iterations=200)
-    n = np.array([a, b, c])
-    if c < 0:
-        n, d = -n, -d
-    norm = np.linalg.norm(n)
-    n, d = n / norm, d / norm
+    # the project's deterministic RANSAC (seeded, refit by SVD on its inliers): the same frame gives
+    # the same plane, hence the same proposal, on every run
+    n, offset, _ = ransac_plane(P, 0.003, np.random.default_rng(rng_seed), n_hypotheses=200)
+    if n[2] < 0:
+        n, offset = -n, -offset
+    d = -offset
     if n[2] < np.cos(np.radians(10)):  # the depth disagrees with the board by >10 deg: trust the board
         return Plane((0.0, 0.0, 1.0), 0.0, 0)
-    # least-squares refits on the points within 3 mm: Open3D's RANSAC runs on several threads and
-    # its sample varies from run to run; the refit lands on the same inlier set, so the same plane
-    inl = np.zeros(0, int)
-    for _ in range(5):
-        inl = np.flatnonzero(np.abs(P @ n + d) < 0.003)
-        if len(inl) < 50:
-            break
-        c = P[inl].mean(axis=0)
-        n = np.linalg.svd(P[inl] - c, full_matrices=False)[2][2]
-        n = n if n[2] > 0 else -n
-        d = -float(n @ c)
+    inl = np.flatnonzero(np.abs(P @ n + d) < 0.003)
     return Plane(tuple(float(v) for v in n), float(d), int(len(inl)))
 
 

@@ -61,7 +61,7 @@ def fit_support_plane(depth_m: np.ndarray, mask: np.ndarray, intrinsics: CameraI
         u, v = u[sel], v[sel]
     z = depth_m[v, u]
     P = np.stack([(u - intrinsics.cx) * z / intrinsics.fx, (v - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
-    n, offset, frac = _ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
+    n, offset, frac = ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
     if frac < 0.5:
         return None
     return _plane_towards_camera(n, offset, frac)  # the camera at the origin is "above" the table
@@ -78,7 +78,7 @@ def fit_visible_face(points_cam: np.ndarray, object_size: float, min_fraction: f
     P = np.asarray(points_cam, dtype=np.float64)
     if len(P) < 30:
         return None
-    n, offset, frac = _ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
+    n, offset, frac = ransac_plane(P, max(0.02 * object_size, 0.002), np.random.default_rng(0))
     if frac < min_fraction:
         return None
     return _plane_towards_camera(n, offset, frac)
@@ -91,7 +91,7 @@ def _plane_towards_camera(n: np.ndarray, offset: float, inlier_fraction: float) 
     return Plane(n, float(offset), float(inlier_fraction))
 
 
-def _ransac_plane(P: np.ndarray, dist: float, rng: np.random.Generator, n_hypotheses: int = 300) -> tuple[np.ndarray, float, float]:
+def ransac_plane(P: np.ndarray, dist: float, rng: np.random.Generator, n_hypotheses: int = 300) -> tuple[np.ndarray, float, float]:
     """Deterministic plane RANSAC: (unit normal, offset with n.p = offset, inlier fraction), refit by SVD."""
     idx = rng.integers(0, len(P), size=(n_hypotheses, 3))
     A, B, C = P[idx[:, 0]], P[idx[:, 1]], P[idx[:, 2]]

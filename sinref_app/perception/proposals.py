@@ -3,7 +3,7 @@
 Pipeline, all in the query camera frame (metres) and pixel grid:
 
 1. **Support plane**: a deterministic RANSAC plane through a subsample of the valid depth
-   (:func:`sinref_app.estimation.support_plane._ransac_plane`, refit by SVD); the dominant plane of
+   (:func:`sinref_app.estimation.support_plane.ransac_plane`, refit by SVD); the dominant plane of
    a table-top scene is the table. Its normal is turned towards the camera.
 2. **Object pixels**: valid depth at least ``min_height_m`` above the plane and at most
    ``max_height_m`` (points "far beyond the table": the gripper's fingers close to the lens, the
