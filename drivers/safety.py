@@ -150,6 +150,16 @@ class SafeRobot:
     def _emergency_stop(self, reason: str) -> None:
         """Stop the robot, latch the fault and report; never raises."""
         self.fault = reason
+        self._stop_robot(reason)
+
+    def halt(self, reason: str) -> None:
+        """The operator's STOP, safe from any thread, never raises: the fault is latched first (an
+        earlier one is kept), so the next move of a running flow is refused, then the robot stops."""
+        if self.fault is None:
+            self.fault = f"operator stop: {reason}"
+        self._stop_robot(reason)
+
+    def _stop_robot(self, reason: str) -> None:
         try:
             self.robot.stop()
             self._report(f"robot stopped: {reason}")
@@ -186,6 +196,11 @@ class SafeRobot:
 
     def _tool_points(self, T: NDArray[np.float64]) -> NDArray[np.float64]:
         return apply_T(T, np.asarray(self.limits.tool_points, float))
+
+    def check_pose(self, T_flange2base: ArrayLike, what: str = "target") -> None:
+        """Raise :class:`SafetyViolation` unless the tool points at this flange pose lie inside the
+        workspace and outside every keep-out zone (the static part of :meth:`check_linear`)."""
+        self._points_inside(self._tool_points(np.asarray(T_flange2base, float)), what)
 
     def check_linear(self, T_target: ArrayLike, speed: float, accel: float, current: RobotStatus) -> NDArray[np.float64]:
         """Raise :class:`SafetyViolation` unless the linear move is allowed; returns the checked target."""

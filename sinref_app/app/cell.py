@@ -174,7 +174,7 @@ class CellSession:
         if self.sim is not None:
             return bool(self.sim.reachable(T_flange2base))
         try:
-            self.robot._points_inside(self.robot._tool_points(np.asarray(T_flange2base, float)), "target")
+            self.robot.check_pose(T_flange2base)
             return True
         except SinrefError:
             return False
@@ -220,13 +220,7 @@ class CellSession:
         """Halt robot and gripper through the safety layer; safe from any thread, never raises."""
         self.stop_reason = reason
         self.stopped.set()
-        safe = self.robot
-        if safe.fault is None:
-            safe.fault = f"operator stop: {reason}"  # latch first: the flow's next move is refused
-        try:
-            safe.stop()
-        except Exception as e:  # the link may be down; the hardware E-stop remains
-            safe._report(f"robot stop FAILED ({e}) after: {reason} — use the hardware E-stop")
+        self.robot.halt(reason)  # latches the fault first: the flow's next move is refused
         try:
             st = self.gripper.status()
             self.gripper.move_to(float(np.clip(st.position, 0.0, 1.0)), 0.3, 0.5, wait=False)  # hold where it is
