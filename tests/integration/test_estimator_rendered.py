@@ -12,21 +12,12 @@ from sinref_app.bench.predict import predict_dataset
 from sinref_app.app.estimators import make_estimator
 from sinref_app.io.bop import BopDataset
 from sinref_app.metrics.evaluation import evaluate_results
-from sinref_app.io.bop_protocol import load_refs
 from sinref_app.metrics.pose_errors import add_or_adds
 
 
 @pytest.fixture(scope="module")
-def rendered_set(tmp_path_factory):
-    from sinref_app.sim.generate import SynthConfig, generate
-    from sinref_app.sim.objects import resolve_objects
-
-    out = tmp_path_factory.mktemp("rendered")
-    cfg = SynthConfig(out=out, objects=tuple(resolve_objects(["ycb:cracker", "ycb:mustard", "lm:6"])), scenes=2, frames=4,
-                      seed=11, split="test", workers=1, nonplanar_fraction=0.0)
-    generate(cfg, progress=False)
-    ds = BopDataset(out)
-    return ds, load_refs(ds)
+def rendered_set(render_small_set):
+    return render_small_set("rendered", scenes=2, frames=4, seed=11)
 
 
 def _cracker_reference(ds, refs):

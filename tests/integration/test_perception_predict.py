@@ -14,22 +14,12 @@ import pytest
 
 from sinref_app.bench.predict import predict_dataset
 from sinref_app.app.estimators import make_estimator
-from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import read_results
-from sinref_app.io.bop_protocol import load_refs
 
 
 @pytest.fixture(scope="module")
-def rendered_set(tmp_path_factory):
-    from sinref_app.sim.generate import SynthConfig, generate
-    from sinref_app.sim.objects import resolve_objects
-
-    out = tmp_path_factory.mktemp("percept_set")
-    cfg = SynthConfig(out=out, objects=tuple(resolve_objects(["ycb:cracker", "ycb:mustard", "lm:6"])), scenes=1, frames=3,
-                      seed=5, split="test", workers=1, nonplanar_fraction=0.0)
-    generate(cfg, progress=False)
-    ds = BopDataset(out)
-    return ds, load_refs(ds)
+def rendered_set(render_small_set):
+    return render_small_set("percept_set", scenes=1, frames=3, seed=5)
 
 
 def _cnos_file_from_gt(ds, path):
