@@ -116,6 +116,7 @@ class GeometricConfig:
     min_score: float = 0.0
     seed: int = 0
     threads: int = 2  # worker threads of the rotation-grid search (1 = in the calling thread)
+    max_candidates: int = 32  # refined candidates returned in ``PoseEstimate.details["candidates"]``
 
     def __post_init__(self) -> None:
         if self.flip_axes not in ("principal", "box", "both"):
@@ -712,6 +713,15 @@ class GeometricBackend:
         return Correspondences(np.arange(len(query_focal)), foot, w, {"max_dist": dist})
 
 
+def candidate_records(candidates: list, at_most: int) -> list[dict]:
+    """The refined candidates of the global alignment, best rank first, as plain records for a
+    re-ranker above this layer (the learned verifier): ``name`` (seed), ``rank``
+    (:attr:`PoseScore.rank`), ``T_obj2cam`` (4x4 float64, metres, object -> query camera, after
+    ICP, before the loop's WSVD refinement) and ``score`` (:class:`PoseScore`)."""
+    return [{"name": name, "rank": float(rank), "T_obj2cam": np.array(T, dtype=np.float64), "score": sc}
+            for rank, name, T, sc in candidates[:at_most]]
+
+
 class GeometricEstimator:
     """Single-reference pose estimator from geometry + colour (no learning, no weights)."""
 
@@ -783,4 +793,6 @@ class GeometricEstimator:
         timings["total_s"] = time.perf_counter() - t_start
         if final.score < self.config.min_score:
             return PoseEstimate.none(f"best pose scores {final.score:.2f} < min_score {self.config.min_score:.2f}", timings)
-        return PoseEstimate(T, final.score, timings, "", {"score": final.as_dict(), "hypotheses": q_state.hypotheses[:8]})
+        return PoseEstimate(T, final.score, timings, "", {
+            "score": final.as_dict(), "hypotheses": q_state.hypotheses[:8],
+            "candidates": candidate_records(q_state.candidates, self.config.max_candidates)})
