@@ -4,6 +4,8 @@ Examples::
 
     sinref train --data data/train --config cpu-small --out runs/cpu-small
     sinref train --data data/train --config cpu-small --out runs/cpu-small --resume runs/cpu-small/checkpoint
+    sinref train --data data/train --holdout-every 10 --bg-weight 0.1 --out runs/cpu-small  # scenes 9, 19, ... held out
+    sinref train --diagnose --data data/train --holdout-every 10 --weights assets/weights/cpu-small --pairs 64
     torchrun --nproc_per_node=4 -m sinref_app train --data data/train --config paper --out runs/paper
 
 Writes ``OUT/checkpoint/`` (model.safetensors + config.json, loadable with
@@ -20,6 +22,18 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("train", help="train the learned SinRef-6D network on a BOP dataset",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="BOP dataset root (scenes under train_pbr/, train/ or test/)")
+    p.add_argument("--diagnose", action="store_true",
+                   help="do not train: print the correspondence diagnostics of --weights on pairs of --data"
+                        " (the held-out scenes with --holdout-every)")
+    p.add_argument("--weights", default=None, help="--diagnose: checkpoint folder [default: the shipped cpu-small]")
+    p.add_argument("--pairs", type=int, default=64, help="--diagnose: number of pairs [default 64]")
+    p.add_argument("--min-scene", type=int, default=0, help="--diagnose: only scenes with id >= this")
+    p.add_argument("--json", default=None, help="--diagnose: also write the numbers to this JSON file")
+    p.add_argument("--holdout-every", type=int, default=0,
+                   help="hold out scenes N-1, 2N-1, ...: training skips them, --diagnose uses only them [default 0: none]")
+    p.add_argument("--init", default=None, help="initialise the weights from this checkpoint (fresh optimiser and schedule)")
+    p.add_argument("--bg-weight", type=float, default=None,
+                   help="class weight of the background slot in the correspondence CE [default 1: published]")
     p.add_argument("--config", default="cpu-small", help="model configuration: cpu-small, paper (or tiny)")
     p.add_argument("--out", default="runs/sinref", help="output folder")
     p.add_argument("--resume", default=None, help="checkpoint folder to resume from (weights + optimizer + step)")
@@ -39,13 +53,40 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    if args.diagnose:
+        return _diagnose(args)
     from sinref_app.model.train import train
 
     s = train(args.data, args.config, args.out, resume=args.resume, split=args.split, seed=args.seed,
               max_steps=args.steps, max_minutes=args.minutes, batch_size=args.batch_size, lr=args.lr,
               checkpoint_every_s=args.checkpoint_every, pose_loss_weight=args.pose_loss_weight,
+              bg_weight=args.bg_weight, holdout_every=args.holdout_every, init=args.init,
               threads=args.threads, max_instances=args.max_instances,
               progress=not args.no_progress)
     print(f"trained {s['step']} steps in {s['elapsed_s']:.0f} s; recent mean loss {s['recent_loss_mean']};"
           f" checkpoint in {args.out}/checkpoint")
+    return 0
+
+
+def _diagnose(args) -> int:
+    import torch
+
+    from sinref_app.io.atomic import atomic_write_json
+    from sinref_app.model.data import BopPairSampler, held_out_scene
+    from sinref_app.model.diagnose import diagnose, format_report
+    from sinref_app.model.estimator import load_network
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    net, path = load_network(args.weights)
+    every, lo = args.holdout_every, args.min_scene
+    sampler = BopPairSampler(args.data, args.split, max_instances=args.max_instances, progress=not args.no_progress,
+                             scene_filter=lambda sid: sid >= lo and (not every or held_out_scene(sid, every)))
+    res = diagnose(net, sampler, n_pairs=args.pairs, seed=args.seed)
+    print(f"weights {path}; data {args.data} ({sampler.split}, {len(sampler)} instances"
+          f"{f', held-out scenes (id % {every} == {every - 1})' if every else ''}{f', scene id >= {lo}' if lo else ''})")
+    print(format_report(res))
+    if args.json:
+        atomic_write_json(args.json, {"weights": path, "data": str(args.data), "holdout_every": every, "min_scene": lo,
+                                      "pairs": args.pairs, "seed": args.seed, "stages": res})
     return 0

@@ -123,6 +123,8 @@ class TrainConfig:
     max_steps: int = 20000
     grad_clip: float = 5.0
     pose_loss_weight: float = 0.0  # optional WSVD soft-ADD term (not in the published code)
+    # class weight of the background slot in both cross entropies (published: 1; see loss.py)
+    bg_weight: float = 1.0
     checkpoint_every_s: float = 180.0
     log_every: int = 10
     # augmentation

@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -193,18 +194,28 @@ def collate(samples: list[dict]):
     return {k: torch.from_numpy(np.stack([s[k] for s in samples])) for k in samples[0]}
 
 
+def held_out_scene(scene_id: int, every: int) -> bool:
+    """The held-out scenes of a training set: every ``every``-th (ids ``every - 1``, ``2 every - 1``,
+    ...), spread over the set so that they exist early in a generation run; ``every`` 0 = none."""
+    return every > 0 and scene_id % every == every - 1
+
+
 class BopPairSampler:
     """Loads every usable instance of a BOP split into memory (crops only) and samples pairs."""
 
     def __init__(self, root: str | os.PathLike, split: str | None = None, *, min_visib_px: int = 150,
-                 min_visib_fract: float = 0.3, max_instances: int | None = None, progress: bool = True) -> None:
+                 min_visib_fract: float = 0.3, max_instances: int | None = None, progress: bool = True,
+                 scene_filter: Callable[[int], bool] | None = None) -> None:
+        """``scene_filter(scene_id)`` False drops a scene (see :func:`held_out_scene`)."""
         from sinref_app.io.bop import BopDataset
 
         self.ds = BopDataset(root)
         self.root = Path(root)
         self.split = split or self._default_split()
         self.views: list[ViewCrop] = []
-        scenes = self.ds.scene_ids(self.split)
+        scenes = [sid for sid in self.ds.scene_ids(self.split) if scene_filter is None or scene_filter(int(sid))]
+        if not scenes:
+            raise DatasetError(f"no scene of {self.root / self.split} passes the scene filter")
         try:
             from tqdm import tqdm
         except ImportError:  # pragma: no cover

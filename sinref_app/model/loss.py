@@ -33,11 +33,28 @@ def correspondence_labels(q_pts: torch.Tensor, r_pts: torch.Tensor, R_gt: torch.
     return torch.where(d1 <= thres, i1 + 1, 0), torch.where(d2 <= thres, i2 + 1, 0)
 
 
-def correspondence_loss(S: torch.Tensor, lab1: torch.Tensor, lab2: torch.Tensor) -> torch.Tensor:
+def correspondence_loss(S: torch.Tensor, lab1: torch.Tensor, lab2: torch.Tensor, bg_weight: float = 1.0) -> torch.Tensor:
     """S (B, N1+1, N2+1) -> scalar: rows (query points) and columns (reference points) classify
-    over {bg} + the other cloud."""
-    l1 = F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1)
-    l2 = F.cross_entropy(S[:, :, 1:], lab2)
+    over {bg} + the other cloud.
+
+    ``bg_weight`` is the class weight of the background slot (published: 1). Why it exists: the
+    background is ONE class while a foreground point's mass is shared by the ~10 reference points
+    inside the threshold (the label is the nearest one, its neighbours look alike), so with equal
+    weights the argmax is "background" unless the network is k times surer of foreground than of
+    background; a weight near 1/k makes the argmax decide foreground vs background by their total
+    masses. The mean is weighted (``F.cross_entropy(weight=...)``), so the loss scale stays that of
+    the plain CE.
+    """
+    if bg_weight == 1.0:
+        l1 = F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1)
+        l2 = F.cross_entropy(S[:, :, 1:], lab2)
+    else:
+        w1 = S.new_ones(S.shape[2])
+        w1[0] = bg_weight
+        w2 = S.new_ones(S.shape[1])
+        w2[0] = bg_weight
+        l1 = F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1, weight=w1)
+        l2 = F.cross_entropy(S[:, :, 1:], lab2, weight=w2)
     return 0.5 * (l1 + l2)
 
 
@@ -82,10 +99,11 @@ def pose_loss(S: torch.Tensor, q: torch.Tensor, r: torch.Tensor, R_gt: torch.Ten
 
 def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 10.0, 5.0, 1.25, 1.0),
                      trans_std: float = 0.2, gen: torch.Generator | None = None,
-                     pose_loss_weight: float = 0.0) -> tuple[torch.Tensor, dict]:
+                     pose_loss_weight: float = 0.0, bg_weight: float = 1.0) -> tuple[torch.Tensor, dict]:
     """Loss and metrics for one batch (keys as produced by :mod:`sinref_app.model.data`).
 
-    ``pose_loss_weight`` > 0 adds :func:`pose_loss` of the last block of every iteration."""
+    ``pose_loss_weight`` > 0 adds :func:`pose_loss` of the last block of every iteration;
+    ``bg_weight`` is the background slot's class weight (:func:`correspondence_loss`)."""
     cfg = net.cfg
     q, r = batch["q_pts"], batch["r_pts"]  # (B, N, 3) radius units
     R_gt, t_gt = batch["R_gt"], batch["t_gt"]
@@ -107,7 +125,7 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
         d_q = net.dense_features(q_focal, f_img_q)
         sims = net.match(it, d_q, idx_q, geo_q, d_r, idx_r, geo_r, all_blocks=True)
         for S in sims:
-            ce = correspondence_loss(S, lab1, lab2)
+            ce = correspondence_loss(S, lab1, lab2, bg_weight)
             ce_total += float(ce.detach())
             total = total + ce
         if pose_loss_weight > 0:

@@ -94,8 +94,8 @@ class SinRefNet(nn.Module):
         return sims
 
     def forward(self, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 10.0, 5.0, 1.25, 1.0), trans_std: float = 0.2,
-                gen: torch.Generator | None = None, pose_loss_weight: float = 0.0):
+                gen: torch.Generator | None = None, pose_loss_weight: float = 0.0, bg_weight: float = 1.0):
         """Training forward: (loss, metrics) of :func:`sinref_app.model.loss.training_forward`."""
         from sinref_app.model.loss import training_forward
 
-        return training_forward(self, batch, rot_std_deg, trans_std, gen, pose_loss_weight)
+        return training_forward(self, batch, rot_std_deg, trans_std, gen, pose_loss_weight, bg_weight)

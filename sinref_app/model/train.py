@@ -31,7 +31,7 @@ from sinref_app.errors import DatasetError, ModelError
 from sinref_app.io.atomic import atomic_write_json
 from sinref_app.model.checkpoint import load_checkpoint, load_optimizer, load_state_into, read_meta, save_checkpoint
 from sinref_app.model.config import TRAIN_CONFIGS, TrainConfig, get_config
-from sinref_app.model.data import BopPairSampler, collate, make_pair
+from sinref_app.model.data import BopPairSampler, collate, held_out_scene, make_pair
 from sinref_app.model.network import SinRefNet
 
 LOG_FIELDS = ("step", "loss", "ce", "acc_0", "acc_1", "rot_err_deg_0", "fg_frac", "pose_loss_0", "pose_loss_1", "lr", "elapsed_s")
@@ -136,8 +136,8 @@ def _setup_ddp() -> tuple[int, int, torch.device, bool]:
 def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resume: str | os.PathLike | None = None,
           split: str | None = None, seed: int = 0, max_steps: int | None = None, max_minutes: float | None = None,
           batch_size: int | None = None, lr: float | None = None, checkpoint_every_s: float | None = None,
-          pose_loss_weight: float | None = None,
-          threads: int | None = 2, max_instances: int | None = None, progress: bool = True,
+          pose_loss_weight: float | None = None, bg_weight: float | None = None, holdout_every: int = 0,
+          init: str | os.PathLike | None = None, threads: int | None = 2, max_instances: int | None = None, progress: bool = True,
           sampler: BopPairSampler | None = None, should_stop: Callable[[], bool] | None = None) -> dict:
     """Train ``config`` on the BOP dataset ``data``; returns the run summary (also in train_summary.json)."""
     if threads:
@@ -145,7 +145,8 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
     cfg = get_config(config)
     tcfg = TRAIN_CONFIGS.get(config, TrainConfig())
     over = {k: v for k, v in (("batch_size", batch_size), ("lr", lr), ("max_steps", max_steps),
-                              ("checkpoint_every_s", checkpoint_every_s), ("pose_loss_weight", pose_loss_weight)) if v is not None}
+                              ("checkpoint_every_s", checkpoint_every_s), ("pose_loss_weight", pose_loss_weight),
+                              ("bg_weight", bg_weight)) if v is not None}
     tcfg = dataclasses.replace(tcfg, **over)
     rank, world, device, created_group = _setup_ddp()
     ddp = _use_ddp()
@@ -164,10 +165,18 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
         load_optimizer(resume, opt)
         start_step = int(meta.get("train", {}).get("step", 0))
         elapsed0 = float(meta.get("train", {}).get("elapsed_s", 0.0))
+    elif init is not None:  # weights only (fine-tuning): fresh optimiser, step 0, this run's schedule
+        meta = read_meta(init)
+        if meta["model"].get("name") != cfg.name:
+            raise ModelError(f"cannot initialise from {init}: configuration {meta['model'].get('name')!r}, not {cfg.name!r}")
+        loaded, _ = load_checkpoint(init)
+        load_state_into(net, loaded.state_dict(), f"checkpoint {init}")
     model: torch.nn.Module = net
     if ddp:
         model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
-    sampler = sampler or BopPairSampler(data, split, max_instances=max_instances, progress=progress and rank == 0)
+    keep = (lambda sid: not held_out_scene(sid, holdout_every)) if holdout_every else None
+    sampler = sampler or BopPairSampler(data, split, max_instances=max_instances, progress=progress and rank == 0,
+                                        scene_filter=keep)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     log_csv = out / "loss_log.csv"
@@ -197,6 +206,7 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
 
     def _state() -> dict:
         return {"step": step, "seed": seed, "data": str(data), "split": sampler.split, "instances": len(sampler),
+                "holdout_every": holdout_every, "init": str(init) if init is not None else None,
                 "elapsed_s": elapsed0 + time.perf_counter() - t_start, "train_config": tcfg.to_dict(), "world_size": world,
                 "recent_loss_mean": float(np.mean(recent[-50:])) if recent else None, "skipped_steps": skipped}
 
@@ -218,7 +228,7 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
                 g["lr"] = tcfg.lr * lr_factor(step, tcfg.warmup_steps, tcfg.max_steps)
             gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
             # through model(...) so that DDP's backward hooks average the gradients across ranks
-            loss, metrics = model(batch, tcfg.rot_noise_deg, tcfg.trans_noise, gen, tcfg.pose_loss_weight)
+            loss, metrics = model(batch, tcfg.rot_noise_deg, tcfg.trans_noise, gen, tcfg.pose_loss_weight, tcfg.bg_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip or float("inf"))
