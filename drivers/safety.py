@@ -138,9 +138,9 @@ class SafeRobot:
         self._last_kick = time.monotonic()
 
     # ------------------------------------------------------------------ reporting
-    def _report(self, msg: str) -> None:
+    def _report(self, msg: str, level: int = logging.WARNING) -> None:
         self.events.append(msg)
-        log.warning("%s", msg)
+        log.log(level, "%s", msg)
         if self.on_event is not None:
             try:
                 self.on_event(msg)
@@ -266,7 +266,8 @@ class SafeRobot:
             if not self.assume_yes:
                 raise SafetyViolation("no operator confirmation available; headless runs must pass assume_yes=True"
                                       " (CLI: --confirm)")
-            self._report(f"auto-confirmed (assume_yes): {req.describe()}")
+            # recorded like every event, logged at INFO: one warning per motion flooded stderr
+            self._report(f"auto-confirmed (assume_yes): {req.describe()}", logging.INFO)
             return
         if not self.confirm(req):
             raise SafetyViolation(f"operator declined: {req.describe()}")

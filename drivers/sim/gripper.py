@@ -8,6 +8,11 @@ registers. A close that stops short of its target with both fingers touching the
 reports ``OBJECT_CAUGHT`` (the DH "object caught" state); if the object later slips out and the
 fingers travel on, the status becomes ``OBJECT_DROPPED``. Nothing is attached or teleported:
 whether an object stays in the hand is decided by contact friction alone.
+
+The catch is latched by the command, never by a status read: a waited move (``wait=True``, what
+the flows use) that ends with the part caught latches it, and a later ``status()`` reports
+``OBJECT_DROPPED`` once the fingers travel on. ``status()`` only reads (polling it, or not, changes
+nothing); after a ``wait=False`` close it reads the fingers as they are, without the latch.
 """
 
 from __future__ import annotations
@@ -50,19 +55,19 @@ class SimGripper:
         both = left & right
         return min(both) if both else None
 
-    def _state(self) -> GripState:
+    def _state(self) -> tuple[GripState, int | None]:
+        """(state, body held) from the fingers and the latch; reads only."""
         opening = self._opening_m()
         target_m = self._target * PGI_STROKE_M
         held = self._common_contact()
         blocked = opening > target_m + CAUGHT_GAP_M
         if self._caught and not (blocked and held is not None):
-            return GripState.OBJECT_DROPPED  # the fingers moved on after a catch: the object slipped out
+            return GripState.OBJECT_DROPPED, None  # the fingers moved on after a catch: the object slipped out
         if not self._settled():
-            return GripState.MOVING
+            return GripState.MOVING, held
         if blocked and held is not None:
-            self._caught, self._held = True, held
-            return GripState.OBJECT_CAUGHT
-        return GripState.ARRIVED
+            return GripState.OBJECT_CAUGHT, held
+        return GripState.ARRIVED, None
 
     # -- protocol ------------------------------------------------------------------------------
 
@@ -101,11 +106,16 @@ class SimGripper:
                 cell.step(12)
                 if self._settled():
                     break
+            state, held = self._state()
+            if state in (GripState.OBJECT_CAUGHT, GripState.MOVING) and held is not None \
+                    and self._opening_m() > self._target * PGI_STROKE_M + CAUGHT_GAP_M:
+                # the command's own result (a part still settling counts): latched for "dropped"
+                self._caught, self._held = True, held
         return self.status()
 
     def status(self) -> GripperStatus:
         opening = self._opening_m()
-        return GripperStatus(self._initialized, opening / PGI_STROKE_M, self._state(), opening * 1000.0)
+        return GripperStatus(self._initialized, opening / PGI_STROKE_M, self._state()[0], opening * 1000.0)
 
     @property
     def force_n(self) -> float:

@@ -130,6 +130,7 @@ class SimRobot:
         if not (speed > 0 and accel > 0):
             raise ValueError(f"speed and accel must be positive, got {speed}, {accel}")
         self._check_ready()
+        self._stop.clear()  # a stop from here on (the path is solved first) halts this move
         self._check_reach(T_goal)
         T0 = self.T_flange2base()
         dist = float(np.linalg.norm(T_goal[:3, 3] - T0[:3, 3]))
@@ -154,6 +155,7 @@ class SimRobot:
         if not (speed > 0 and accel > 0):
             raise ValueError(f"speed and accel must be positive, got {speed}, {accel}")
         self._check_ready()
+        self._stop.clear()  # a stop from here on halts this move
         if np.any(q_goal < np.array(self._ik.lower) - 1e-6) or np.any(q_goal > np.array(self._ik.upper) + 1e-6):
             raise SafetyViolation("joint target outside the joint limits")
         q0 = self.joints()
@@ -165,7 +167,8 @@ class SimRobot:
         self._run(path, max(delta / speed, 2 * np.sqrt(max(delta, 1e-9) / accel)), T_goal, wait, timeout_s)
 
     def _run(self, path: np.ndarray, duration: float, T_goal: np.ndarray, wait: bool, timeout_s: float) -> None:
-        self._stop.clear()
+        # the stop flag was cleared when the move was accepted: a stop that arrived while its path
+        # was being solved is kept, and the move ends before the arm moves (_execute checks it first)
         self._moving = True
         self._error = None
         if wait:

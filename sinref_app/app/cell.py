@@ -58,6 +58,9 @@ class CellSession:
     sim: object | None = None
     #: flange pose for the find view (None: capture from wherever the robot is)
     find_view: np.ndarray | None = None
+    #: further flange poses the camera looks from when the find view leaves an object unpicked
+    #: (not found, pose rejected, no grasp) or a pick failed: a second look from another side
+    extra_views: list = field(default_factory=list)
     #: TCP position (base frame, m) above which a picked part is released (None: no bin configured)
     bin_drop: np.ndarray | None = None
     #: unit vector between the fingertips in the TCP frame (what the fingers close along)
@@ -74,14 +77,15 @@ class CellSession:
     def open(cls, camera_url: str = "sim://", robot_url: str = "sim://", gripper_url: str = "sim://", *,
              limits=None, confirm: Callable | None = None, on_event: Callable[[str], None] | None = None,
              assume_yes: bool = False, handeye: str | Path | None = None, tcp: str | Path | None = None,
-             bin_drop=None, find_view=None) -> "CellSession":
+             bin_drop=None, find_view=None, extra_views=None) -> "CellSession":
         """Open the three devices and the safety layer.
 
         ``limits``: :class:`~sinref_app.drivers.safety.SafetyLimits` (default on ``sim://``: the sim
         cell's workspace; required at a real robot). ``confirm(MotionRequest) -> bool`` asks the
         operator before every motion; without it motion needs ``assume_yes=True``. ``handeye`` /
         ``tcp``: calibration files (:mod:`sinref_app.calibration.store`). ``bin_drop``: TCP
-        position (x, y, z in m, base frame) over the bin. ``find_view``: 4x4 flange pose of the find view.
+        position (x, y, z in m, base frame) over the bin. ``find_view``: 4x4 flange pose of the find view;
+        ``extra_views``: further view poses for a second look (sim default: the cell's reachable ones).
         """
         from sinref_app.drivers import registry
         from sinref_app.drivers.safety import SafeRobot
@@ -89,35 +93,14 @@ class CellSession:
         stand_ins: list[str] = []
         events: list[str] = []
         sim_hooks = None
-        if robot_url.startswith("sim://"):
-            if not camera_url.startswith("sim://") or camera_url != robot_url:
-                # the wrist camera must be the simulated arm's camera
-                if camera_url.startswith("sim://"):
-                    raise SafetyViolation(f"the simulated camera {camera_url!r} must belong to the simulated robot {robot_url!r}")
-            from sinref_app.drivers.sim.trials import SimCellHooks
-
-            sim_hooks = SimCellHooks(robot_url)
-        camera = registry.open_camera(camera_url)
-        raw_robot = registry.open_robot(robot_url)
-        gripper = registry.open_gripper(gripper_url)
-        if limits is None:
-            if sim_hooks is None:
-                raise SafetyViolation("a real robot needs safety limits (workspace box); none were given")
-            limits = sim_hooks.default_limits()
-        elif sim_hooks is not None and limits.joint_lower is None:
-            import dataclasses
-
-            sim_lim = sim_hooks.default_limits()  # the sim arm's joint limits, so views are reached by joint moves
-            limits = dataclasses.replace(limits, joint_lower=sim_lim.joint_lower, joint_upper=sim_lim.joint_upper)
-
-        def event(msg: str) -> None:
-            events.append(msg)
-            if on_event is not None:
-                on_event(msg)
-
-        safe = SafeRobot(raw_robot, limits, confirm=confirm, assume_yes=assume_yes, on_event=event,
-                         forward_kinematics=sim_hooks.fk if sim_hooks is not None else None)
-        # calibrations
+        is_sim = robot_url.startswith("sim://")
+        if is_sim and camera_url.startswith("sim://") and camera_url != robot_url:
+            # the wrist camera must be the simulated arm's camera
+            raise SafetyViolation(f"the simulated camera {camera_url!r} must belong to the simulated robot {robot_url!r}")
+        # every refusal that needs no device comes first: nothing is opened for a cell that is refused
+        if limits is None and not is_sim:
+            raise SafetyViolation("a real robot needs safety limits (workspace box); none were given")
+        T_cam2flange = T_tcp2flange = None
         if handeye is not None:
             from sinref_app.calibration.store import load_calibration
 
@@ -125,35 +108,73 @@ class CellSession:
             if "T_cam2flange" not in rec["result"]:
                 raise SafetyViolation(f"{handeye}: is an eye-to-hand calibration; the grasp flows need eye-in-hand T_cam2flange")
             T_cam2flange = check_T(rec["result"]["T_cam2flange"], atol=1e-4)
-        elif sim_hooks is not None:
-            T_cam2flange = sim_hooks.T_cam2flange_mount()
-            stand_ins.append("T_cam2flange = the simulated camera mount (no hand-eye file given; "
-                             "`sinref calib hand-eye` recovers it at a real cell)")
-        else:
+        elif not is_sim:
             raise SafetyViolation("a real cell needs a hand-eye calibration file (--handeye) for T_cam2flange")
         if tcp is not None:
             from sinref_app.calibration.store import load_calibration
 
             rec = load_calibration(tcp, "tcp")
             T_tcp2flange = invert_T(check_T(rec["result"]["T_flange2tool"], atol=1e-4))
-        elif sim_hooks is not None:
-            T_tcp2flange = sim_hooks.T_tcp2flange()
-        else:
+        elif not is_sim:
             raise SafetyViolation("a real cell needs a TCP calibration file (--tcp) for T_tcp2flange")
-        session = cls(camera=camera, robot=safe, gripper=gripper, T_cam2flange=T_cam2flange,
-                      T_tcp2flange=T_tcp2flange, urls={"camera": camera_url, "robot": robot_url, "gripper": gripper_url},
-                      stand_ins=stand_ins, events=events, sim=sim_hooks, _raw_robot=raw_robot, _on_event=on_event)
-        if sim_hooks is not None:
-            session.finger_axis_tcp = sim_hooks.finger_axis_tcp()
-            session.find_view = sim_hooks.find_view()
-            session.bin_drop = sim_hooks.bin_drop()
         if find_view is not None:
-            session.find_view = check_T(find_view, atol=1e-4)
+            find_view = check_T(find_view, atol=1e-4)
+        if extra_views is not None:
+            extra_views = [check_T(T, atol=1e-4) for T in extra_views]
         if bin_drop is not None:
-            b = np.asarray(bin_drop, float).reshape(3)
-            session.bin_drop = b
-        camera.start()
-        gripper.initialize()
+            bin_drop = np.asarray(bin_drop, float).reshape(3)
+        opened: list = []  # released again if anything below fails (no device is left connected)
+        try:
+            if is_sim:
+                from sinref_app.drivers.sim.trials import SimCellHooks
+
+                sim_hooks = SimCellHooks(robot_url)
+            camera = registry.open_camera(camera_url)
+            opened.append(camera)
+            raw_robot = registry.open_robot(robot_url)
+            opened.append(raw_robot)
+            gripper = registry.open_gripper(gripper_url)
+            opened.append(gripper)
+            if limits is None:
+                limits = sim_hooks.default_limits()
+            elif sim_hooks is not None and limits.joint_lower is None:
+                import dataclasses
+
+                sim_lim = sim_hooks.default_limits()  # the sim arm's joint limits, so views are reached by joint moves
+                limits = dataclasses.replace(limits, joint_lower=sim_lim.joint_lower, joint_upper=sim_lim.joint_upper)
+
+            def event(msg: str) -> None:
+                events.append(msg)
+                if on_event is not None:
+                    on_event(msg)
+
+            safe = SafeRobot(raw_robot, limits, confirm=confirm, assume_yes=assume_yes, on_event=event,
+                             forward_kinematics=sim_hooks.fk if sim_hooks is not None else None)
+            if T_cam2flange is None:  # sim:// only (checked above)
+                T_cam2flange = sim_hooks.T_cam2flange_mount()
+                stand_ins.append("T_cam2flange = the simulated camera mount (no hand-eye file given; "
+                                 "`sinref calib hand-eye` recovers it at a real cell)")
+            if T_tcp2flange is None:
+                T_tcp2flange = sim_hooks.T_tcp2flange()
+            session = cls(camera=camera, robot=safe, gripper=gripper, T_cam2flange=T_cam2flange,
+                          T_tcp2flange=T_tcp2flange, urls={"camera": camera_url, "robot": robot_url, "gripper": gripper_url},
+                          stand_ins=stand_ins, events=events, sim=sim_hooks, _raw_robot=raw_robot, _on_event=on_event)
+            if sim_hooks is not None:
+                session.finger_axis_tcp = sim_hooks.finger_axis_tcp()
+                session.find_view = sim_hooks.find_view()
+                session.extra_views = sim_hooks.extra_find_views()
+                session.bin_drop = sim_hooks.bin_drop()
+            if find_view is not None:
+                session.find_view = find_view
+            if extra_views is not None:
+                session.extra_views = list(extra_views)
+            if bin_drop is not None:
+                session.bin_drop = bin_drop
+            camera.start()
+            gripper.initialize()
+        except BaseException:
+            _release(opened)
+            raise
         return session
 
     # ------------------------------------------------------------------ state
@@ -251,6 +272,20 @@ class CellSession:
                 registry.disconnect(dev)
             except Exception as e:
                 log.warning("disconnect failed: %s", e)
+
+
+def _release(devices: list) -> None:
+    """Stop the camera and disconnect every device of a cell whose opening failed (never raises)."""
+    from sinref_app.drivers import registry
+
+    for dev in devices:
+        try:
+            if hasattr(dev, "stop") and hasattr(dev, "get_frame"):
+                dev.stop()
+            else:
+                registry.disconnect(dev)
+        except Exception as e:  # the original error matters more
+            log.warning("releasing %s after a failed open: %s", type(dev).__name__, e)
 
 
 __all__ = ["ACCEL", "APPROACH_SPEED", "CellSession", "TRAVEL_SPEED"]
