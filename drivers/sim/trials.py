@@ -34,6 +34,9 @@ TRIAL_RADIUS = 0.13
 #: targets farther than this from the trial centre (m) would leave the find view: re-drawn
 MAX_TARGET_OFFSET_M = 0.2
 MAX_LAYOUT_TRIES = 6
+#: the extra find views (azimuth about the trial centre, from +x; elevation), see extra_find_views
+EXTRA_VIEW_AZIM_DEG = (240.0, 120.0)
+EXTRA_VIEW_ELEV_DEG = 55.0
 
 #: graspable objects (box fits the PGI-140-80's 80 mm stroke one way, <= 70 mm for the pads)
 GRASPABLE = ("ycb:004", "ycb:005", "ycb:006", "ycb:010", "lm:6", "lm:11", "pybullet:duck", "pybullet:jenga")
@@ -126,6 +129,13 @@ class SimCellHooks:
     def find_view(self) -> np.ndarray:
         """The find view: the camera 0.5 m from the trial area, steep, from the robot's side."""
         return self.view_pose(TRIAL_CENTRE, 150.0, 75.0, 0.5)
+
+    def extra_find_views(self) -> list[np.ndarray]:
+        """Second looks at the trial area from other sides (0.5 m, 55 degrees up, from the robot's
+        left and right front), kept only where the arm's IK reaches them from home: they show the
+        parts' other faces when the find view leaves one unpicked."""
+        views = [self.view_pose(TRIAL_CENTRE, az, EXTRA_VIEW_ELEV_DEG, 0.5) for az in EXTRA_VIEW_AZIM_DEG]
+        return [T for T in views if self.view_joints(T) is not None]
 
     def bin_drop(self) -> np.ndarray:
         """TCP position above the bin where a part is released (m, base frame)."""
@@ -342,11 +352,13 @@ def setup_trial(hooks: SimCellHooks, index: int, seed: int, placement: str, targ
                 hooks.assets[pl.asset.name] = pl.asset
                 scene.objects.append(TrialObject(pl.asset.name, pl.kind, pl.role))
         cell.step(480)  # settle
-        # a target that rolled off its wedge or out of the area: lay the scene out again
+        # a target that rolled off its wedge or out of the area, or settled into a pose with no
+        # two-finger grasp (a bottle set on its narrow side falls flat): lay the scene out again
         ok = True
         for o in scene.objects:
             T = cell.object_pose(o.name)
-            if o.role == "target" and (T[2, 3] < -0.02 or np.linalg.norm(T[:2, 3] - TRIAL_CENTRE[:2]) > MAX_TARGET_OFFSET_M + 0.03):
+            if o.role == "target" and (T[2, 3] < -0.02 or np.linalg.norm(T[:2, 3] - TRIAL_CENTRE[:2]) > MAX_TARGET_OFFSET_M + 0.03
+                                       or not graspable_pose(hooks.assets[o.name], T[:3, :3])):
                 ok = False
         if ok:
             break

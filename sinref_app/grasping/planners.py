@@ -59,14 +59,20 @@ class GripperModel:
     28 mm wide and 20 mm thick, reaching 11 mm past the TCP and 40 mm back from it to the palm;
     the palm 70 x 210 mm behind the fingers. ``reach_m`` is how deep the fingers can go: the TCP
     may sit at most ``finger_back_m - palm_clearance_m`` beyond the object's near surface.
+
+    Which box side fits between the fingers (:meth:`fits`): at most the pads' gap fully open
+    (``stroke_m - 2 * pad_inset_m``: 78 mm on the sim hand, measured by ray casts between its
+    fingertips) less ``box_error_m`` (the annotated box reads short: by 0-8 mm on the 8 bench
+    objects after the operator's presses, 6 mm or less on all but the tapered mustard bottle; the
+    operator's tolerance is 5 mm) less ``clearance_m`` (slack for the pose's centre error): 69 mm.
     """
 
     stroke_m: float = 0.080
     finger_axis_tcp: tuple[float, float, float] = (0.0, 1.0, 0.0)
-    #: the box side must be this much narrower than the stroke: the pads sit 4 mm inside each finger's
-    #: travel (72 mm between them fully open) and an annotated box from one view can be ~1 cm short
-    pad_margin_m: float = 0.018
-    pad_inset_m: float = 0.004
+    #: each pad sits this far inside its finger's travel (sim hand: 77.8 mm between the pads fully open)
+    pad_inset_m: float = 0.001
+    box_error_m: float = 0.006
+    clearance_m: float = 0.003
     finger_half_width_m: float = 0.014
     finger_thickness_m: float = 0.020
     finger_tip_m: float = 0.011  # beyond the TCP along the approach
@@ -75,9 +81,18 @@ class GripperModel:
     palm_depth_m: float = 0.07
     palm_clearance_m: float = 0.006
 
-    def fits(self, width_m: float) -> bool:
-        return width_m <= self.stroke_m - self.pad_margin_m
+    @property
+    def open_gap_m(self) -> float:
+        """Between the pads with the gripper fully open."""
+        return self.stroke_m - 2 * self.pad_inset_m
 
+    @property
+    def max_width_m(self) -> float:
+        """The widest annotated box side a grasp closes across."""
+        return self.open_gap_m - self.box_error_m - self.clearance_m
+
+    def fits(self, width_m: float) -> bool:
+        return width_m <= self.max_width_m + 1e-9
 
 @dataclass
 class GraspPlan:
@@ -222,7 +237,7 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
     axis = next((i for i in range(3) if usable(i)), None)
     if axis is None:
         plan.reason = (f"no side of the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) fits the "
-                       f"{g.stroke_m * 1000:.0f} mm stroke and closes horizontally")
+                       f"{g.stroke_m * 1000:.0f} mm stroke (at most {g.max_width_m * 1000:.0f} mm) and closes horizontally")
         return plan
     if axis != 0:
         plan.notes.append(f"box x ({box[0] * 1000:.0f} mm) cannot be the closing axis here: closing along {'xyz'[axis]}")
@@ -350,7 +365,8 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
     plan = GraspPlan(name, "pose")
     cands = pose_candidates(T, box, box_center_m, g)
     if not cands:
-        plan.reason = f"no side of the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) fits the {g.stroke_m * 1000:.0f} mm stroke"
+        plan.reason = (f"no side of the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) fits the "
+                       f"{g.stroke_m * 1000:.0f} mm stroke (at most {g.max_width_m * 1000:.0f} mm)")
         return plan
     others = None
     if scene_points_base is not None and len(scene_points_base):

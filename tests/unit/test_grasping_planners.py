@@ -172,3 +172,29 @@ def test_pose_planner_keeps_fingers_above_the_table():
     from sinref_app.grasping.planners import lowest_z
 
     assert plan.ok and lowest_z(plan.T_grasp, G, 0.08) >= 0.003 - 1e-9
+
+
+# ---------------------------------------------------------------------------------------------- widths
+
+def test_widest_side_is_the_open_gap_less_the_box_and_pose_errors():
+    # 78 mm between the pads fully open, less 6 mm (annotated box short) and 3 mm (pose slack)
+    assert G.open_gap_m == pytest.approx(0.078)
+    assert G.max_width_m == pytest.approx(0.069)
+    assert G.fits(0.069) and not G.fits(0.0695)
+    narrow = GripperModel(stroke_m=0.060)
+    assert narrow.fits(0.049) and not narrow.fits(0.050)
+
+
+def test_a_68mm_can_on_its_side_is_grasped_by_both_planners():
+    # the tomato soup can's annotated box (68 x 64 x 102 mm) lying on its side (y down): a 62 mm
+    # limit left no side; now both close across a 64 / 68 mm side, never across the 102 mm axis
+    size = (0.068, 0.064, 0.102)
+    T = make_T(Rx(90), [0.5, 0.0, 0.032])  # Rx(90): the 64 mm y side vertical, the 102 mm z horizontal
+    for planner in ("paper", "pose"):
+        if planner == "paper":
+            plan = plan_paper("can", T, size, np.zeros(3), box_points_top(T, size), CAM, gripper=G)
+        else:
+            plan = plan_pose("can", T, size, np.zeros(3), None, gripper=G)
+        assert plan.ok, (planner, plan.reason)
+        assert plan.width_m in (0.068, 0.064)
+        assert abs(np.dot(fingers_along(plan), T[:3, 2])) < 0.2  # not across the can's length
