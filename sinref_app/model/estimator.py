@@ -268,10 +268,10 @@ class HybridEstimator:
         refine = _RefineOnly(geo)
         result = run_sinref_loop(refine, ref_view, qview, self.refine_iterations, T_init=est.T_obj2cam)
         ref_state, q_state = refine.ref_state, result.query_state
-        s_learned = geo._score(ref_state, q_state, est.T_obj2cam)
+        s_learned = geo.score(ref_state, q_state, est.T_obj2cam)
         T, s, which = est.T_obj2cam, s_learned, "learned"
         if result.T_obj2cam is not None:
-            s_ref = geo._score(ref_state, q_state, result.T_obj2cam)
+            s_ref = geo.score(ref_state, q_state, result.T_obj2cam)
             if s_ref.rank >= s_learned.rank:
                 T, s, which = result.T_obj2cam, s_ref, "refined"
         timings = dict(est.timings)

@@ -139,8 +139,8 @@ def test_sift_matches_tell_the_printed_box_from_its_flip(rendered_set):
     R = rotvec_to_R(np.array([0.0, 0.0, np.pi]))
     for gt, view in _query_views(ds, refs, est, oid):
         q = backend.prepare_query(view)
-        at_truth.append(backend._score(ref_state, q, gt.T_obj2cam).keypoint_inliers)
-        at_flip.append(backend._score(ref_state, q, gt.T_obj2cam @ make_T(R, c - R @ c)).keypoint_inliers)
+        at_truth.append(backend.score(ref_state, q, gt.T_obj2cam).keypoint_inliers)
+        at_flip.append(backend.score(ref_state, q, gt.T_obj2cam @ make_T(R, c - R @ c)).keypoint_inliers)
     assert at_truth, "no cracker-box query in the rendered set"
     assert max(at_truth) >= 4, at_truth
     assert sum(at_truth) > 2 * sum(at_flip), (at_truth, at_flip)
@@ -174,8 +174,9 @@ def test_dense_appearance_tells_the_printed_box_from_its_flip(rendered_set):
 def test_point_to_plane_icp_converges_from_further_than_the_foot_point_step(rendered_set):
     """From the truth turned 10 degrees and shifted ~1 cm, 8 Gauss-Newton point-to-plane steps
     end nearer the truth than 8 Procrustes steps onto tangent-plane feet (the old solver). (A
-    few slide off where the view constrains little; see ``GeometricBackend._icp``.)"""
+    few slide off where the view constrains little; see :func:`sinref_app.estimation.geometric.icp.icp_batch`.)"""
     from sinref_app.estimation.geometric import GeometricBackend, GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.geometric.icp import icp
     from sinref_app.bench.predict import build_references
     from sinref_app.geometry.transforms import make_T, rotvec_to_R
 
@@ -208,7 +209,7 @@ def test_point_to_plane_icp_converges_from_further_than_the_foot_point_step(rend
                 models[oid] = ds.load_model(oid).vertices[::50]
             info = ds.models_info[oid]
             for solver, solver_backend in (("plane", backend), ("foot", GeometricBackend(foot_config, references[oid]))):
-                T = solver_backend._icp(ref_state, q, T0, 8)
+                T = icp(solver_backend.config, ref_state, q, T0, 8)
                 errors[solver].append(add_or_adds(T, gt.T_obj2cam, models[oid], info.is_symmetric) / info.diameter)
     assert len(errors["plane"]) >= 10
     assert np.median(errors["plane"]) < np.median(errors["foot"]), {k: np.round(np.median(v), 3) for k, v in errors.items()}
@@ -227,6 +228,7 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     the SIFT seed's job); and the estimator keeps such poses as candidates without ICP (``box*``)
     next to their refined versions (``box*-icp``)."""
     from sinref_app.estimation.geometric import GeometricConfig
+    from sinref_app.estimation.geometric.seeds import box_seeds
     from sinref_app.estimation.loop import run_sinref_loop
     from sinref_app.estimation.support_plane import box_face_down, box_resting_hypotheses
     from sinref_app.geometry.transforms import rotation_error_deg
@@ -251,7 +253,7 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
         rot, shift = nearest(Ts, gt.T_obj2cam)
         in_all += rot <= half_step + 3 and shift < 0.15
         # support-prior score, slid on the plane
-        seeds = backend._box_seeds(ref_state, q, np.stack(Ts), q.plane, config.box_rest_keep, "box")
+        seeds = box_seeds(config, ref_state, q, np.stack(Ts), q.plane, config.box_rest_keep, "box")
         kept = [T for _, T in seeds]
         assert len(kept) == config.box_rest_keep
         # every face of the box keeps a hypothesis
@@ -273,6 +275,7 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
     two an occluder cuts the box's near edge off and shifts it by 0.13-0.15 d), the kept ones hold
     it in most views, and the estimator refines them; with the seeds switched off none appear."""
     from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.geometric.seeds import box_seeds
     from sinref_app.estimation.loop import run_sinref_loop
     from sinref_app.estimation.support_plane import box_face_hypotheses, fit_visible_face, seen_face_support
     from sinref_app.geometry.transforms import rotation_error_deg
@@ -297,7 +300,7 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
         Ts = np.stack(box_face_hypotheses(ref_state.box_center, ref_state.box_half, face, q.cloud.points,
                                           config.box_rest_yaw))
         in_all += close(Ts, gt.T_obj2cam)
-        seeds = backend._box_seeds(ref_state, q, Ts, seen_face_support(face), config.box_face_keep, "boxface")
+        seeds = box_seeds(config, ref_state, q, Ts, seen_face_support(face), config.box_face_keep, "boxface")
         assert len(seeds) == max(config.box_face_keep, 6)
         in_kept += close([T for _, T in seeds], gt.T_obj2cam)
         names = [n for n, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
@@ -363,7 +366,7 @@ def _skew(v):
 
 
 def _reference_icp(cfg, ref, q, T0, n_it, kp_ref, kp_q):
-    """GeometricBackend._icp as its docstring states it, written plainly for one seed: reference
+    """geometric.icp.icp_batch as its docstring states it, written plainly for one seed: reference
     points facing the camera, nearest query point within 3 then 1.5 voxels, Tukey weights, one
     Gauss-Newton step of sum w ((T p - q).n)^2 + point_weight sum w |T p - q|^2 + the agreeing SIFT
     anchors, linearised about the weighted centroid and solved as a least-squares system."""
@@ -420,6 +423,8 @@ def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
     """The seeds of a query are refined side by side; each must end where a plain one-seed ICP
     (:func:`_reference_icp`) ends (seeds stop at different iterations, some converge, some run
     out of partners)."""
+    from sinref_app.estimation.geometric.icp import icp_batch
+    from sinref_app.estimation.geometric.state import keypoint_matches
     from sinref_app.geometry.transforms import make_T, rotvec_to_R, rotation_error_deg
 
     ds, refs = rendered_set
@@ -432,11 +437,11 @@ def test_batched_icp_refines_each_seed_as_if_alone(rendered_set):
     seeds = [T_true @ make_T(rotvec_to_R(rng.normal(size=3) * s), rng.normal(size=3) * 0.2 * s * ref.d)
              for s in (0.05, 0.1, 0.3, 0.6, 1.0, 1.5)]
     seeds.append(make_T(np.eye(3), [0.0, 0.0, -1.0]))
-    together = backend._icp_batch(ref, q, np.stack(seeds), 15)
-    kp_ref, kp_q = backend._keypoint_matches(ref, q)
+    together = icp_batch(backend.config, ref, q, np.stack(seeds), 15)
+    kp_ref, kp_q = keypoint_matches(ref, q)
     for T0, T_batch in zip(seeds, together):
         # an independent reference (one seed, explicit least-squares rows, its own KD-tree), not
-        # _icp, which is _icp_batch with one seed. Tolerances: the two solve the same linear
+        # icp, which is icp_batch with one seed. Tolerances: the two solve the same linear
         # problems by different factorisations (QR vs regularised normal equations), ~1e-12 apart
         # per step; a different nearest-neighbour choice would show as far more than 1e-6 m.
         T_ref = _reference_icp(backend.config, ref, q, T0, 15, kp_ref, kp_q)
