@@ -13,10 +13,11 @@ from sinref_app.estimation.interface import PoseEstimator
 DEFAULT_ESTIMATOR = "geometric"
 CLASSICAL = ("geometric", "centroid", "o3d-ransac", "o3d-ransac-tuned", "asift-icp")
 LEARNED = ("sinref", "hybrid")
+VERIFIED = ("geometric-verified",)  # geometric + the learned verifier (sinref_app.model.verifier_estimator)
 
 
 def available_estimators() -> tuple[str, ...]:
-    return CLASSICAL + LEARNED
+    return CLASSICAL + LEARNED + VERIFIED
 
 
 def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None, *,
@@ -57,6 +58,12 @@ def _build(name: str, weights: str | None) -> PoseEstimator:
         from sinref_app.estimation.geometric import GeometricEstimator
 
         return GeometricEstimator(asift_icp_config(), name="asift-icp")
+    if name == "geometric-verified":
+        try:
+            from sinref_app.model.verifier_estimator import VerifiedGeometricEstimator
+        except ModuleNotFoundError as e:
+            raise EstimationError(f"the learned estimator {name!r} is not available: {e}") from e
+        return VerifiedGeometricEstimator(weights)
     if name in LEARNED:
         try:
             from sinref_app.model.estimator import make_estimator as make_learned

@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "bench",
     "synth",
     "train",
+    "verifier",
     "calib",
     "device",
     "demo",
