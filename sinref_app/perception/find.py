@@ -115,6 +115,10 @@ def find_objects(
         # a component larger than any onboarded object is worth splitting by colour
         largest = max(float(np.linalg.norm(r.box_size_m)) for r in references.values())
         pcfg = replace(pcfg, colour_split_above_m=1.2 * largest)
+    if pcfg.alternatives_max_m is None and references:
+        # overlapping candidates up to the largest onboarded object's size; identification picks
+        largest = max(float(np.linalg.norm(r.box_size_m)) for r in references.values())
+        pcfg = replace(pcfg, alternatives_max_m=1.1 * largest)
     report("proposals", 0.0)
     proposals = propose_instances(rgb, depth_m, intrinsics, config=pcfg)
     timings["proposals"] = time.perf_counter() - t0

@@ -229,18 +229,42 @@ def similarity_matrix(sigs: list[ReferenceSignature], proposals: list[InstancePr
     return S, {"colour": colour, "texture": texture, "shape": shape}
 
 
-def assign(names: list[str], S: np.ndarray, min_similarity: float) -> list[Identification]:
+def assign(names: list[str], S: np.ndarray, min_similarity: float,
+           atoms: list[frozenset] | None = None) -> list[Identification]:
     """One-to-one assignment of references (rows) to proposals (columns) maximising the summed
-    similarity; a reference left over or below ``min_similarity`` is "not in view"."""
+    similarity above ``min_similarity``; a reference left over or below it is "not in view".
+
+    ``atoms[j]``: the pieces of the frame proposal ``j`` is made of (overlapping alternatives, see
+    :class:`~sinref_app.perception.proposals.ProposalConfig`); two references never get
+    proposals that share a piece: of two such pairs the weaker one is ruled out and the
+    assignment solved again.
+    """
     from scipy.optimize import linear_sum_assignment
 
     out: dict[str, Identification] = {}
     if S.size:
-        rows, cols = linear_sum_assignment(-S)
-        for i, j in zip(rows, cols):
-            s = float(S[i, j])
+        gain = np.maximum(S - min_similarity, 0.0)  # an assignment below the threshold gains nothing
+        for _ in range(4 * S.size + 1):
+            rows, cols = linear_sum_assignment(-gain)
+            pairs = sorted(((float(S[i, j]), int(i), int(j)) for i, j in zip(rows, cols)), reverse=True)
+            clash = None
+            if atoms is not None:
+                used: set = set()
+                for s, i, j in pairs:
+                    if s < min_similarity:
+                        continue
+                    if atoms[j] & used:
+                        clash = (i, j)
+                        break
+                    used |= atoms[j]
+            if clash is None:
+                break
+            gain[clash] = 0.0
+            S = S.copy()
+            S[clash] = min(S[clash], np.nextafter(min_similarity, 0.0))  # ruled out for this reference
+        for s, i, j in pairs:
             if s >= min_similarity:
-                out[names[i]] = Identification(names[i], int(j), s)
+                out[names[i]] = Identification(names[i], j, s)
             else:
                 out[names[i]] = Identification(names[i], None, s, f"not in view (best match {s:.2f} < {min_similarity:.2f})")
     for n in names:
@@ -255,4 +279,5 @@ def identify(sigs: list[ReferenceSignature], proposals: list[InstanceProposal], 
     """Identify every reference among the proposals; returns (answers in ``sigs`` order, similarity matrix)."""
     cfg = cfg or IdentifyConfig()
     S, _ = similarity_matrix(sigs, proposals, rgb, cfg)
-    return assign([s.name for s in sigs], S, cfg.min_similarity), S
+    atoms = [p.atoms or frozenset([("own", j)]) for j, p in enumerate(proposals)]
+    return assign([s.name for s in sigs], S, cfg.min_similarity, atoms), S

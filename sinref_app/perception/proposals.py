@@ -50,6 +50,9 @@ class InstanceProposal:
     centroid_cam: np.ndarray
     extent_m: np.ndarray
     score: float
+    #: the pieces of the frame's partition this candidate is made of; two candidates that share a
+    #: piece cannot both be objects (identification assigns non-overlapping ones). Empty: its own.
+    atoms: frozenset = frozenset()
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,14 @@ class ProposalConfig:
     #: sets it from the largest onboarded object only.
     colour_split_above_m: float | None = None
     max_proposals: int = 30
+    #: overlapping alternatives (None = the partition only): unions of up to ``union_max_atoms``
+    #: pieces that meet along continuous depth (an object cut at its own crease: the LM cat's neck,
+    #: a drill's handle) when the union's largest extent stays below this (metres), and both colour
+    #: halves of a component (a part standing on a prop of another colour) beside the whole.
+    #: Identification picks among them; :func:`find_objects` sets it from the onboarded boxes.
+    alternatives_max_m: float | None = None
+    union_max_atoms: int = 3
+    max_alternatives: int = 30
 
 
 def _object_pixels(depth: np.ndarray, xyz: np.ndarray, plane: Plane, cfg: ProposalConfig, table_inliers: np.ndarray) -> np.ndarray:
@@ -343,34 +354,116 @@ def propose_instances(
 
     masks: list[np.ndarray] = []
     areas = np.bincount(lab.ravel())
+    alt = cfg.alternatives_max_m is not None
     for k, sl in enumerate(ndimage.find_objects(lab), start=1):
         if sl is None or areas[k] < min_px:
             continue
         m = np.zeros(lab.shape, bool)
         m[sl] = lab[sl] == k
         big = cfg.colour_split_above_m is not None and _extent(xyz_c[m & (d_c > 0)])[0] > cfg.colour_split_above_m
-        masks += _split_by_colour(m, rgb_c, min_px) if big else [m]
-    proposals: list[InstanceProposal] = []
+        # with alternatives the whole stays a candidate (a union of its halves), so a split costs nothing
+        masks += _split_by_colour(m, rgb_c, min_px) if (big or alt) else [m]
     unclaimed = (d_c <= 0) | (obj & (lab == 0))  # no depth, or an object pixel no component took
-    for m in masks:
-        # close gaps and holes only where the depth does not show something else: the table seen
-        # through a handle is not part of the can (its points would be metres of "object")
-        m = m | (_fill_holes(m) & unclaimed)
-        valid = m & (d_c > 0)
-        n = int(valid.sum())
-        if n < min_px:
-            continue
-        P = xyz_c[valid]
-        my, mx = np.nonzero(m)
-        bx0, by0, bx1, by1 = int(mx.min()) + x0, int(my.min()) + y0, int(mx.max()) + x0, int(my.max()) + y0
-        # pixels on the image border: the object probably continues outside the view
-        on_border = int((my + y0 <= 1).sum() + (my + y0 >= H - 2).sum() + (mx + x0 <= 1).sum() + (mx + x0 >= W - 2).sum())
-        score = float(np.clip(1.0 - 0.5 * on_border / max(1.0, np.sqrt(len(my))), 0.0, 1.0))
-        full = np.zeros((H, W), bool)
-        full[y0:y1, x0:x1] = m
-        proposals.append(InstanceProposal(full, (bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1), n, P.mean(axis=0), _extent(P), score))
+    frame = (H, W, y0, y1, x0, x1)
+    proposals = [p for i, m in enumerate(masks)
+                 if (p := _make_proposal(m, frozenset([i]), unclaimed, d_c, xyz_c, frame, min_px)) is not None]
     proposals.sort(key=lambda p: (-p.score, -p.n_points))
-    return proposals[: cfg.max_proposals]
+    proposals = proposals[: cfg.max_proposals]
+    if alt and len(masks) > 1:
+        proposals += _alternatives(masks, d_c, xyz_c, intrinsics.fx, cfg, unclaimed, frame, min_px)
+    return proposals
+
+
+def _make_proposal(m: np.ndarray, atoms: frozenset, unclaimed: np.ndarray, d_c: np.ndarray, xyz_c: np.ndarray,
+                   frame: tuple, min_px: int) -> InstanceProposal | None:
+    """One candidate from its crop mask (holes closed where no depth shows something else)."""
+    H, W, y0, y1, x0, x1 = frame
+    # close gaps and holes only where the depth does not show something else: the table seen
+    # through a handle is not part of the can (its points would be metres of "object")
+    m = m | (_fill_holes(m) & unclaimed)
+    valid = m & (d_c > 0)
+    n = int(valid.sum())
+    if n < min_px:
+        return None
+    P = xyz_c[valid]
+    my, mx = np.nonzero(m)
+    bx0, by0, bx1, by1 = int(mx.min()) + x0, int(my.min()) + y0, int(mx.max()) + x0, int(my.max()) + y0
+    # pixels on the image border: the object probably continues outside the view
+    on_border = int((my + y0 <= 1).sum() + (my + y0 >= H - 2).sum() + (mx + x0 <= 1).sum() + (mx + x0 >= W - 2).sum())
+    score = float(np.clip(1.0 - 0.5 * on_border / max(1.0, np.sqrt(len(my))), 0.0, 1.0))
+    full = np.zeros((H, W), bool)
+    full[y0:y1, x0:x1] = m
+    return InstanceProposal(full, (bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1), n, P.mean(axis=0), _extent(P), score, atoms)
+
+
+def _atom_adjacency(masks: list[np.ndarray], xyz: np.ndarray, max_gap_m: float = 0.015, max_px: int = 3,
+                    min_contact_px: int = 4) -> set[tuple[int, int]]:
+    """Pairs (i < j) of pieces with at least ``min_contact_px`` pixel pairs at most ``max_px``
+    apart along a row or column and at most ``max_gap_m`` apart in 3-D: pieces that touch (a
+    crease or a colour boundary cut them) or nearly so (a band of mixed pixels between an animal's
+    head and its body), not an object and the thing behind it."""
+    lab = np.zeros(xyz.shape[:2], np.int32)
+    for i, m in enumerate(masks, start=1):
+        lab[m] = i
+    valid = xyz[..., 2] > 0
+    counts: dict[tuple[int, int], int] = {}
+    for s in range(1, max_px + 1):
+        for a, b, pa, pb, va, vb in ((lab[:, :-s], lab[:, s:], xyz[:, :-s], xyz[:, s:], valid[:, :-s], valid[:, s:]),
+                                     (lab[:-s, :], lab[s:, :], xyz[:-s, :], xyz[s:, :], valid[:-s, :], valid[s:, :])):
+            touch = (a > 0) & (b > 0) & (a != b) & va & vb
+            if not np.any(touch):
+                continue
+            near = np.linalg.norm(pa[touch] - pb[touch], axis=1) < max_gap_m
+            lo = np.minimum(a[touch], b[touch])[near] - 1
+            hi = np.maximum(a[touch], b[touch])[near] - 1
+            if len(lo) == 0:
+                continue
+            for key, c in zip(*np.unique(np.stack([lo, hi], axis=1), axis=0, return_counts=True)):
+                k = (int(key[0]), int(key[1]))
+                counts[k] = counts.get(k, 0) + int(c)
+    return {k for k, c in counts.items() if c >= min_contact_px}
+
+
+def _alternatives(masks: list[np.ndarray], d_c: np.ndarray, xyz_c: np.ndarray, fx: float, cfg: ProposalConfig,
+                  unclaimed: np.ndarray, frame: tuple, min_px: int) -> list[InstanceProposal]:
+    """Unions of 2..``union_max_atoms`` pieces connected along continuous depth whose largest
+    extent stays within ``alternatives_max_m`` (smaller unions first, at most ``max_alternatives``)."""
+    edges = _atom_adjacency(masks, xyz_c)
+    if not edges:
+        return []
+    nbrs: dict[int, set[int]] = {}
+    for i, j in edges:
+        nbrs.setdefault(i, set()).add(j)
+        nbrs.setdefault(j, set()).add(i)
+    level = [frozenset(e) for e in sorted(edges)]
+    seen: set[frozenset] = set(level)
+    out: list[InstanceProposal] = []
+    for size in range(2, cfg.union_max_atoms + 1):
+        kept = []
+        for atoms in level:
+            m = np.zeros(d_c.shape, bool)
+            for i in atoms:
+                m |= masks[i]
+            if _extent(xyz_c[m & (d_c > 0)])[0] > cfg.alternatives_max_m:
+                continue  # larger than any onboarded object: no larger union is either
+            kept.append(atoms)
+            p = _make_proposal(m, atoms, unclaimed, d_c, xyz_c, frame, min_px)
+            if p is not None:
+                out.append(p)
+            if len(out) >= cfg.max_alternatives:
+                return out
+        if size == cfg.union_max_atoms:
+            break
+        level = []
+        for atoms in kept:
+            for i in atoms:
+                for j in nbrs.get(i, ()):
+                    grown = atoms | {j}
+                    if j not in atoms and grown not in seen:
+                        seen.add(grown)
+                        level.append(grown)
+        level.sort(key=sorted)
+    return out
 
 
 def _grow_labels(lab: np.ndarray, obj: np.ndarray, depth: np.ndarray, fx: float, cfg: ProposalConfig,
