@@ -1,7 +1,8 @@
 """Find flow: capture one frame, find every onboarded object in it, map the poses into the robot base.
 
-``find_all(session, references)``: the camera is moved to the session's find view (if it has one),
-one frame is captured together with the flange pose, perception
+``find_all(session, references)``: the camera is moved to the session's find view (if it has one;
+``view=`` another flange pose, e.g. one of the session's ``extra_views`` for a second look), one
+frame is captured together with the flange pose, perception
 (:func:`sinref_app.perception.find.find_objects`: class-agnostic proposals, identification against
 the references, a pose per identified object) runs on it, and each pose goes through the chain
 ``T_obj2base = T_flange2base . T_cam2flange . T_obj2cam`` (:mod:`sinref_app.grasping.chain`) and
@@ -59,6 +60,8 @@ class FindReport:
     T_flange2base: np.ndarray
     T_cam2base: np.ndarray
     objects: list[FoundPose] = field(default_factory=list)
+    #: which view the frame came from: 0 the find view, k > 0 the session's ``extra_views[k - 1]``
+    view: int = 0
     timings_s: dict[str, float] = field(default_factory=dict)
     stand_ins: list[str] = field(default_factory=list)
 
@@ -80,17 +83,24 @@ def _estimator(name_or_obj):
 
 def find_all(session: CellSession, references: dict, *, estimator="geometric", min_score: float = DEFAULT_MIN_SCORE,
              progress: Callable[[float, str], None] | None = None, cancel: threading.Event | None = None,
-             move_to_view: bool = True) -> FindReport:
-    """Find every reference (``{name: ReferenceRecord}``) in one new frame (see module docstring)."""
+             move_to_view: bool = True, view: int = 0) -> FindReport:
+    """Find every reference (``{name: ReferenceRecord}``) in one new frame (see module docstring).
+    ``view``: 0 the session's find view, k > 0 its ``extra_views[k - 1]``."""
     say = progress or (lambda f, m: None)
     t0 = time.perf_counter()
-    if move_to_view and session.find_view is not None:
-        say(0.05, "find: camera to the find view")
-        session.go_to_view(session.find_view)
+    views = [session.find_view] + list(getattr(session, "extra_views", None) or [])
+    if not 0 <= view < len(views):
+        from sinref_app.errors import InputError
+
+        raise InputError(f"find view {view} does not exist (the session has {len(views)})")
+    T_view = views[view]
+    if move_to_view and T_view is not None:
+        say(0.05, "find: camera to the find view" if view == 0 else f"find: camera to the extra view {view}")
+        session.go_to_view(T_view)
     frame, T_flange2base = session.capture_posed()
     session.check_stopped()
     T_cam2base = T_flange2base @ session.T_cam2flange
-    report = FindReport(frame.rgb, frame.depth_m, frame.intrinsics, T_flange2base, T_cam2base)
+    report = FindReport(frame.rgb, frame.depth_m, frame.intrinsics, T_flange2base, T_cam2base, view=view)
     report.timings_s["capture"] = time.perf_counter() - t0
     est = _estimator(estimator)
     t1 = time.perf_counter()

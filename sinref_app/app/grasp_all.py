@@ -10,9 +10,13 @@
 3. pick: open, pre-grasp, approach, close, lift (retreat straight up), check that the gripper
    reports the part caught, carry it over the bin (checking again), open; every motion through the
    session's :class:`~sinref_app.drivers.safety.SafeRobot`;
-4. re-capture and re-estimate after every pick (the scene changed); an object whose close reports
-   nothing caught gets one retry from a fresh estimate;
-5. until every object was picked or has failed; each object's outcome and reason in the report.
+4. re-capture and re-estimate after every pick (the scene changed); a pick that caught nothing,
+   dropped the part or was blocked gets one retry from a fresh estimate, and that find looks from
+   the next view (the session's ``extra_views``: the pose is estimated again from another side);
+5. when nothing can be picked from a view (objects not found, poses rejected, no feasible grasp),
+   the camera looks from the other views before the run gives up (a second look, as an operator
+   would move the camera);
+6. until every object was picked or has failed; each object's outcome and reason in the report.
 
 A STOP (``session.stop``) or a ``cancel`` event ends the run between or during motions; the arm
 stays stopped and the report says so (``stopped``). No ground truth is used.
@@ -38,6 +42,8 @@ PLANNERS = ("paper", "pose")
 GRIP_FORCE = 0.9  # fraction of the PGI's 140 N (a firm grip: parts are carried by friction alone)
 HELD_MIN_OPENING_MM = 3.0  # fingers apart by more than this while "moving": something is between them
 CARRY_JOINT_SPEED = 0.3  # rad/s while holding a part (slower than empty moves: less swing)
+#: a pick that ends so is tried again (up to ``max_attempts``) from a fresh estimate, looking from the next view
+RETRY_OUTCOMES = ("not caught", "dropped", "collision")
 
 
 @dataclass
@@ -52,6 +58,7 @@ class PickOutcome:
     score: float = 0.0
     plan: dict | None = None
     T_obj2base: list | None = None
+    view: int = 0  # the view of the find the last pick was planned from (0: the find view)
     history: list = field(default_factory=list)  # (outcome, reason) of every attempt
 
     @property
@@ -278,9 +285,12 @@ def _recover(session: CellSession) -> bool:
 def run_grasp_all(session: CellSession, references: dict, *, planner: str = "paper", estimator="geometric",
                   min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[float, str], None] | None = None,
                   cancel: threading.Event | None = None, max_attempts: int = 2,
-                  on_find: Callable[[FindReport], None] | None = None) -> GraspAllReport:
+                  on_find: Callable[[FindReport], None] | None = None, max_views: int | None = None) -> GraspAllReport:
     """Pick every referenced object into the bin (see module docstring). ``on_find(find_report)``
-    is called after every find (the window's live view; the benchmark's scoring)."""
+    is called after every find (the window's live view; the benchmark's scoring). ``max_attempts``:
+    picks per object (a retry follows "not caught", "dropped" and "collision"); ``max_views``: how
+    many of the views (the find view, then the session's ``extra_views``) a find may look from
+    (default all; 1 = the find view only)."""
     if planner not in PLANNERS:
         raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     if not references:
@@ -302,50 +312,57 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
     def cancelled() -> bool:
         return (cancel is not None and cancel.is_set()) or session.stopped.is_set()
 
+    views = 1 + len(getattr(session, "extra_views", None) or [])
+    n_views = views if max_views is None else max(1, min(int(max_views), views))
+    view = 0  # where the next find looks from: the find view, or another side after a failed pick
     try:
         while len(done) < n:
             if cancelled():
                 break
-            say(len(done) / n, f"find ({len(done)}/{n} done)")
-            try:
-                # re-estimate only what is still to pick (each pose costs about half a second)
-                todo = {k: v for k, v in references.items() if k not in done}
-                fr = find_all(session, todo, estimator=est, min_score=min_score, cancel=cancel)
-            except SinrefError as e:  # cannot get to the find view / capture: the run ends here
-                if cancelled() or isinstance(e, SafetyViolation) and "stopped by the operator" in str(e):
+            # re-estimate only what is still to pick (each pose costs about half a second)
+            todo = {k: v for k, v in references.items() if k not in done}
+            plan, fr, ended = None, None, False
+            # look from `view` first, then from the other views, until something can be picked: an
+            # object not found, rejected (low score) or without a grasp from one side gets a second look
+            for v in [view] + [k for k in range(n_views) if k != view]:
+                say(len(done) / n, f"find ({len(done)}/{n} done)" + (f", view {v}" if v else ""))
+                try:
+                    fr = find_all(session, todo, estimator=est, min_score=min_score, cancel=cancel, view=v)
+                except SinrefError as e:  # cannot get to the view / capture: the run ends here
+                    if not (cancelled() or isinstance(e, SafetyViolation) and "stopped by the operator" in str(e)):
+                        for o in report.objects:
+                            if o.name not in done and o.outcome in ("not tried", "not found", "rejected"):
+                                o.outcome, o.reason = "error", f"find failed: {e}"
+                        report.stop_reason = f"find failed: {e}"
+                    ended = True
                     break
-                for o in report.objects:
-                    if o.name not in done and o.outcome in ("not tried", "not found", "rejected"):
-                        o.outcome, o.reason = "error", f"find failed: {e}"
-                report.stop_reason = f"find failed: {e}"
-                break
-            report.finds += 1
-            if on_find is not None:
-                on_find(fr)
-            for s in fr.stand_ins:
-                if s not in report.stand_ins:
-                    report.stand_ins.append(s)
-            for o in fr.objects:  # what the latest frame says about every object still to do
-                if o.name in done:
-                    continue
-                out = outcomes[o.name]
-                out.score = o.score
-                if not o.found:
-                    out.outcome, out.reason = "not found", o.reason
-                elif not o.accepted:
-                    out.outcome, out.reason = "rejected", o.reason
-            plans = plan_grasps(fr, todo, planner=planner, session=session, skip=done)
-            for p in plans:
-                if not p.ok:
-                    outcomes[p.name].outcome, outcomes[p.name].reason = (
-                        "unreachable" if "reachable" in p.reason else "no grasp"), p.reason
-                    done.add(p.name)
-            plan = next((p for p in plans if p.ok), None)
-            if plan is None:
-                break  # nothing left that can be picked from this view
+                report.finds += 1
+                if on_find is not None:
+                    on_find(fr)
+                for s_ in fr.stand_ins:
+                    if s_ not in report.stand_ins:
+                        report.stand_ins.append(s_)
+                for o in fr.objects:  # what the latest frame says about every object still to do
+                    out = outcomes[o.name]
+                    out.score = o.score
+                    if not o.found:
+                        out.outcome, out.reason = "not found", o.reason
+                    elif not o.accepted:
+                        out.outcome, out.reason = "rejected", o.reason
+                plans = plan_grasps(fr, todo, planner=planner, session=session)
+                for p in plans:  # kept, not final: another view or a changed scene may allow a grasp
+                    if not p.ok:
+                        outcomes[p.name].outcome, outcomes[p.name].reason = (
+                            "unreachable" if "reachable" in p.reason else "no grasp"), p.reason
+                plan = next((p for p in plans if p.ok), None)
+                if plan is not None or cancelled():
+                    break
+            if ended or plan is None or cancelled():
+                break  # nothing left that can be picked from any view
             out = outcomes[plan.name]
             out.plan = plan.to_json()
             out.T_obj2base = np.round(fr.get(plan.name).T_obj2base, 6).tolist()
+            out.view = fr.view
             attempts[plan.name] += 1
             out.attempts = attempts[plan.name]
             say((len(done) + 0.5) / n, f"pick {plan.name} (attempt {out.attempts})")
@@ -358,8 +375,11 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
             if outcome == "stopped" or cancelled():
                 out.outcome = "stopped" if outcome != "placed" else outcome
                 break
-            if outcome == "placed" or not (outcome == "not caught" and attempts[plan.name] < max_attempts):
+            if outcome == "placed" or outcome not in RETRY_OUTCOMES or attempts[plan.name] >= max_attempts:
                 done.add(plan.name)
+            # after a failed pick the next find looks from the next view: the pose that failed is
+            # estimated again from another side (the part may also have moved)
+            view = 0 if outcome == "placed" else (fr.view + 1) % n_views
             if outcome != "placed" and not _recover(session):
                 break
         # objects never planned keep their last find's outcome ("not found" / "rejected")

@@ -14,7 +14,9 @@ Paper strategy (:func:`plan_paper`), rule by rule:
 3. approach direction: from the visible point closest to the camera towards the centre, projected
    onto the object's z axis (so the approach runs along +z or -z of the object);
 4. the fingers close along the object's x axis (projected perpendicular to the approach; where the
-   box's x side does not fit the stroke the rule cannot hold and y is used, said in the plan);
+   box's x side does not fit the stroke the rule cannot hold and y is used, said in the plan; where
+   no side across the z approach fits, the approach runs along the y or x axis (the one nearer the
+   vertical) instead: a fallback that is not in the paper, said in the plan's notes);
 5. the grasp point "raised 2 cm relative to the table": read as at least 2 cm above the table top
    (a centre lower than that is raised to it). The literal reading, the centre plus 2 cm, put the
    fingers above flat parts (a 38 mm tall glue bottle lying down: grasp point at 39 mm, nothing
@@ -215,7 +217,6 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
     box = np.asarray(box_size_m, float)
     c = box_centre_base(T, box_center_m)
     plan = GraspPlan(name, "paper")
-    z = R[:, 2]
     # rule 3: from the closest visible point to the centre, projected onto the object's z axis
     if visible_points_base is not None and len(visible_points_base):
         P = np.asarray(visible_points_base, float)
@@ -223,18 +224,33 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
     else:
         p_close = np.asarray(camera_position_base, float)
         plan.notes.append("no visible points: the camera position stands for the closest point")
-    s = float(np.dot(c - p_close, z))
-    if abs(s) < 1e-6:
-        s = -float(np.dot(z, UP)) or 1.0  # perpendicular: take the downward-pointing sign
-    approach = np.sign(s) * z
+
+    def approach_along(k: int) -> np.ndarray:
+        s = float(np.dot(c - p_close, R[:, k]))
+        if abs(s) < 1e-6:
+            s = -float(np.dot(R[:, k], UP)) or 1.0  # perpendicular: take the downward-pointing sign
+        return np.sign(s) * R[:, k]
+
     # rule 4: fingers close along the object's x axis. Where x does not fit the stroke (or would
     # close vertically, putting the lower finger into the table) the rule cannot hold: the next box
     # axis (y, then z) that fits and closes roughly horizontally is used, said in the notes
-    def usable(i: int) -> bool:
+    def usable(i: int, approach: np.ndarray) -> bool:
         v = R[:, i] - np.dot(R[:, i], approach) * approach
         return g.fits(box[i]) and np.linalg.norm(v) > 0.2 and abs(unit(v)[2]) < 0.7
 
-    axis = next((i for i in range(3) if usable(i)), None)
+    # fallback (not in the paper): when no side across the z approach fits (a glue stick standing on
+    # its narrow edge, whose only narrow side is its z), the approach runs along the other box axis
+    # nearest the vertical (rule 6 turns it to 30 degrees: the least change), from the visible side
+    others = sorted((0, 1), key=lambda k: -abs(float(R[2, k])))
+    approach, axis = None, None
+    for k in [2] + others:
+        a_k = approach_along(k)
+        axis = next((i for i in range(3) if i != k and usable(i, a_k)), None)
+        if axis is not None:
+            approach = a_k
+            if k != 2:
+                plan.notes.append(f"no side across the object's z fits: approach along its {'xyz'[k]} axis instead")
+            break
     if axis is None:
         plan.reason = (f"no side of the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) fits the "
                        f"{g.stroke_m * 1000:.0f} mm stroke (at most {g.max_width_m * 1000:.0f} mm) and closes horizontally")

@@ -116,3 +116,22 @@ def test_stop_during_a_move_halts_the_arm_and_the_session_stays_usable(taught):
     session.acknowledge()
     session.move(up)
     assert np.linalg.norm(session.T_flange2base()[:3, 3] - up[:3, 3]) < 0.003
+
+
+def test_an_object_the_find_view_misses_is_picked_from_a_second_view(taught):
+    """The find view looks at an empty stretch of the table: the flow looks again from the extra
+    view, finds the part there, plans from that frame and picks it."""
+    from sinref_app.app.grasp_all import run_grasp_all
+    from sinref_app.drivers.sim.trials import TRIAL_CENTRE
+
+    session, refs, requests = taught
+    name = next(iter(refs))
+    seen = []
+    session.extra_views = [session.find_view]
+    session.find_view = session.sim.view_pose(TRIAL_CENTRE + [0.0, 0.42, 0.0], 180.0, 75.0, 0.45)
+    report = run_grasp_all(session, refs, planner="pose", on_find=lambda fr: seen.append((fr.view, fr.get(name).found)))
+    out = report.objects[0]
+    assert seen[0] == (0, False)  # not in the find view's frame
+    assert (1, True) in seen
+    assert out.outcome == "placed" and out.view == 1, report.to_json()
+    assert session.sim.in_bin(name)

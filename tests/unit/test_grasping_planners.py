@@ -198,3 +198,21 @@ def test_a_68mm_can_on_its_side_is_grasped_by_both_planners():
         assert plan.ok, (planner, plan.reason)
         assert plan.width_m in (0.068, 0.064)
         assert abs(np.dot(fingers_along(plan), T[:3, 2])) < 0.2  # not across the can's length
+
+
+def test_paper_fallback_approaches_along_y_when_nothing_across_z_fits():
+    # a glue stick's box (173 x 75 x 38 mm) standing on its long narrow edge: z (38 mm) horizontal,
+    # y (75 mm, too wide) vertical. Across the z approach neither x nor y fits: the approach runs
+    # along y (from above, the visible side) and the fingers close across the 38 mm z side
+    size = (0.173, 0.075, 0.038)
+    T = make_T(Rx(90), [0.5, 0.0, 0.0375])  # Rx(90): y up, z horizontal
+    top = box_points_top(make_T(np.eye(3), T[:3, 3]), (0.173, 0.038, 0.075))  # the upward face, as a camera sees it
+    plan = plan_paper("glue", T, size, np.zeros(3), top, CAM, gripper=G)
+    assert plan.ok, plan.reason
+    assert any("approach along its y" in n for n in plan.notes)
+    assert abs(np.dot(fingers_along(plan), T[:3, 2])) == pytest.approx(1.0, abs=1e-9)
+    assert plan.width_m == pytest.approx(0.038)
+    assert angle_deg(plan.T_grasp[:3, 2], INWARD) == pytest.approx(30.0, abs=1e-6)  # rule 6 still applies
+    # the same box lying flat (z vertical): the only narrow side is vertical, no grasp at all
+    flat = plan_paper("glue", make_T(np.eye(3), [0.5, 0.0, 0.019]), size, np.zeros(3), None, CAM, gripper=G)
+    assert not flat.ok and "closes horizontally" in flat.reason
