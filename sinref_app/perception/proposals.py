@@ -296,6 +296,60 @@ def _split_by_colour(mask: np.ndarray, rgb: np.ndarray, min_px: int) -> list[np.
     return [a, b]
 
 
+def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int, *, inlier_m: float = 0.004,
+                      above_m: float = 0.008, min_plane_frac: float = 0.25, hypotheses: int = 200) -> list[np.ndarray]:
+    """Split a component into the part resting on a planar face and the rest (a part standing on
+    a block, lying on a wedge, leaning on a box); else return it whole.
+
+    The dominant plane of the component's points (a deterministic RANSAC, ``inlier_m``) must hold
+    at least ``min_plane_frac`` of them; the points more than ``above_m`` in front of it (towards
+    the camera) are the part. A convex object has nothing in front of its own faces, so a box
+    alone is not cut; a concave one may be, which is why the whole stays a candidate.
+    """
+    import cv2
+
+    valid = mask & (xyz[..., 2] > 0)
+    ys, xs = np.nonzero(valid)
+    if len(xs) < 4 * min_px:
+        return [mask]
+    sel = np.linspace(0, len(xs) - 1, min(len(xs), 2000)).astype(int)
+    P = xyz[ys[sel], xs[sel]].astype(np.float64)
+    idx = np.random.default_rng(0).integers(0, len(P), size=(hypotheses, 3))
+    N = np.cross(P[idx[:, 1]] - P[idx[:, 0]], P[idx[:, 2]] - P[idx[:, 0]])
+    norm = np.linalg.norm(N, axis=1)
+    ok = norm > 1e-12
+    if not np.any(ok):
+        return [mask]
+    N = N[ok] / norm[ok, None]
+    off = np.einsum("ij,ij->i", N, P[idx[ok, 0]])
+    inl = (np.abs(P @ N.T - off) < inlier_m).sum(axis=0)
+    best = int(np.argmax(inl))
+    if inl[best] < min_plane_frac * len(P):
+        return [mask]
+    Q = P[np.abs(P @ N[best] - off[best]) < inlier_m]
+    c = Q.mean(axis=0)
+    n = np.linalg.svd(Q - c, full_matrices=False)[2][-1]
+    if n @ c > 0:  # towards the camera at the origin
+        n = -n
+    h = xyz[ys, xs] @ n - float(n @ c)
+    above = np.zeros(mask.shape, np.uint8)
+    above[ys[h > above_m], xs[h > above_m]] = 1
+    above = cv2.morphologyEx(above, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    k, lab, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=4)
+    if k < 2:
+        return [mask]
+    big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    area = int(stats[big, cv2.CC_STAT_AREA])
+    total = int(mask.sum())
+    if area < min_px or area < 0.08 * total or area > 0.75 * total:
+        return [mask]
+    part = lab == big
+    rest = mask & ~part
+    if rest.sum() < min_px:
+        return [mask]
+    return [part, rest]
+
+
 def propose_instances(
     rgb: np.ndarray,
     depth_m: np.ndarray,
@@ -361,8 +415,12 @@ def propose_instances(
         m = np.zeros(lab.shape, bool)
         m[sl] = lab[sl] == k
         big = cfg.colour_split_above_m is not None and _extent(xyz_c[m & (d_c > 0)])[0] > cfg.colour_split_above_m
-        # with alternatives the whole stays a candidate (a union of its halves), so a split costs nothing
-        masks += _split_by_colour(m, rgb_c, min_px) if (big or alt) else [m]
+        # with alternatives the whole stays a candidate (a union of its pieces), so a split costs
+        # nothing: a part resting on a prop's face first, else two colours
+        pieces = _split_by_support(m, xyz_c, min_px) if alt else [m]
+        if len(pieces) == 1 and (big or alt):
+            pieces = _split_by_colour(m, rgb_c, min_px)
+        masks += pieces
     unclaimed = (d_c <= 0) | (obj & (lab == 0))  # no depth, or an object pixel no component took
     frame = (H, W, y0, y1, x0, x1)
     proposals = [p for i, m in enumerate(masks)
