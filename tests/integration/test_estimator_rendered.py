@@ -227,7 +227,7 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
     (the best of each face among them) usually hold it (the score cannot always tell a box from its flip without texture: that is
     the SIFT seed's job); and the estimator keeps such poses as candidates without ICP (``box*``)
     next to their refined versions (``box*-icp``)."""
-    from sinref_app.estimation.geometric import GeometricConfig
+    from sinref_app.estimation.geometric import GeometricConfig, SeedKind
     from sinref_app.estimation.geometric.seeds import box_seeds
     from sinref_app.estimation.loop import run_sinref_loop
     from sinref_app.estimation.support_plane import box_face_down, box_resting_hypotheses
@@ -253,11 +253,12 @@ def test_box_resting_hypotheses_contain_the_rendered_pose_and_stay_candidates(re
         rot, shift = nearest(Ts, gt.T_obj2cam)
         in_all += rot <= half_step + 3 and shift < 0.15
         # support-prior score, slid on the plane
-        seeds = box_seeds(config, ref_state, q, np.stack(Ts), q.plane, config.box_rest_keep, "box")
-        kept = [T for _, T in seeds]
+        seeds = box_seeds(config, ref_state, q, np.stack(Ts), q.plane, config.box_rest_keep, SeedKind.BOX)
+        assert all(s.kind is SeedKind.BOX for s in seeds)
+        kept = [s.T_obj2cam for s in seeds]
         assert len(kept) == config.box_rest_keep
         # every face of the box keeps a hypothesis
-        assert {box_face_down(T, q.plane) for _, T in seeds} == set(range(6))
+        assert {box_face_down(s.T_obj2cam, q.plane) for s in seeds} == set(range(6))
         rot, shift = nearest(kept, gt.T_obj2cam)
         in_kept += rot <= half_step + 3 and shift < 0.1
         names_kept = [name for name, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
@@ -274,7 +275,7 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
     rendered cracker box's pose within half a yaw step and 0.1 d (in 5 of the 7 views: in the other
     two an occluder cuts the box's near edge off and shifts it by 0.13-0.15 d), the kept ones hold
     it in most views, and the estimator refines them; with the seeds switched off none appear."""
-    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator
+    from sinref_app.estimation.geometric import GeometricConfig, GeometricEstimator, SeedKind
     from sinref_app.estimation.geometric.seeds import box_seeds
     from sinref_app.estimation.loop import run_sinref_loop
     from sinref_app.estimation.support_plane import box_face_hypotheses, fit_visible_face, seen_face_support
@@ -300,9 +301,9 @@ def test_seen_face_box_seeds_place_the_box_without_a_table(rendered_set):
         Ts = np.stack(box_face_hypotheses(ref_state.box_center, ref_state.box_half, face, q.cloud.points,
                                           config.box_rest_yaw))
         in_all += close(Ts, gt.T_obj2cam)
-        seeds = box_seeds(config, ref_state, q, Ts, seen_face_support(face), config.box_face_keep, "boxface")
+        seeds = box_seeds(config, ref_state, q, Ts, seen_face_support(face), config.box_face_keep, SeedKind.BOXFACE)
         assert len(seeds) == max(config.box_face_keep, 6)
-        in_kept += close([T for _, T in seeds], gt.T_obj2cam)
+        in_kept += close([s.T_obj2cam for s in seeds], gt.T_obj2cam)
         names = [n for n, _ in run_sinref_loop(backend, ref_view, view, 1).query_state.hypotheses]
         offered += any(n.startswith("boxface") for n in names)
     assert tried >= 3
@@ -327,10 +328,10 @@ def test_global_alignment_returns_the_best_ranked_pose_of_all_rounds(rendered_se
     checked = 0
     for _, view in list(_query_views(ds, refs, est, oid))[:3]:
         q = run_sinref_loop(backend, ref_view, view, 1).query_state
-        ranks = [rank for rank, _, _, _ in q.candidates]
+        ranks = [c.rank for c in q.candidates]
         assert ranks == sorted(ranks, reverse=True)
         assert len(ranks) > 3  # more than the polished few
-        np.testing.assert_array_equal(q.best, q.candidates[0][2])
+        np.testing.assert_array_equal(q.best, q.candidates[0].T_obj2cam)
         assert q.best_score.rank == ranks[0]
         checked += 1
     assert checked == 3

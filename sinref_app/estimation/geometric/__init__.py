@@ -35,7 +35,7 @@ Modules: :mod:`.config` (parameters; their tuning history in ``docs/geometric-tu
 from sinref_app.estimation.geometric.backend import GeometricBackend
 from sinref_app.estimation.geometric.config import REFINE_KEEP_MARGIN, GeometricConfig
 from sinref_app.estimation.geometric.estimator import GeometricEstimator
-from sinref_app.estimation.geometric.records import candidate_records
+from sinref_app.estimation.geometric.records import Candidate, Seed, SeedKind, candidate_records
 from sinref_app.estimation.geometric.seeds import box_flips, perturbations, principal_flips
 from sinref_app.estimation.geometric.state import QueryState, ReferenceState
 
@@ -45,6 +45,6 @@ _principal_flips = principal_flips
 _perturbations = perturbations
 
 __all__ = [
-    "GeometricBackend", "GeometricConfig", "GeometricEstimator", "QueryState", "REFINE_KEEP_MARGIN", "ReferenceState",
-    "box_flips", "candidate_records", "perturbations", "principal_flips",
+    "Candidate", "GeometricBackend", "GeometricConfig", "GeometricEstimator", "QueryState", "REFINE_KEEP_MARGIN",
+    "ReferenceState", "Seed", "SeedKind", "box_flips", "candidate_records", "perturbations", "principal_flips",
 ]

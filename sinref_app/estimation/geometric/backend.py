@@ -20,6 +20,7 @@ from sinref_app.estimation.features import prepare_cloud
 from sinref_app.estimation.geometric import seeds as seeding
 from sinref_app.estimation.geometric.config import GeometricConfig
 from sinref_app.estimation.geometric.icp import icp_batch
+from sinref_app.estimation.geometric.records import Candidate, Seed
 from sinref_app.estimation.geometric.state import QueryState, ReferenceState, keypoint_matches
 from sinref_app.estimation.keypoints import ASIFT_VIEWS, Keypoints3D, detect_keypoints_3d
 from sinref_app.estimation.loop import CloudView, Correspondences
@@ -142,25 +143,27 @@ class GeometricBackend:
         return (1.0 + w * trust * np.minimum(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w), k
 
     # -- global alignment -----------------------------------------------------------------
-    def _refine_and_score(self, ref, q, seeds, iterations: int, fine: bool = False) -> list[tuple[float, str, np.ndarray, PoseScore]]:
+    def _refine_and_score(self, ref: ReferenceState, q: QueryState, seeds: list[Seed], iterations: int,
+                          fine: bool = False) -> list[Candidate]:
         """ICP each seed, drop duplicates, score; best ``PoseScore.rank`` first. Box resting seeds
-        (``box*``) are scored both as they are and after ICP (``box*-icp``)."""
-        out: list[tuple[float, str, np.ndarray, PoseScore]] = []
+        (:attr:`Seed.kept_unrefined`) are scored both as they are and after ICP (their ``refined``
+        twin, ``box*-icp``)."""
+        out: list[Candidate] = []
         kept = np.zeros((len(seeds) * 2, 4, 4))  # the poses in ``out``, for the vectorised duplicate check
-        refined = icp_batch(self.config, ref, q, np.stack([T for _, T in seeds]), iterations, fine) if seeds else []
-        for (name, T0), T_icp in zip(seeds, refined):
-            poses = [(name, T_icp)]
-            if name.startswith("box") and "+" not in name and not name.endswith("-icp"):
+        refined = icp_batch(self.config, ref, q, np.stack([s.T_obj2cam for s in seeds]), iterations, fine) if seeds else []
+        for seed, T_icp in zip(seeds, refined):
+            poses = [(seed, T_icp)]
+            if seed.kept_unrefined:
                 # a box resting pose stays a candidate as it is: where the views barely overlap ICP
                 # has little to pull on and drags it off (docs/geometric-tuning.md)
-                poses = [(name, T0), (f"{name}-icp", T_icp)]
-            for pose_name, T in poses:
+                poses = [(seed, seed.T_obj2cam), (dataclasses.replace(seed, refined=True), T_icp)]
+            for pose_seed, T in poses:
                 if _near_any(T, kept[: len(out)], 3.0, 0.5 * ref.voxel):
                     continue
                 s = self.score(ref, q, T)
                 kept[len(out)] = T
-                out.append((s.rank, pose_name, T, s))
-        out.sort(key=lambda x: -x[0])
+                out.append(Candidate(seed=pose_seed, rank=s.rank, T_obj2cam=T, score=s))
+        out.sort(key=lambda c: -c.rank)
         return out
 
     def global_alignment(self, ref: ReferenceState, q: QueryState) -> tuple[np.ndarray, PoseScore]:
@@ -184,27 +187,27 @@ class GeometricBackend:
         if cfg.max_seeds and len(seeds) > cfg.max_seeds:
             # rank the unrefined seeds with the cheap vectorised score and refine only the best
             sub = ref.sub_index
-            pre = score_poses_batch(np.stack([T for _, T in seeds]), ref.cloud.points[sub], ref.cloud.normals[sub],
+            pre = score_poses_batch(np.stack([s.T_obj2cam for s in seeds]), ref.cloud.points[sub], ref.cloud.normals[sub],
                                     q.image, tau=3.0 * ref.voxel, hull=ref.hull, query_points_cam=q.sub_points)
             keep = set(np.argsort(-pre, kind="stable")[: cfg.max_seeds].tolist())
-            keep |= {i for i, (name, _) in enumerate(seeds) if seeding.spared_by_pre_score(cfg, name)}
+            keep |= {i for i, seed in enumerate(seeds) if seeding.spared_by_pre_score(cfg, seed)}
             seeds = [seeds[i] for i in sorted(keep, key=lambda i: -pre[i])]
         scored = self._refine_and_score(ref, q, seeds, short)
         # round 2: the best few, plus their 180-degree turns and small rotations about the
         # annotated box's centre
         top = scored[: cfg.n_refine]
-        seeds2: list[tuple[str, np.ndarray]] = [(name, T) for _, name, T, _ in top]
-        for _, name, T, _ in top[: cfg.n_flip_seeds]:
-            seeds2 += seeding.turn_seeds(cfg, ref, name, T)
+        seeds2 = [c.as_seed() for c in top]
+        for c in top[: cfg.n_flip_seeds]:
+            seeds2 += seeding.turn_seeds(cfg, ref, c.as_seed())
         refined = self._refine_and_score(ref, q, seeds2, short)
-        final = self._refine_and_score(ref, q, [(name, T) for _, name, T, _ in refined[:3]], cfg.icp_max_iteration, fine=True)
+        final = self._refine_and_score(ref, q, [c.as_seed() for c in refined[:3]], cfg.icp_max_iteration, fine=True)
         t3 = time.perf_counter()
         # the best-ranked pose of all rounds, not just of the polished three: the polish can lower
         # a pose's rank below one an earlier round refined (docs/geometric-tuning.md)
-        q.candidates = sorted(final + refined + scored, key=lambda x: -x[0])
+        q.candidates = sorted(final + refined + scored, key=lambda c: -c.rank)
         q.timings.update({"ransac_fpfh": t1 - t0, "seeds_other": t2 - t1, "refine_and_score": t3 - t2,
                           "n_seeds": float(len(seeds) + len(seeds2))})
-        return q.candidates[0][2], q.candidates[0][3]
+        return q.candidates[0].T_obj2cam, q.candidates[0].score
 
     # -- loop interface -------------------------------------------------------------------
     def correspond(self, ref: ReferenceState, q: QueryState, query_focal: np.ndarray, iteration: int) -> Correspondences:

@@ -5,7 +5,9 @@ Round 1: the reference rotation at the query centroid (``prior``), colour-augmen
 RANSAC (``sift``), the reference face down on the query's support plane (``rest<yaw deg>``), the
 annotated box on each face on the plane (``box<i>``) or behind the query's seen face
 (``boxface<i>``), and a rotation grid (``grid<i>``). Round 2: 180-degree turns and small
-rotations of the best candidates (``<name>+flip<k>``, ``<name>+rot<k>``).
+rotations of the best candidates (``<name>+flip<k>``, ``<name>+rot<k>``). Every generator returns
+typed :class:`~.records.Seed` records (kind, index, pose, parent); the names are their
+:attr:`~.records.Seed.name`.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 from sinref_app.estimation.geometric.config import GRID_ICP_STRIDE, GeometricConfig
 from sinref_app.estimation.geometric.icp import grid_translation_icp
+from sinref_app.estimation.geometric.records import BOX_KINDS, Seed, SeedKind
 from sinref_app.estimation.geometric.state import QueryState, ReferenceState, feature_pairs, keypoint_matches
 from sinref_app.estimation.scoring import score_poses_batch
 from sinref_app.estimation.support_plane import (
@@ -75,13 +78,13 @@ def reference_flips(cfg: GeometricConfig, points_obj: np.ndarray, box_center_obj
 
 
 # -- round 1 ----------------------------------------------------------------------------------
-def prior_seed(ref: ReferenceState, q: QueryState) -> tuple[str, np.ndarray]:
+def prior_seed(ref: ReferenceState, q: QueryState) -> Seed:
     """The reference rotation placed at the query centroid (the "same orientation" prior)."""
     c_q = q.cloud.points.mean(axis=0)
-    return ("prior", make_T(ref.R_ref, c_q - ref.R_ref @ ref.centroid_obj))
+    return Seed(SeedKind.PRIOR, make_T(ref.R_ref, c_q - ref.R_ref @ ref.centroid_obj))
 
 
-def fpfh_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
+def fpfh_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, rng: np.random.Generator) -> list[Seed]:
     """FPFH + RANSAC poses, ``cfg.ransac_restarts`` times with and then without the mutual filter."""
     seeds = []
     for _ in range(cfg.ransac_restarts):
@@ -92,51 +95,51 @@ def fpfh_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, rng: np
             T, inl = ransac_rigid(ref.cloud.points[pairs[:, 0]], q.cloud.points[pairs[:, 1]], 1.5 * ref.voxel, rng,
                                   cfg.ransac_hypotheses)
             if T is not None and inl.sum() >= 4:
-                seeds.append((f"fpfh{'-mutual' if mutual else ''}", T))
+                seeds.append(Seed(SeedKind.FPFH_MUTUAL if mutual else SeedKind.FPFH, T))
     return seeds
 
 
-def sift_seed(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
+def sift_seed(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, rng: np.random.Generator) -> list[Seed]:
     """The SIFT matches + RANSAC pose (none, or one)."""
     P_ref, P_q = keypoint_matches(ref, q)
     if len(P_ref) < 4:
         return []
     T, inl = ransac_rigid(P_ref, P_q, 1.5 * ref.voxel, rng, cfg.keypoint_ransac_hypotheses)
-    return [("sift", T)] if T is not None and inl.sum() >= 4 else []
+    return [Seed(SeedKind.SIFT, T)] if T is not None and inl.sum() >= 4 else []
 
 
-def rest_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState) -> list[tuple[str, np.ndarray]]:
+def rest_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState) -> list[Seed]:
     """The object on the query's support plane with the reference's face down, ``cfg.n_yaw`` yaws
     (named by the yaw in whole degrees); none without both support planes."""
     if q.plane is None or ref.up_obj is None:
         return []
     c_q = q.cloud.points.mean(axis=0)
     hyps = resting_pose_hypotheses(ref.up_obj, ref.origin_height, ref.centroid_obj, q.plane, c_q, cfg.n_yaw)
-    return [(f"rest{k * 360 // cfg.n_yaw}", T) for k, T in enumerate(hyps)]
+    return [Seed(SeedKind.REST, T, index=k * 360 // cfg.n_yaw) for k, T in enumerate(hyps)]
 
 
-def box_pose_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState) -> list[tuple[str, np.ndarray]]:
+def box_pose_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState) -> list[Seed]:
     """The annotated box on each of its faces on the query plane (``box``) and behind the query's
     seen face (``boxface``: a box stacked, leaning or with no table in view), yaw sampled."""
-    seeds: list[tuple[str, np.ndarray]] = []
+    seeds: list[Seed] = []
     if cfg.box_rest_yaw <= 0:
         return seeds
     if q.plane is not None and cfg.box_rest_keep > 0:
         Ts = box_resting_hypotheses(ref.box_center, ref.box_half, q.plane, q.cloud.points, cfg.box_rest_yaw)
-        seeds += box_seeds(cfg, ref, q, np.stack(Ts), q.plane, cfg.box_rest_keep, "box")
+        seeds += box_seeds(cfg, ref, q, np.stack(Ts), q.plane, cfg.box_rest_keep, SeedKind.BOX)
     face = fit_visible_face(q.cloud.points, ref.d) if cfg.box_face_keep > 0 else None
     if face is not None:
         Ts = box_face_hypotheses(ref.box_center, ref.box_half, face, q.cloud.points, cfg.box_rest_yaw)
-        seeds += box_seeds(cfg, ref, q, np.stack(Ts), seen_face_support(face), cfg.box_face_keep, "boxface")
+        seeds += box_seeds(cfg, ref, q, np.stack(Ts), seen_face_support(face), cfg.box_face_keep, SeedKind.BOXFACE)
     return seeds
 
 
 def box_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Ts: np.ndarray, plane: Plane, keep: int,
-              prefix: str) -> list[tuple[str, np.ndarray]]:
+              kind: SeedKind) -> list[Seed]:
     """Of the (n, 4, 4) box poses ``Ts`` resting on ``plane`` (each face down, yaw sampled, see
     :func:`box_resting_hypotheses`): the best of each face and then the best overall by the
     cheap score with a support prior (``keep`` in all), each polished on the plane
-    (:func:`slide_on_plane`), named ``prefix`` + hypothesis index: seeds for objects turned
+    (:func:`slide_on_plane`), as ``kind`` seeds (BOX or BOXFACE) indexed by hypothesis: for objects turned
     onto a side the reference never saw, where ICP has nothing to pull."""
     sub = ref.sub_index
     Pr, Nr = ref.cloud.points[sub], ref.cloud.normals[sub]
@@ -158,7 +161,7 @@ def box_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Ts: np.n
     else:
         best = order[:keep]
     Ts = slide_on_plane(cfg, ref, Ts[best], plane, score)
-    return [(f"{prefix}{int(i)}", T) for i, T in zip(best, Ts)]
+    return [Seed(kind, T, index=int(i)) for i, T in zip(best, Ts)]
 
 
 def slide_on_plane(cfg: GeometricConfig, ref: ReferenceState, Ts: np.ndarray, plane: Plane, score,
@@ -188,10 +191,10 @@ def slide_on_plane(cfg: GeometricConfig, ref: ReferenceState, Ts: np.ndarray, pl
     return Ts
 
 
-def grid_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Rs: np.ndarray) -> list[tuple[str, np.ndarray]]:
+def grid_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Rs: np.ndarray) -> list[Seed]:
     """Exhaustive coarse search: the (n, 3, 3) near-uniform rotation grid ``Rs``, each placed by a
     few translation-only ICP steps and ranked by the vectorised silhouette/free-space score; the
-    best ``cfg.grid_keep``, named by grid index.
+    best ``cfg.grid_keep``, indexed by grid rotation.
 
     Feature matching finds nothing when the views share little texture or shape; the grid
     guarantees a seed within ~15 degrees of any rotation and the score picks plausible ones.
@@ -213,20 +216,22 @@ def grid_seeds(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Rs: np.
         parts = [place_and_score(Rs)]
     Ts = np.concatenate([T for T, _ in parts])
     scores = np.concatenate([sc for _, sc in parts])
-    return [(f"grid{int(i)}", Ts[i]) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
+    return [Seed(SeedKind.GRID, Ts[i], index=int(i)) for i in np.argsort(-scores, kind="stable")[: cfg.grid_keep]]
 
 
-def spared_by_pre_score(cfg: GeometricConfig, seed_name: str) -> bool:
+def spared_by_pre_score(cfg: GeometricConfig, seed: Seed) -> bool:
     """Seeds refined whatever the cheap pre-score says: the SIFT seed (texture evidence, which
     the keypoint score checks and the cheap one cannot) and the box resting seeds (the cheap
     score has no colour and already chose them per face)."""
-    return ((cfg.keep_sift_seed and seed_name == "sift")
-            or (cfg.box_rest_protect and seed_name.startswith("box")))
+    return ((cfg.keep_sift_seed and seed.kind is SeedKind.SIFT)
+            or (cfg.box_rest_protect and seed.kind in BOX_KINDS))
 
 
 # -- round 2 ----------------------------------------------------------------------------------
-def turn_seeds(cfg: GeometricConfig, ref: ReferenceState, name: str, T: np.ndarray) -> list[tuple[str, np.ndarray]]:
-    """Round-2 seeds around the candidate ``(name, T)``: its 180-degree turns (``+flip<k>``, when
-    ``cfg.try_flips``) and its small rotations about the box centre (``+rot<k>``)."""
-    seeds = [(f"{name}+flip{k}", T @ F) for k, F in enumerate(ref.flips)] if cfg.try_flips else []
-    return seeds + [(f"{name}+rot{k}", T @ P) for k, P in enumerate(perturbations(ref.box_center, cfg.perturb_deg))]
+def turn_seeds(cfg: GeometricConfig, ref: ReferenceState, parent: Seed) -> list[Seed]:
+    """Round-2 seeds around the candidate seed ``parent`` (at the candidate's pose): its 180-degree
+    turns (``FLIP``, when ``cfg.try_flips``) and its small rotations about the box centre (``ROT``)."""
+    T = parent.T_obj2cam
+    seeds = [Seed(SeedKind.FLIP, T @ F, index=k, parent=parent) for k, F in enumerate(ref.flips)] if cfg.try_flips else []
+    return seeds + [Seed(SeedKind.ROT, T @ P, index=k, parent=parent)
+                    for k, P in enumerate(perturbations(ref.box_center, cfg.perturb_deg))]

@@ -12,6 +12,7 @@ import numpy as np
 
 from sinref_app.estimation.appearance import ReferenceTexture
 from sinref_app.estimation.features import PreparedCloud
+from sinref_app.estimation.geometric.records import Candidate
 from sinref_app.estimation.keypoints import Keypoints3D, match_keypoints
 from sinref_app.estimation.scoring import PoseScore, QueryImage, ReferenceHull
 from sinref_app.estimation.support_plane import Plane
@@ -60,13 +61,13 @@ class QueryState:
     keypoint_matches: tuple[np.ndarray, np.ndarray] | None = None  # cache of :func:`keypoint_matches`
     best: np.ndarray | None = None  # T_obj2cam the global alignment chose
     best_score: PoseScore | None = None  # its score
-    candidates: list = field(default_factory=list)  # (rank, name, T_obj2cam, PoseScore), best first
+    candidates: list[Candidate] = field(default_factory=list)  # refined candidates of all rounds, best rank first
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage of the global alignment
 
     @property
     def hypotheses(self) -> list[tuple[str, float]]:
         """(seed name, rank) of the refined candidates, best first (diagnostics)."""
-        return [(name, sc) for sc, name, _, _ in self.candidates]
+        return [(c.name, c.rank) for c in self.candidates]
 
     @property
     def points_cam(self) -> np.ndarray:
