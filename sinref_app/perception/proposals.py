@@ -297,14 +297,17 @@ def _split_by_colour(mask: np.ndarray, rgb: np.ndarray, min_px: int) -> list[np.
 
 
 def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int, *, inlier_m: float = 0.004,
-                      above_m: float = 0.008, min_plane_frac: float = 0.25, hypotheses: int = 200) -> list[np.ndarray]:
+                      above_m: float = 0.008, min_plane_frac: float = 0.15, planes: int = 3,
+                      hypotheses: int = 200) -> list[np.ndarray]:
     """Split a component into the part resting on a planar face and the rest (a part standing on
     a block, lying on a wedge, leaning on a box); else return it whole.
 
-    The dominant plane of the component's points (a deterministic RANSAC, ``inlier_m``) must hold
-    at least ``min_plane_frac`` of them; the points more than ``above_m`` in front of it (towards
-    the camera) are the part. A convex object has nothing in front of its own faces, so a box
-    alone is not cut; a concave one may be, which is why the whole stays a candidate.
+    The component's dominant planes (a deterministic sequential RANSAC, ``inlier_m``; each must
+    hold at least ``min_plane_frac`` of the points) are tried in turn: the points more than
+    ``above_m`` in front of one (towards the camera) that form one piece are the part. A convex
+    object has nothing in front of its own faces, so a box alone is not cut; a concave one may be,
+    which is why the caller keeps the whole as a candidate too. Several planes, because the largest
+    one can be a side the part shares with its block (a box flush with the block's front).
     """
     import cv2
 
@@ -314,40 +317,47 @@ def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int, *, inlier_
         return [mask]
     sel = np.linspace(0, len(xs) - 1, min(len(xs), 2000)).astype(int)
     P = xyz[ys[sel], xs[sel]].astype(np.float64)
-    idx = np.random.default_rng(0).integers(0, len(P), size=(hypotheses, 3))
-    N = np.cross(P[idx[:, 1]] - P[idx[:, 0]], P[idx[:, 2]] - P[idx[:, 0]])
-    norm = np.linalg.norm(N, axis=1)
-    ok = norm > 1e-12
-    if not np.any(ok):
-        return [mask]
-    N = N[ok] / norm[ok, None]
-    off = np.einsum("ij,ij->i", N, P[idx[ok, 0]])
-    inl = (np.abs(P @ N.T - off) < inlier_m).sum(axis=0)
-    best = int(np.argmax(inl))
-    if inl[best] < min_plane_frac * len(P):
-        return [mask]
-    Q = P[np.abs(P @ N[best] - off[best]) < inlier_m]
-    c = Q.mean(axis=0)
-    n = np.linalg.svd(Q - c, full_matrices=False)[2][-1]
-    if n @ c > 0:  # towards the camera at the origin
-        n = -n
-    h = xyz[ys, xs] @ n - float(n @ c)
-    above = np.zeros(mask.shape, np.uint8)
-    above[ys[h > above_m], xs[h > above_m]] = 1
-    above = cv2.morphologyEx(above, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    k, lab, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=4)
-    if k < 2:
-        return [mask]
-    big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    area = int(stats[big, cv2.CC_STAT_AREA])
+    left = np.ones(len(P), bool)
+    rng = np.random.default_rng(0)
     total = int(mask.sum())
-    if area < min_px or area < 0.08 * total or area > 0.75 * total:
-        return [mask]
-    part = lab == big
-    rest = mask & ~part
-    if rest.sum() < min_px:
-        return [mask]
-    return [part, rest]
+    for _ in range(planes):
+        Pl = P[left]
+        if len(Pl) < min_plane_frac * len(P) or len(Pl) < 3:
+            break
+        idx = rng.integers(0, len(Pl), size=(hypotheses, 3))
+        N = np.cross(Pl[idx[:, 1]] - Pl[idx[:, 0]], Pl[idx[:, 2]] - Pl[idx[:, 0]])
+        norm = np.linalg.norm(N, axis=1)
+        ok = norm > 1e-12
+        if not np.any(ok):
+            break
+        N = N[ok] / norm[ok, None]
+        off = np.einsum("ij,ij->i", N, Pl[idx[ok, 0]])
+        inl = (np.abs(Pl @ N.T - off) < inlier_m).sum(axis=0)
+        best = int(np.argmax(inl))
+        if inl[best] < min_plane_frac * len(P):
+            break
+        Q = Pl[np.abs(Pl @ N[best] - off[best]) < inlier_m]
+        c = Q.mean(axis=0)
+        n = np.linalg.svd(Q - c, full_matrices=False)[2][-1]
+        if n @ c > 0:  # towards the camera at the origin
+            n = -n
+        left &= np.abs(P @ n - float(n @ c)) >= inlier_m
+        h = xyz[ys, xs] @ n - float(n @ c)
+        above = np.zeros(mask.shape, np.uint8)
+        above[ys[h > above_m], xs[h > above_m]] = 1
+        above = cv2.morphologyEx(above, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        k, lab, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=4)
+        if k < 2:
+            continue
+        big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        area = int(stats[big, cv2.CC_STAT_AREA])
+        if area < min_px or area < 0.08 * total or area > 0.75 * total:
+            continue
+        part = lab == big
+        rest = mask & ~part
+        if rest.sum() >= min_px:
+            return [part, rest]
+    return [mask]
 
 
 def propose_instances(
