@@ -44,9 +44,13 @@ class IdentifyConfig:
     w_texture: float = 0.3  # texture adds to the colour term (it fires for a fifth of true pairs only)
     texture_half: float = 6.0  # verified SIFT matches for a texture score of 0.5
     sift_ratio: float = 0.8
-    min_similarity: float = 0.13  # below: "not in view" (= a colour agreement of 0.6 alone)
+    # below: "not in view" (= a colour agreement of 0.63 alone). Tuned with small_sigma on seed 7 (the
+    # bench preset's first 5 queries per object) and 30 non-planar grasp-trial frames (seed 2027):
+    # 0.13 / 0.35 gave 76.1 % / 81.7 % identified, 0.97 / 0.37 false finds per frame; 0.16 / 0.5
+    # 77.2 % / 84.5 %, 0.94 / 0.37 (colour power 3: +2 points at +0.1-0.2 false finds per frame)
+    min_similarity: float = 0.16
     too_big_tol: float = 1.1  # proposal extent allowed beyond the box diagonal (noise, flying pixels)
-    small_sigma: float = 0.35  # log-units fall-off below the box's size (occlusion is legal)
+    small_sigma: float = 0.5  # log-units fall-off below the box's size (occlusion is legal)
     big_sigma: float = 0.15  # and above it
 
 
