@@ -137,6 +137,12 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
             S = sims[-1]
             pred = S[:, 1:, :].argmax(-1)
             metrics[f"acc_{it}"] = float((pred == lab1).float().mean())
+            # a correct correspondence: background called background, or a reference point within the
+            # threshold of the true position (not necessarily the nearest one, which the exact label asks)
+            g = (q - t_gt.unsqueeze(1)) @ R_gt
+            picked = torch.gather(r, 1, (pred - 1).clamp(min=0).unsqueeze(-1).expand(-1, -1, 3))
+            near = (pred > 0) & ((picked - g).norm(dim=-1) <= cfg.loss_dis_thres)
+            metrics[f"hit_{it}"] = float(torch.where(lab1 > 0, near, pred == 0).float().mean())
             if it == 0:
                 R, t = solve_pose(S.double(), q.double(), r.double())
                 cos = ((R.transpose(1, 2) @ R_gt.double()).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2

@@ -34,7 +34,8 @@ from sinref_app.model.config import TRAIN_CONFIGS, TrainConfig, get_config
 from sinref_app.model.data import BopPairSampler, collate, held_out_scene, make_pair
 from sinref_app.model.network import SinRefNet
 
-LOG_FIELDS = ("step", "loss", "ce", "acc_0", "acc_1", "rot_err_deg_0", "fg_frac", "pose_loss_0", "pose_loss_1", "lr", "elapsed_s")
+LOG_FIELDS = ("step", "loss", "ce", "acc_0", "acc_1", "hit_0", "hit_1", "rot_err_deg_0", "fg_frac", "pose_loss_0", "pose_loss_1",
+              "lr", "elapsed_s")
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.01) -> float:
@@ -99,6 +100,9 @@ def plot_loss(log_csv: Path, png: Path) -> None:
         ax[0].plot(steps, _smooth(pl, k) * 10, lw=1.2, color="C3", label="WSVD soft-ADD (it. 0 + 1) x 10, radius units")
     ax[0].set_xlabel("step"); ax[0].legend(fontsize=8); ax[0].grid(alpha=0.3)
     ax[1].plot(steps, _smooth(col("acc_1"), k), color="C2", label="refine-stage argmax label accuracy")
+    if "hit_1" in rows[0] and np.isfinite(col("hit_1")).any():
+        ax[1].plot(steps, _smooth(col("hit_1"), k), color="C1", label="refine-stage argmax within the threshold (hit)")
+        ax[1].plot(steps, _smooth(col("hit_0"), k), color="C4", lw=0.9, label="coarse-stage hit")
     ax[1].plot(steps, _smooth(1 - col("fg_frac"), k), color="grey", ls="--", label="all-background baseline (1 - fg fraction)")
     ax[1].set_xlabel("step"); ax[1].set_ylim(0, 1); ax[1].legend(fontsize=8); ax[1].grid(alpha=0.3)
     fig.suptitle(f"SinRef-6D training ({log_csv.parent.name})")

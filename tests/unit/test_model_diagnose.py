@@ -121,4 +121,5 @@ def test_training_steps_with_a_background_weight_lower_the_loss():
         opt.step()
         losses.append(float(loss.detach()))
     assert np.isfinite(losses).all() and 0.2 < m["fg_frac"] < 0.9
+    assert 0.0 <= m["acc_1"] <= m["hit_1"] <= 1.0  # an exact label is also a hit
     assert losses[-1] < 0.85 * losses[0], losses
