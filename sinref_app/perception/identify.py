@@ -67,15 +67,22 @@ class ReferenceSignature:
     extent_m: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the reference view's extents
 
 
-def colour_histogram(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Normalised hue-saturation histogram of the masked pixels plus grey/black bins (sums to 1)."""
+def _hsv(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 HSV (hue over 0-255) of the lightly blurred image (one per frame)."""
     import cv2
 
+    img = cv2.GaussianBlur(np.ascontiguousarray(rgb, dtype=np.uint8), (3, 3), 0)
+    return cv2.cvtColor(img, cv2.COLOR_RGB2HSV_FULL)
+
+
+def colour_histogram(rgb: np.ndarray, mask: np.ndarray, *, hsv: np.ndarray | None = None) -> np.ndarray:
+    """Normalised hue-saturation histogram of the masked pixels plus grey/black bins (sums to 1).
+
+    ``hsv``: :func:`_hsv` of ``rgb`` when the caller has it (many masks of one frame)."""
     m = np.asarray(mask, bool)
     if not np.any(m):
         return np.zeros(HUE_BINS * SAT_BINS + GREY_BINS + 1)
-    img = cv2.GaussianBlur(np.ascontiguousarray(rgb, dtype=np.uint8), (3, 3), 0)
-    hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV_FULL)[m].astype(np.float64)
+    hsv = (_hsv(rgb) if hsv is None else hsv)[m].astype(np.float64)
     h, s, v = hsv[:, 0] / 256.0, hsv[:, 1] / 255.0, hsv[:, 2] / 255.0
     dark = v < DARK_VALUE
     grey = ~dark & (s < GREY_SAT)
@@ -83,9 +90,9 @@ def colour_histogram(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     hb = np.minimum((h[col] * HUE_BINS).astype(int), HUE_BINS - 1)
     sb = np.minimum(((s[col] - GREY_SAT) / (1 - GREY_SAT) * SAT_BINS).astype(int), SAT_BINS - 1)
     out = np.zeros(HUE_BINS * SAT_BINS + GREY_BINS + 1)
-    np.add.at(out, hb * SAT_BINS + sb, 1.0)
+    out[: HUE_BINS * SAT_BINS] = np.bincount(hb * SAT_BINS + sb, minlength=HUE_BINS * SAT_BINS)
     gb = np.minimum(((v[grey] - DARK_VALUE) / (1 - DARK_VALUE) * GREY_BINS).astype(int), GREY_BINS - 1)
-    np.add.at(out, HUE_BINS * SAT_BINS + gb, 1.0)
+    out[HUE_BINS * SAT_BINS: HUE_BINS * SAT_BINS + GREY_BINS] = np.bincount(gb, minlength=GREY_BINS)
     out[-1] = dark.sum()
     # neighbouring hue bins share a little (hue shifts under coloured light, bins are hard edges)
     hs = out[: HUE_BINS * SAT_BINS].reshape(HUE_BINS, SAT_BINS)
@@ -106,17 +113,30 @@ def _sift():
 
 
 def sift_descriptors(rgb: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-    """SIFT keypoint positions (N, 2) (x, y pixels) and descriptors (N, 128) inside ``mask``."""
+    """SIFT keypoint positions (N, 2) (x, y pixels of ``rgb``) and descriptors (N, 128) inside ``mask``.
+
+    Detection runs on the mask's bounding box plus a margin only (the pyramid of the whole frame
+    costs more than the matching), so keypoints near that crop's border may differ slightly from
+    a full-frame detection."""
     import cv2
 
     gray = cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2GRAY)
-    m = None if mask is None else (np.asarray(mask, bool).astype(np.uint8) * 255)
-    if m is not None:
-        m = cv2.dilate(m, np.ones((5, 5), np.uint8))
+    x0 = y0 = 0
+    m = None
+    if mask is not None:
+        mb = np.asarray(mask, bool)
+        ys, xs = np.nonzero(mb)
+        if len(xs) == 0:
+            return np.zeros((0, 2)), None
+        pad = 24  # several descriptor radii: keypoints at the mask's edge see their surroundings
+        y0, x0 = max(int(ys.min()) - pad, 0), max(int(xs.min()) - pad, 0)
+        y1, x1 = min(int(ys.max()) + pad + 1, gray.shape[0]), min(int(xs.max()) + pad + 1, gray.shape[1])
+        gray = np.ascontiguousarray(gray[y0:y1, x0:x1])
+        m = cv2.dilate(mb[y0:y1, x0:x1].astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
     kps, desc = _sift().detectAndCompute(gray, m)
     if desc is None or len(kps) == 0:
         return np.zeros((0, 2)), None
-    return np.array([k.pt for k in kps], dtype=np.float64), desc.astype(np.float32)
+    return np.array([k.pt for k in kps], dtype=np.float64) + [x0, y0], desc.astype(np.float32)
 
 
 def reference_signature(ref: ReferenceRecord) -> ReferenceSignature:
@@ -218,7 +238,8 @@ def similarity_matrix(sigs: list[ReferenceSignature], proposals: list[InstancePr
     shape = np.zeros((R, P))
     if R == 0 or P == 0:
         return np.zeros((R, P)), {"colour": colour, "texture": texture, "shape": shape}
-    hists = [colour_histogram(rgb, p.mask) for p in proposals]
+    hsv = _hsv(rgb)
+    hists = [colour_histogram(rgb, p.mask, hsv=hsv) for p in proposals]
     union = np.zeros(proposals[0].mask.shape, bool)
     for p in proposals:
         union |= p.mask

@@ -296,7 +296,24 @@ def _split_by_colour(mask: np.ndarray, rgb: np.ndarray, min_px: int) -> list[np.
     return [a, b]
 
 
-def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int, *, inlier_m: float = 0.004,
+def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int, **kw) -> list[np.ndarray]:
+    """:func:`_support_split` on the mask's bounding box (the pieces are returned full size)."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return [mask]
+    sl = (slice(int(ys.min()), int(ys.max()) + 1), slice(int(xs.min()), int(xs.max()) + 1))
+    pieces = _support_split(mask[sl], xyz[sl], min_px, **kw)
+    if len(pieces) == 1:
+        return [mask]
+    out = []
+    for piece in pieces:
+        full = np.zeros_like(mask)
+        full[sl] = piece
+        out.append(full)
+    return out
+
+
+def _support_split(mask: np.ndarray, xyz: np.ndarray, min_px: int, *, inlier_m: float = 0.004,
                       above_m: float = 0.008, min_plane_frac: float = 0.15, planes: int = 3,
                       hypotheses: int = 200) -> list[np.ndarray]:
     """Split a component into the part resting on a planar face and the rest (a part standing on
@@ -446,21 +463,29 @@ def _make_proposal(m: np.ndarray, atoms: frozenset, unclaimed: np.ndarray, d_c: 
                    frame: tuple, min_px: int) -> InstanceProposal | None:
     """One candidate from its crop mask (holes closed where no depth shows something else)."""
     H, W, y0, y1, x0, x1 = frame
+    # work on the mask's box (+4 px for the 5x5 closing): the same result, a fraction of the pixels
+    ys, xs = np.nonzero(m)
+    if len(xs) == 0:
+        return None
+    sy0, sx0 = max(int(ys.min()) - 4, 0), max(int(xs.min()) - 4, 0)
+    sy1, sx1 = min(int(ys.max()) + 5, m.shape[0]), min(int(xs.max()) + 5, m.shape[1])
+    sub = (slice(sy0, sy1), slice(sx0, sx1))
     # close gaps and holes only where the depth does not show something else: the table seen
     # through a handle is not part of the can (its points would be metres of "object")
-    m = m | (_fill_holes(m) & unclaimed)
-    valid = m & (d_c > 0)
+    ms = m[sub] | (_fill_holes(m[sub]) & unclaimed[sub])
+    valid = ms & (d_c[sub] > 0)
     n = int(valid.sum())
     if n < min_px:
         return None
-    P = xyz_c[valid]
-    my, mx = np.nonzero(m)
-    bx0, by0, bx1, by1 = int(mx.min()) + x0, int(my.min()) + y0, int(mx.max()) + x0, int(my.max()) + y0
+    P = xyz_c[sub][valid]
+    my, mx = np.nonzero(ms)
+    my, mx = my + sy0 + y0, mx + sx0 + x0  # frame pixels
+    bx0, by0, bx1, by1 = int(mx.min()), int(my.min()), int(mx.max()), int(my.max())
     # pixels on the image border: the object probably continues outside the view
-    on_border = int((my + y0 <= 1).sum() + (my + y0 >= H - 2).sum() + (mx + x0 <= 1).sum() + (mx + x0 >= W - 2).sum())
+    on_border = int((my <= 1).sum() + (my >= H - 2).sum() + (mx <= 1).sum() + (mx >= W - 2).sum())
     score = float(np.clip(1.0 - 0.5 * on_border / max(1.0, np.sqrt(len(my))), 0.0, 1.0))
     full = np.zeros((H, W), bool)
-    full[y0:y1, x0:x1] = m
+    full[y0 + sy0:y0 + sy1, x0 + sx0:x0 + sx1] = ms
     return InstanceProposal(full, (bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1), n, P.mean(axis=0), _extent(P), score, atoms)
 
 
