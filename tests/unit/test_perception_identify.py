@@ -71,3 +71,27 @@ def test_more_references_than_proposals_and_no_proposal_at_all():
     assert "another object" in out[1].reason
     none = assign(["a"], np.zeros((1, 0)), 0.3)
     assert none[0].proposal is None and "no object candidate" in none[0].reason
+
+
+def test_two_references_never_get_candidates_that_share_a_piece():
+    # candidates: 0 = piece A, 1 = piece B, 2 = A and B together (an object cut at its crease)
+    atoms = [frozenset({0}), frozenset({1}), frozenset({0, 1})]
+    names = ["cat", "duck"]
+    S = np.array([[0.30, 0.30, 0.95],   # the cat is the union
+                  [0.10, 0.25, 0.20]])  # the duck looks a little like piece B
+    out = {i.name: i for i in assign(names, S, 0.16, atoms)}
+    assert out["cat"].proposal == 2
+    assert out["duck"].proposal is None  # piece B is part of the cat's candidate
+    assert out["duck"].reason.startswith("not in view")
+    # without the pieces the best sum would give both a proposal (cat 2, duck 1)
+    plain = {i.name: i for i in assign(names, S, 0.16)}
+    assert plain["cat"].proposal == 2 and plain["duck"].proposal == 1
+
+
+def test_pieces_of_a_split_go_to_two_references_when_that_fits_best():
+    # a part on its prop: the part and the prop are two objects, the whole fits neither well
+    atoms = [frozenset({0}), frozenset({1}), frozenset({0, 1})]
+    S = np.array([[0.90, 0.05, 0.30],
+                  [0.05, 0.80, 0.25]])
+    out = assign(["part", "prop"], S, 0.16, atoms)
+    assert [o.proposal for o in out] == [0, 1]

@@ -5,7 +5,7 @@ import pytest
 
 from sinref_app.errors import IntrinsicsError, InvalidDepthError
 from sinref_app.geometry.camera import CameraIntrinsics
-from sinref_app.perception.proposals import mask_iou, propose_instances
+from sinref_app.perception.proposals import ProposalConfig, mask_iou, propose_instances
 
 K = CameraIntrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
 
@@ -18,8 +18,8 @@ def _ray_dirs():
 
 def _scene(boxes):
     """Depth (m) of a table plane 0.6 m ahead, tilted 30 degrees, with axis-aligned boxes standing
-    on it (each (centre_x, centre_y on the table, size_x, size_y, height) in metres), ray-cast; and
-    each box's true mask."""
+    on it (each (centre_x, centre_y on the table, size_x, size_y, height[, base height]) in metres;
+    a base above 0 stands the box on another one), ray-cast; and each box's true mask."""
     tilt = np.radians(30.0)
     n = np.array([0.0, -np.cos(tilt), -np.sin(tilt)])  # table normal, towards the camera
     p0 = np.array([0.0, 0.0, 0.6])
@@ -29,12 +29,13 @@ def _scene(boxes):
     t_table = (p0 @ n) / (d @ n)
     depth = t_table.copy()  # z component of d is 1, so t is the depth
     label = np.zeros(depth.shape, int)
-    for k, (cx, cy, sx, sy, h) in enumerate(boxes, start=1):
+    for k, (cx, cy, sx, sy, h, *base) in enumerate(boxes, start=1):
+        z0 = base[0] if base else 0.0
         c = p0 + cx * ex + cy * ey
         # slab intersection of each ray with the box (axes ex, ey, n)
         axes = np.stack([ex, ey, n])
-        lo = np.array([-sx / 2, -sy / 2, 0.0])
-        hi = np.array([sx / 2, sy / 2, h])
+        lo = np.array([-sx / 2, -sy / 2, z0])
+        hi = np.array([sx / 2, sy / 2, z0 + h])
         o = -c @ axes.T  # camera origin in box coordinates
         dir_b = d @ axes.T
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -78,6 +79,39 @@ def test_touching_boxes_of_different_height_are_split_by_the_depth_edge():
     props = propose_instances(_rgb(label, [(150, 150, 150), (150, 150, 150)]), depth, K)
     for k in (1, 2):
         assert max(mask_iou(p.mask, label == k) for p in props) > 0.7, k
+
+
+@pytest.mark.parametrize("along", [-0.04, 0.0])
+def test_a_part_standing_on_a_block_is_a_candidate_of_its_own(along):
+    # a 6 x 5 x 6 cm part on a 14 x 14 x 6 cm block, both the same grey: in the middle of the top
+    # face, and 5 mm from the face the camera sees (its front nearly flush with the block's)
+    depth, label = _scene([(0.0, 0.0, 0.14, 0.14, 0.06), (0.0, along, 0.06, 0.05, 0.06, 0.06)])
+    rgb = _rgb(label, [(150, 150, 150), (150, 150, 150)])
+    cfg = ProposalConfig(alternatives_max_m=0.3)
+    props = propose_instances(rgb, depth, K, config=cfg)
+    part = max(props, key=lambda p: mask_iou(p.mask, label == 2))
+    block = max(props, key=lambda p: mask_iou(p.mask, label == 1))
+    assert mask_iou(part.mask, label == 2) > 0.85
+    assert mask_iou(block.mask, label == 1) > 0.85
+    assert not part.atoms & block.atoms  # both can be objects at once
+    # the whole (block and part) stays a candidate made of both pieces
+    whole = max(props, key=lambda p: mask_iou(p.mask, label > 0))
+    assert mask_iou(whole.mask, label > 0) > 0.9 and whole.atoms >= part.atoms | block.atoms
+
+
+def test_without_alternatives_the_proposals_are_a_partition():
+    depth, label = _scene([(0.0, 0.0, 0.14, 0.14, 0.06), (0.0, 0.0, 0.06, 0.05, 0.06, 0.06), (0.2, 0.05, 0.05, 0.05, 0.05)])
+    props = propose_instances(_rgb(label, [(150, 150, 150)] * 3), depth, K)
+    assert all(len(p.atoms) == 1 for p in props)
+    total = np.sum([p.mask for p in props], axis=0)
+    assert total.max() == 1  # no pixel in two proposals
+
+
+def test_a_convex_box_alone_is_not_cut_by_the_support_split():
+    for box in [(0.0, 0.0, 0.1, 0.06, 0.04), (0.0, 0.0, 0.06, 0.06, 0.12)]:
+        depth, label = _scene([box])
+        props = propose_instances(_rgb(label, [(40, 40, 200)]), depth, K, config=ProposalConfig(alternatives_max_m=0.3))
+        assert len(props) == 1 and mask_iou(props[0].mask, label == 1) > 0.9
 
 
 def test_holes_in_the_depth_are_closed_in_the_mask():
