@@ -398,6 +398,23 @@ def box_pose_error(T_est_ref2base: np.ndarray, T_gt_model2base: np.ndarray, T_re
     return ce, float(np.degrees(np.arccos(np.clip(cos.min(), -1.0, 1.0))))
 
 
+def surface_error(T_est_ref2base: np.ndarray, T_gt_model2base: np.ndarray, T_ref2model: np.ndarray,
+                  vertices_model: np.ndarray, max_points: int = 1500) -> float:
+    """ADD-S (m): mean distance from each model point under the estimated pose to the nearest model
+    point under the true pose. Unlike the box-axis error it forgives the object's own symmetries
+    (a can turned about its axis, a box turned onto an equal side), which change nothing for a grasp."""
+    from scipy.spatial import cKDTree
+
+    V = np.asarray(vertices_model, float)
+    if len(V) > max_points:
+        V = V[np.linspace(0, len(V) - 1, max_points).astype(int)]
+    T_est_model2base = np.asarray(T_est_ref2base, float) @ invert_T(np.asarray(T_ref2model, float))
+    P_est = V @ T_est_model2base[:3, :3].T + T_est_model2base[:3, 3]
+    P_gt = V @ T_gt_model2base[:3, :3].T + T_gt_model2base[:3, 3]
+    d, _ = cKDTree(P_gt).query(P_est)
+    return float(d.mean())
+
+
 def mask_iou(a, b) -> float:
     if a is None or b is None:
         return 0.0
@@ -432,5 +449,5 @@ def classify(outcome: str, *, in_bin: bool, found_iou: float | None, pose_err: t
 
 
 __all__ = ["BIN_CENTRE", "DISTRACTORS", "FAILURE_CLASSES", "GRASPABLE", "SimCellHooks", "TrialObject", "TrialScene",
-           "box_pose_error", "classify", "mask_iou", "reference_to_model",
+           "box_pose_error", "classify", "mask_iou", "reference_to_model", "surface_error",
            "distractor_pool", "graspable_pool", "graspable_pose", "setup_trial"]

@@ -131,8 +131,8 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
     plans = []
     for o in order_by_depth(todo, lambda o: o.centre_depth_m):
         rec = references[o.name]
+        vis = _points_base(find_report, o.mask, stride=2) if o.mask is not None else None
         if planner == "paper":
-            vis = _points_base(find_report, o.mask, stride=2) if o.mask is not None else None
             p = plan_paper(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, vis, cam, gripper=g)
             if p.ok and reach is not None:  # the paper's grasp, with the wrist turn the arm reaches
                 for Tw in p.alternatives:
@@ -146,7 +146,8 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
                     p.reason = "the paper's grasp is not reachable by the arm"
                     p.T_grasp = None
         else:
-            p = plan_pose(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, scene, gripper=g, reachable=reach)
+            p = plan_pose(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, scene, gripper=g, reachable=reach,
+                          part_points_base=vis)
         plans.append(p)
     return plans
 

@@ -151,7 +151,7 @@ def onboard_pool(session, pool, out_dir: Path, progress=None) -> tuple[dict, dic
 def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimator) -> dict:
     """One trial scene with one planner; returns its scored record."""
     from sinref_app.app.grasp_all import run_grasp_all
-    from sinref_app.drivers.sim.trials import box_pose_error, classify, mask_iou
+    from sinref_app.drivers.sim.trials import box_pose_error, classify, mask_iou, surface_error
 
     hooks = session.sim
     trefs = {n: refs[n] for n in scene.targets if n in refs}
@@ -160,10 +160,11 @@ def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimat
     def on_find(fr) -> None:  # scoring only: compare each find with the truth of that frame
         for o in fr.objects:
             truth = hooks.truth_visible_mask(o.name)
-            d = {"iou": mask_iou(o.mask, truth) if o.found else None, "pose_err": None}
+            d = {"iou": mask_iou(o.mask, truth) if o.found else None, "pose_err": None, "adds": None}
             if o.T_obj2base is not None:
-                d["pose_err"] = box_pose_error(o.T_obj2base, hooks.cell.object_pose(o.name), ref2model[o.name],
-                                               refs[o.name].box_center_m)
+                T_gt = hooks.cell.object_pose(o.name)
+                d["pose_err"] = box_pose_error(o.T_obj2base, T_gt, ref2model[o.name], refs[o.name].box_center_m)
+                d["adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], hooks.assets[o.name].vertices)
             last[o.name] = d
 
     t = time.perf_counter()
@@ -182,7 +183,9 @@ def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimat
                      "failure": cls, "score": round(float(o.score), 3),
                      "mask_iou": None if info.get("iou") is None else round(info["iou"], 3),
                      "centre_err_mm": None if pe is None else round(pe[0] * 1000, 1),
-                     "axis_err_deg": None if pe is None else round(pe[1], 1)})
+                     "axis_err_deg": None if pe is None else round(pe[1], 1),
+                     "adds_mm": None if info.get("adds") is None else round(info["adds"] * 1000, 1),
+                     "view": o.view, "history": o.history})
     return {"trial": scene.index, "planner": planner, "placement": scene.placement, "success": all(o["in_bin"] for o in objs),
             "objects": objs, "distractors": [o.name for o in scene.objects if o.role == "distractor"],
             "finds": report.finds, "seconds": round(seconds, 2), "stopped": report.stopped}
@@ -285,7 +288,8 @@ def _print_summary(out: dict, planners) -> None:
         for o in r["objects"]:
             if o["failure"]:
                 print(f"  trial {r['trial']:3d} [{r['planner']}] {o['name']} ({o['kind']}): {o['failure']} — {o['outcome']}: {o['reason']}"
-                      f" (score {o['score']}, mask IoU {o['mask_iou']}, centre {o['centre_err_mm']} mm, axis {o['axis_err_deg']} deg)")
+                      f" (score {o['score']}, mask IoU {o['mask_iou']}, centre {o['centre_err_mm']} mm, axis {o['axis_err_deg']} deg,"
+                      f" ADD-S {o.get('adds_mm')} mm, view {o.get('view')})")
     if out.get("stand_ins"):
         print("  stand-ins: " + "; ".join(out["stand_ins"]))
     sys.stdout.flush()

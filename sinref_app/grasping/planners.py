@@ -50,6 +50,7 @@ PAPER_TILT_CLAMP_DEG = 30.0
 PRE_GRASP_M = 0.10  # approach waypoint: this far back along the approach
 LIFT_M = 0.15  # retreat: straight up by this much
 OWN_POINTS_MARGIN_M = 0.018  # scene points this close to the part's box count as the part
+RECENTRE_MAX_M = 0.015  # the grasp moves at most this far to the middle of the part's observed points
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,30 @@ def limit_depth(p, centre, approach, R_obj2base, box_size_m, g: GripperModel) ->
     return np.asarray(p, float) - (s - s_max) * a, True
 
 
+def centre_on_points(T_grasp: np.ndarray, part_points_base: np.ndarray | None, g: GripperModel,
+                     max_shift_m: float = RECENTRE_MAX_M, min_points: int = 20) -> tuple[np.ndarray, float]:
+    """The grasp shifted along the closing axis to the middle of the part's observed extent there.
+
+    The pose's centre can be off by several millimetres, which a 78 mm gap around a 68 mm can does
+    not forgive (a finger lands on the part). The part's own depth points (its mask, base frame, m)
+    that lie in the fingers' path (within a finger's width of the grasp plane, between the palm and
+    the tips) span the part along the closing axis; the grasp moves to their middle (5-95 %
+    percentiles: a few stray points do not count), by at most ``max_shift_m``. Returns (T, shift m);
+    unchanged with fewer than ``min_points`` such points."""
+    if part_points_base is None or len(part_points_base) == 0:
+        return T_grasp, 0.0
+    Tc = _canonical(T_grasp, g.finger_axis_tcp)
+    P = (np.asarray(part_points_base, float) - Tc[:3, 3]) @ Tc[:3, :3]  # canonical TCP frame: y closes, z approaches
+    sel = (np.abs(P[:, 0]) <= g.finger_half_width_m + 0.01) & (P[:, 2] >= -g.finger_back_m) & (P[:, 2] <= g.finger_tip_m)
+    if int(sel.sum()) < min_points:
+        return T_grasp, 0.0
+    lo, hi = np.percentile(P[sel, 1], [5.0, 95.0])
+    shift = float(np.clip((lo + hi) / 2, -max_shift_m, max_shift_m))
+    T = T_grasp.copy()
+    T[:3, 3] += shift * Tc[:3, 1]
+    return T, shift
+
+
 def waypoints(T_grasp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(pre-grasp, lift) TCP poses: back along the approach; straight up."""
     T_pre = T_grasp.copy()
@@ -279,6 +304,11 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
     if moved:
         plan.notes.append("grasp point moved towards the visible side: the fingers are shorter than the part is deep")
     T_g = tcp_pose(p, approach, closing, g.finger_axis_tcp)
+    # adaptation to the pose's error (not in the paper): centred between the part's observed sides
+    if visible_points_base is not None:
+        T_g, shift = centre_on_points(T_g, np.asarray(visible_points_base, float), g)
+        if abs(shift) >= 0.001:
+            plan.notes.append(f"grasp moved {shift * 1000:+.0f} mm along the closing axis to the middle of the part's observed points")
     # never drive the fingers into the table (their lowest corner, at the full opening, 3 mm above it)
     dz = table_z + 0.003 - lowest_z(T_g, g, g.stroke_m)
     if dz > 0:
@@ -372,8 +402,9 @@ def pose_candidates(T_obj2base, box_size_m, box_center_m, g: GripperModel) -> li
 def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base: np.ndarray | None, *,
               gripper: GripperModel | None = None, reachable: Callable[[np.ndarray], bool] | None = None,
               table_z: float = 0.0, max_tilt_deg: float = 75.0, max_collision_points: int = 15,
-              max_reach_checks: int = 12) -> GraspPlan:
-    """The pose-conditioned planner (module docstring) for one object."""
+              max_reach_checks: int = 12, part_points_base: np.ndarray | None = None) -> GraspPlan:
+    """The pose-conditioned planner (module docstring) for one object. ``part_points_base``: the
+    part's own depth points (its mask), to centre each grasp between its observed sides."""
     g = gripper or GripperModel()
     T = np.asarray(T_obj2base, float)
     box = np.asarray(box_size_m, float)
@@ -393,6 +424,7 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
         others = points_outside_box(pts, T, box, box_center_m, OWN_POINTS_MARGIN_M)
     scored = []
     R = T[:3, :3]
+    part = None if part_points_base is None else np.asarray(part_points_base, float)
     for a, c, i, label in cands:
         tilt = angle_deg(a, INWARD)
         if tilt > max_tilt_deg:
@@ -400,13 +432,13 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
         opening = g.stroke_m  # the gripper opens fully before every approach
         p, _ = limit_depth(c0, c0, a, R, box, g)
         T_g = tcp_pose(p, a, c, g.finger_axis_tcp)
+        T_g, _ = centre_on_points(T_g, part, g)  # between the part's observed sides
         dz = table_z + 0.003 - lowest_z(T_g, g, opening)
         if dz > 0:  # fingers would hit the table: raise the grasp (keep it on the object)
             extent_up = float(np.abs(R.T @ UP) @ box) / 2
             if dz > 0.8 * extent_up + 0.005:
                 continue
-            p = p + dz * UP
-            T_g = tcp_pose(p, a, c, g.finger_axis_tcp)
+            T_g[:3, 3] += dz * UP
         # collision along the last part of the approach and at the grasp
         hits = 0
         for back in (0.0, 0.03, 0.06):
@@ -448,5 +480,5 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
 
 
 __all__ = ["GraspPlan", "GripperModel", "INWARD", "LIFT_M", "PAPER_RAISE_M", "PRE_GRASP_M", "UP", "angle_deg",
-           "clamp_tilt", "collision_points", "limit_depth", "order_by_depth", "plan_paper", "plan_pose", "pose_candidates",
+           "centre_on_points", "clamp_tilt", "collision_points", "limit_depth", "order_by_depth", "plan_paper", "plan_pose", "pose_candidates",
            "tcp_pose", "waypoints", "wrist_turns"]

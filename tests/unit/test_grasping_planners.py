@@ -216,3 +216,28 @@ def test_paper_fallback_approaches_along_y_when_nothing_across_z_fits():
     # the same box lying flat (z vertical): the only narrow side is vertical, no grasp at all
     flat = plan_paper("glue", make_T(np.eye(3), [0.5, 0.0, 0.019]), size, np.zeros(3), None, CAM, gripper=G)
     assert not flat.ok and "closes horizontally" in flat.reason
+
+
+def test_grasp_centred_between_the_parts_observed_sides():
+    # a 68 x 64 x 102 mm can standing upright, its pose estimated 6 mm off along world x and y;
+    # the camera sees the true top face: the grasp moves onto the true centre along the closing axis
+    from sinref_app.grasping.planners import centre_on_points
+
+    size = (0.068, 0.064, 0.102)
+    T_true = make_T(np.eye(3), [0.5, 0.0, 0.051])
+    T_est = make_T(np.eye(3), [0.506, 0.006, 0.051])
+    top = box_points_top(T_true, size, n=15)
+    plan = plan_pose("can", T_est, size, np.zeros(3), None, gripper=G, part_points_base=top)
+    assert plan.ok
+    closing = fingers_along(plan)
+    off = np.dot(plan.T_grasp[:3, 3] - T_true[:3, 3], closing)
+    assert abs(off) < 0.0015  # centred (the 5-95 % points of a symmetric grid: the middle)
+    # without the part's points the plan keeps the estimate's offset along the closing axis
+    blind = plan_pose("can", T_est, size, np.zeros(3), None, gripper=G)
+    assert abs(np.dot(blind.T_grasp[:3, 3] - T_true[:3, 3], fingers_along(blind))) == pytest.approx(0.006, abs=1e-6)
+    # the shift is limited, and a handful of points changes nothing
+    far = box_points_top(make_T(np.eye(3), [0.5, 0.05, 0.051]), size, n=15)
+    T_far, shift = centre_on_points(plan.T_grasp, far, G)
+    assert abs(shift) == pytest.approx(0.015)
+    T_few, shift_few = centre_on_points(plan.T_grasp, top[:5], G)
+    assert shift_few == 0.0 and np.array_equal(T_few, plan.T_grasp)
