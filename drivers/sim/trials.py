@@ -379,6 +379,8 @@ FAILURE_CLASSES = ("not found", "misidentified", "pose rejected", "pose wrong", 
 POSE_WRONG_CENTRE_M = 0.02
 #: ... or one of its box axes (up to sign: a box is symmetric) by more than this (degrees)
 POSE_WRONG_AXIS_DEG = 20.0
+#: ... unless the turned surface lies within this (m, centred ADD-S) of the true one: a symmetry
+SYMMETRY_SURFACE_M = 0.003
 
 
 def reference_to_model(hooks: SimCellHooks, name: str, T_refobj2cam: np.ndarray, T_staged_obj2world: np.ndarray) -> np.ndarray:
@@ -399,18 +401,24 @@ def box_pose_error(T_est_ref2base: np.ndarray, T_gt_model2base: np.ndarray, T_re
 
 
 def surface_error(T_est_ref2base: np.ndarray, T_gt_model2base: np.ndarray, T_ref2model: np.ndarray,
-                  vertices_model: np.ndarray, max_points: int = 1500) -> float:
+                  vertices_model: np.ndarray, *, centred: bool = False, max_points: int = 1500,
+                  max_tree_points: int = 20000) -> float:
     """ADD-S (m): mean distance from each model point under the estimated pose to the nearest model
     point under the true pose. Unlike the box-axis error it forgives the object's own symmetries
-    (a can turned about its axis, a box turned onto an equal side), which change nothing for a grasp."""
+    (a can turned about its axis, a box turned onto an equal side), which change nothing for a grasp.
+    ``centred``: the estimate moved first so that the two model origins coincide (what is left is
+    the rotation's share of the error)."""
     from scipy.spatial import cKDTree
 
     V = np.asarray(vertices_model, float)
-    if len(V) > max_points:
-        V = V[np.linspace(0, len(V) - 1, max_points).astype(int)]
+    Vq = V[np.linspace(0, len(V) - 1, max_points).astype(int)] if len(V) > max_points else V
+    Vt = V[np.linspace(0, len(V) - 1, max_tree_points).astype(int)] if len(V) > max_tree_points else V
     T_est_model2base = np.asarray(T_est_ref2base, float) @ invert_T(np.asarray(T_ref2model, float))
-    P_est = V @ T_est_model2base[:3, :3].T + T_est_model2base[:3, 3]
-    P_gt = V @ T_gt_model2base[:3, :3].T + T_gt_model2base[:3, 3]
+    T_gt = np.asarray(T_gt_model2base, float)
+    P_est = Vq @ T_est_model2base[:3, :3].T + T_est_model2base[:3, 3]
+    if centred:
+        P_est += T_gt[:3, 3] - T_est_model2base[:3, 3]
+    P_gt = Vt @ T_gt[:3, :3].T + T_gt[:3, 3]
     d, _ = cKDTree(P_gt).query(P_est)
     return float(d.mean())
 
@@ -424,9 +432,13 @@ def mask_iou(a, b) -> float:
 
 
 def classify(outcome: str, *, in_bin: bool, found_iou: float | None, pose_err: tuple[float, float] | None,
-             wrong_object_in_bin: bool = False) -> str | None:
+             wrong_object_in_bin: bool = False, rotation_surface_err: float | None = None) -> str | None:
     """The failure class of one target (None: picked and in the bin) from the flow's outcome and the
-    ground truth (the last find's mask IoU with the true visible mask, the box pose error)."""
+    ground truth (the last find's mask IoU with the true visible mask, the box pose error).
+
+    An axis error beyond :data:`POSE_WRONG_AXIS_DEG` makes the pose wrong unless
+    ``rotation_surface_err`` (the centred ADD-S, :func:`surface_error`) shows the surfaces agree
+    within :data:`SYMMETRY_SURFACE_M`: a turn about the object's own symmetry (a can about its axis)."""
     if in_bin:
         return None
     if outcome == "stopped":
@@ -437,8 +449,10 @@ def classify(outcome: str, *, in_bin: bool, found_iou: float | None, pose_err: t
         return "misidentified"
     if outcome == "rejected":
         return "pose rejected"
-    if pose_err is not None and (pose_err[0] > POSE_WRONG_CENTRE_M or pose_err[1] > POSE_WRONG_AXIS_DEG):
-        return "pose wrong"
+    if pose_err is not None:
+        symmetric = rotation_surface_err is not None and rotation_surface_err <= SYMMETRY_SURFACE_M
+        if pose_err[0] > POSE_WRONG_CENTRE_M or (pose_err[1] > POSE_WRONG_AXIS_DEG and not symmetric):
+            return "pose wrong"
     if outcome in ("unreachable", "no grasp"):
         return "unreachable"
     if outcome == "collision":

@@ -164,7 +164,9 @@ def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimat
             if o.T_obj2base is not None:
                 T_gt = hooks.cell.object_pose(o.name)
                 d["pose_err"] = box_pose_error(o.T_obj2base, T_gt, ref2model[o.name], refs[o.name].box_center_m)
-                d["adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], hooks.assets[o.name].vertices)
+                V = hooks.assets[o.name].vertices
+                d["adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], V)
+                d["rot_adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], V, centred=True)
             last[o.name] = d
 
     t = time.perf_counter()
@@ -176,7 +178,7 @@ def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimat
         inb = hooks.in_bin(o.name)
         info = last.get(o.name, {})
         cls = classify(o.outcome, in_bin=inb, found_iou=info.get("iou"), pose_err=info.get("pose_err"),
-                       wrong_object_in_bin=others_in_bin)
+                       wrong_object_in_bin=others_in_bin, rotation_surface_err=info.get("rot_adds"))
         pe = info.get("pose_err")
         objs.append({"name": o.name, "kind": next(x.kind for x in scene.objects if x.name == o.name),
                      "outcome": o.outcome, "reason": o.reason, "attempts": o.attempts, "in_bin": inb,
@@ -185,6 +187,7 @@ def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimat
                      "centre_err_mm": None if pe is None else round(pe[0] * 1000, 1),
                      "axis_err_deg": None if pe is None else round(pe[1], 1),
                      "adds_mm": None if info.get("adds") is None else round(info["adds"] * 1000, 1),
+                     "rot_adds_mm": None if info.get("rot_adds") is None else round(info["rot_adds"] * 1000, 1),
                      "view": o.view, "history": o.history})
     return {"trial": scene.index, "planner": planner, "placement": scene.placement, "success": all(o["in_bin"] for o in objs),
             "objects": objs, "distractors": [o.name for o in scene.objects if o.role == "distractor"],
