@@ -296,6 +296,54 @@ def _split_by_colour(mask: np.ndarray, rgb: np.ndarray, min_px: int) -> list[np.
     return [a, b]
 
 
+def _split_plain_region(mask: np.ndarray, rgb: np.ndarray, min_px: int, *, k: int = 3) -> list[np.ndarray]:
+    """Split off a plain-coloured region (a painted block or wedge under a printed part): one of
+    ``k`` chromaticity clusters that is tight, far from the rest's colours and one coherent piece,
+    as is the rest; else return the mask whole. Unlike :func:`_split_by_colour` the other side may
+    hold many colours (a printed can on a blue block)."""
+    import cv2
+
+    ys, xs = np.nonzero(mask)
+    if len(xs) < 4 * min_px:
+        return [mask]
+    c = rgb[ys, xs].astype(np.float64) + 1.0
+    chrom = c[:, :2] / c.sum(axis=1, keepdims=True)  # no brightness: a block's lit and shaded faces are one paint
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1e-4)
+    cv2.setRNGSeed(0)
+    _, labels, centres = cv2.kmeans(chrom.astype(np.float32), k, None, crit, 2, cv2.KMEANS_PP_CENTERS)
+    labels = labels.ravel()
+    best = None
+    for j in range(k):
+        inside = labels == j
+        n_in = int(inside.sum())
+        if n_in < min_px or len(labels) - n_in < min_px:
+            continue
+        spread = float(np.sqrt(np.mean(np.sum((chrom[inside] - centres[j]) ** 2, axis=1))))
+        # the nearest of the rest's pixels in colour: a plain region has no look-alike pixels beyond it
+        d_rest = np.linalg.norm(chrom[~inside] - centres[j], axis=1)
+        if np.percentile(d_rest, 10) < max(0.05, 3.0 * spread):
+            continue
+        if best is None or spread < best[1]:
+            best = (j, spread)
+    if best is None:
+        return [mask]
+    parts = []
+    for sel in (labels == best[0], labels != best[0]):
+        m = np.zeros(mask.shape, np.uint8)
+        m[ys[sel], xs[sel]] = 1
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=4)
+        if n < 2:
+            return [mask]
+        big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        if stats[big, cv2.CC_STAT_AREA] < max(min_px, 0.7 * sel.sum()):
+            return [mask]
+        parts.append(lab == big)
+    d0 = cv2.distanceTransform((~parts[0]).astype(np.uint8), cv2.DIST_L2, 3)
+    d1 = cv2.distanceTransform((~parts[1]).astype(np.uint8), cv2.DIST_L2, 3)
+    return [mask & (d0 <= d1), mask & (d1 < d0)]
+
+
 def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int, **kw) -> list[np.ndarray]:
     """:func:`_support_split` on the mask's bounding box (the pieces are returned full size)."""
     ys, xs = np.nonzero(mask)
@@ -447,6 +495,8 @@ def propose_instances(
         pieces = _split_by_support(m, xyz_c, min_px) if alt else [m]
         if len(pieces) == 1 and (big or alt):
             pieces = _split_by_colour(m, rgb_c, min_px)
+        if len(pieces) == 1 and alt:
+            pieces = _split_plain_region(m, rgb_c, min_px)
         masks += pieces
     unclaimed = (d_c <= 0) | (obj & (lab == 0))  # no depth, or an object pixel no component took
     frame = (H, W, y0, y1, x0, x1)

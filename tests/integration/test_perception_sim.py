@@ -131,3 +131,38 @@ def test_cancel_stops_before_the_poses(cell_and_refs):
     assert found.cancelled
     assert all(o.estimate is None for o in found.objects)
     assert all(o.reason == "cancelled" or o.reason.startswith("not in view") for o in found.objects)
+
+
+def test_a_part_standing_on_a_block_is_found_apart_from_the_block(cell_and_refs):
+    """The soup can lifted onto a plain block (a prop nobody onboarded, another colour): its
+    proposal must be the can, not the can and the block as one thing (non-planar grasp trials)."""
+    import pybullet as p
+
+    from sinref_app.geometry.transforms import make_T
+    from sinref_app.perception import find_objects, mask_iou
+    from sinref_app.sim.scene import Prop, add_prop
+
+    cell, intr, refs = cell_and_refs
+    name = "005_tomato_soup_can"
+    body = cell.objects[name]
+    pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=cell.client)
+    x, y = cell.object_pose(name)[:2, 3]
+    h = 0.07
+    block = add_prop(cell.client, Prop((0.034, 0.034, h / 2), make_T(np.eye(3), [x, y, h / 2]), rgba=(0.35, 0.45, 0.85, 1.0)),
+                     collision=False)
+    p.resetBasePositionAndOrientation(body, [pos[0], pos[1], pos[2] + h], quat, physicsClientId=cell.client)
+    try:
+        for view in QUERY_VIEWS:
+            _, res = _view(cell, intr, _target(), *view)
+            gt, prop = res.seg == body, res.seg == block
+            assert gt.sum() > 100 and prop.sum() > 100, "the can and its block should both be in view"
+            found = find_objects(refs, res.rgb, res.depth_m, intr, None)
+            can = found.by_name()[name]
+            assert can.mask is not None, can.reason
+            assert mask_iou(can.mask, gt) >= 0.5, view
+            assert (can.mask & prop).sum() < 0.1 * can.mask.sum(), "the block is not part of the can"
+            for other in refs:  # the other objects are still found
+                assert mask_iou(found.by_name()[other].mask, res.seg == cell.objects[other]) >= 0.5, other
+    finally:
+        p.removeBody(block, physicsClientId=cell.client)
+        p.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=cell.client)
