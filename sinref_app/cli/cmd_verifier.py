@@ -44,7 +44,13 @@ def register(subparsers) -> None:
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    t.add_argument("--normalise-colour", action="store_true", help="add per-crop normalised colour channels")
+    t.add_argument("--max-per-query", type=int, default=16, help="candidates per query drawn each epoch")
     t.set_defaults(func=run_train)
+    e = sub.add_parser("evaluate", help="pick rates (hand-set, verifier, oracle) on labelled data folders")
+    e.add_argument("--data", required=True, nargs="+", type=Path)
+    e.add_argument("--weights", default=None, help="verifier checkpoint folder [default: the shipped one]")
+    e.set_defaults(func=run_evaluate)
     b = sub.add_parser("bench", help="geometric and geometric-verified from ONE geometric run per query (saves half the CPU)")
     b.add_argument("--dataset", required=True, type=Path)
     b.add_argument("--split", default="test")
@@ -77,10 +83,29 @@ def run_data(args) -> int:
 def run_train(args) -> int:
     from sinref_app.model.verifier_train import TrainConfig, train_verifier
 
-    cfg = TrainConfig(epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, threads=args.threads)
-    res = train_verifier(args.data, args.val, args.out, cfg)
+    cfg = TrainConfig(epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, threads=args.threads,
+                      max_per_query=args.max_per_query)
+    from sinref_app.model.verifier import VerifierConfig
+
+    res = train_verifier(args.data, args.val, args.out, cfg, VerifierConfig(normalise_colour=args.normalise_colour))
     print(f"best epoch {res['best_epoch']}: validation pick {100 * res['best_val_pick']:.1f} % "
           f"(hand-set {100 * res['val_hand_pick']:.1f} %, oracle {100 * res['val_oracle']:.1f} %) -> {args.out}")
+    return 0
+
+
+def run_evaluate(args) -> int:
+    import torch
+
+    from sinref_app.model.verifier import load_verifier
+    from sinref_app.model.verifier_estimator import default_verifier_path
+    from sinref_app.model.verifier_train import evaluate_folder
+
+    torch.set_num_threads(1)
+    net = load_verifier(args.weights or default_verifier_path())
+    r = evaluate_folder(net, args.data)
+    print(f"{r['queries']} queries: the geometric (hand-set) pick is within 0.1 d for {100 * r['hand_pick']:.1f} %, "
+          f"the verifier's rule (w={net.cfg.rank_weight:g}, margin={net.cfg.margin:g}) {100 * r['rule_pick']:.1f} %, "
+          f"the verifier alone {100 * r['verifier_only_pick']:.1f} %; a right candidate exists for {100 * r['oracle']:.1f} %")
     return 0
 
 

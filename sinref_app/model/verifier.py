@@ -42,6 +42,10 @@ class VerifierConfig:
     n_scalars: int = N_SCALARS
     widths: tuple[int, ...] = (16, 32, 64, 64)
     hidden: int = 64
+    # add per-crop normalised colours (each image's RGB over its own mask: zero mean, unit std, so
+    # another exposure or white balance is no mismatch) and their per-pixel product (a local
+    # correlation map of the print) as input channels
+    normalise_colour: bool = False
     # ranking: verifier logit + rank_weight * log(hand-set rank / best rank); candidate 0 (the
     # geometric answer) is replaced only when another beats it by ``margin`` (chosen on validation data)
     rank_weight: float = 0.0
@@ -63,6 +67,8 @@ class VerifierConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
                 raise VerifierCheckpointError(f"verifier config {k} must be a finite number, got {v!r}")
+        if not isinstance(self.normalise_colour, bool):
+            raise VerifierCheckpointError(f"verifier config normalise_colour must be true or false, got {self.normalise_colour!r}")
         if not isinstance(self.training, dict):
             raise VerifierCheckpointError("verifier config training must be an object")
 
@@ -101,7 +107,7 @@ class VerifierNet(nn.Module):
         super().__init__()
         self.cfg = cfg or VerifierConfig()
         layers: list[nn.Module] = []
-        c = self.cfg.channels
+        c = self.cfg.channels + (7 if self.cfg.normalise_colour else 0)
         for i, w in enumerate(self.cfg.widths):
             layers += [nn.Conv2d(c, w, 3, stride=2 if i < len(self.cfg.widths) - 1 else 1, padding=1),
                        nn.BatchNorm2d(w), nn.ReLU(inplace=True)]
@@ -112,10 +118,27 @@ class VerifierNet(nn.Module):
                                   nn.Linear(h, h), nn.ReLU(inplace=True), nn.Linear(h, 2))
 
     def forward(self, images: torch.Tensor, scalars: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.cfg.normalise_colour:
+            images = torch.cat([images, *_normalised_colours(images)], dim=1)
         f = self.conv(images)
         g = torch.cat([f.mean(dim=(2, 3)), f.amax(dim=(2, 3)), scalars], dim=1)
         out = self.head(g)
         return out[:, 0], out[:, 1]
+
+
+def _normalised_colours(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(query RGB, reference RGB) each normalised over its own mask (channels 6 and 7), and their
+    per-pixel product summed over RGB / 3 where both masks hold (0 elsewhere)."""
+
+    def norm(rgb, m):
+        w = m.sum(dim=(2, 3), keepdim=True).clamp(min=1.0)
+        mu = (rgb * m).sum(dim=(2, 3), keepdim=True) / w
+        sd = ((((rgb - mu) * m) ** 2).sum(dim=(2, 3), keepdim=True) / w).sqrt().clamp(min=0.02)
+        return ((rgb - mu) / sd).clamp(-3, 3) * m
+
+    qm, rm = images[:, 6:7], images[:, 7:8]
+    q, r = norm(images[:, 0:3], qm), norm(images[:, 3:6], rm)
+    return q, r, (q * r).mean(dim=1, keepdim=True)
 
 
 def verifier_loss(logit: torch.Tensor, err_pred: torch.Tensor, err_d: torch.Tensor, query: torch.Tensor,

@@ -36,6 +36,7 @@ class TrainConfig:
     threads: int = 1
     list_weight: float = 1.0
     flip_augment: bool = True  # mirror the crops left-right (the scalars do not change)
+    max_per_query: int = 16  # candidates of a query drawn afresh each epoch (halves the CPU; all are scored on validation)
 
 
 def _query_slices(query: np.ndarray) -> list[np.ndarray]:
@@ -44,6 +45,11 @@ def _query_slices(query: np.ndarray) -> list[np.ndarray]:
     q = query[order]
     cuts = np.nonzero(np.diff(q))[0] + 1
     return np.split(order, cuts)
+
+
+def _draw(group: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """At most ``k`` of a query's candidate indices, uniformly without replacement."""
+    return group if len(group) <= k else rng.choice(group, size=k, replace=False)
 
 
 @torch.no_grad()
@@ -82,6 +88,17 @@ def best_rule(logits: np.ndarray, data: dict, groups: list[np.ndarray]) -> tuple
     return best[0], best[1], best[2], grid
 
 
+def evaluate_folder(net: VerifierNet, folders: list[Path]) -> dict:
+    """Hand-set pick, the checkpoint's rule, the verifier alone and the oracle on data folders."""
+    data = load_dataset(folders)
+    groups = _query_slices(data["query"])
+    logits = score_queries(net, data, groups)
+    hand, oracle = hand_and_oracle(data, groups)
+    return {"queries": len(groups), "hand_pick": hand, "oracle": oracle,
+            "rule_pick": pick_rate(logits, data, groups, net.cfg.rank_weight, net.cfg.margin),
+            "verifier_only_pick": pick_rate(logits, data, groups, 0.0, 0.0)}
+
+
 def hand_and_oracle(data: dict, groups: list[np.ndarray]) -> tuple[float, float]:
     hand = np.mean([data["err_d"][g[np.argmin(data["cand"][g])]] < 0.1 for g in groups])
     oracle = np.mean([np.any(data["err_d"][g] < 0.1) for g in groups])
@@ -106,7 +123,7 @@ def train_verifier(train_dirs: list[Path], val_dirs: list[Path], out: Path, cfg:
     base = net_cfg or VerifierConfig()
     net = VerifierNet(base)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    mean_per_query = len(tr["err_d"]) / max(len(g_tr), 1)
+    mean_per_query = float(np.mean([min(len(g), cfg.max_per_query) for g in g_tr])) if g_tr else 1.0
     qpb = max(1, int(round(cfg.batch / mean_per_query)))
     steps_per_epoch = int(np.ceil(len(g_tr) / qpb))
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(cfg.epochs * steps_per_epoch, 1))
@@ -121,7 +138,7 @@ def train_verifier(train_dirs: list[Path], val_dirs: list[Path], out: Path, cfg:
             losses = []
             bar = tqdm(range(steps_per_epoch), desc=f"verifier epoch {ep + 1}/{cfg.epochs}", disable=not progress)
             for s in bar:
-                idx = np.concatenate([g_tr[i] for i in perm[s * qpb:(s + 1) * qpb]])
+                idx = np.concatenate([_draw(g_tr[i], cfg.max_per_query, rng) for i in perm[s * qpb:(s + 1) * qpb]])
                 imgs = dequantise(tr["images"][idx])
                 if cfg.flip_augment and rng.random() < 0.5:
                     imgs = imgs[..., ::-1].copy()

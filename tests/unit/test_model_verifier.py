@@ -55,9 +55,11 @@ def test_listwise_term_prefers_the_right_candidate():
     assert float(good) < float(bad)
 
 
-def test_checkpoint_round_trip(tmp_path):
+@pytest.mark.parametrize("normalise", [False, True])
+def test_checkpoint_round_trip(tmp_path, normalise):
     torch.manual_seed(1)
-    net = VerifierNet(VerifierConfig(widths=(8, 8), hidden=16, rank_weight=1.0, margin=0.5, training={"seed": 3}))
+    net = VerifierNet(VerifierConfig(widths=(8, 8), hidden=16, rank_weight=1.0, margin=0.5, training={"seed": 3},
+                                     normalise_colour=normalise))
     net.eval()
     save_verifier(tmp_path / "v", net)
     back = load_verifier(tmp_path / "v")
@@ -96,6 +98,7 @@ def test_pickle_and_zip_weights_are_refused_without_running_code(tmp_path):
     ({"widths": "16,32"}, "widths"),
     ({"rank_weight": "inf"}, "rank_weight"),
     ({"channels": 3}, "channels"),
+    ({"normalise_colour": "yes"}, "normalise_colour"),
 ])
 def test_config_that_does_not_validate_is_refused(tmp_path, change, match):
     folder = tmp_path / "v"
