@@ -36,7 +36,7 @@ from sinref_app.app.find import FindReport, find_all
 from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError
 from sinref_app.geometry.transforms import make_T
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
-from sinref_app.grasping.planners import GraspPlan, GripperModel, order_by_depth, plan_paper, plan_pose
+from sinref_app.grasping.planners import GraspPlan, GripperModel, order_by_depth, plan_paper, plan_pose, support_height
 
 PLANNERS = ("paper", "pose")
 GRIP_FORCE = 0.9  # fraction of the PGI's 140 N (a firm grip: parts are carried by friction alone)
@@ -132,8 +132,9 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
     for o in order_by_depth(todo, lambda o: o.centre_depth_m):
         rec = references[o.name]
         vis = _points_base(find_report, o.mask, stride=2) if o.mask is not None else None
+        support = support_height(o.T_obj2base, rec.box_size_m, rec.box_center_m)  # a block under it, or the table
         if planner == "paper":
-            p = plan_paper(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, vis, cam, gripper=g)
+            p = plan_paper(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, vis, cam, gripper=g, support_z=support)
             if p.ok and reach is not None:  # the paper's grasp, with the wrist turn the arm reaches
                 for Tw in p.alternatives:
                     from sinref_app.grasping.planners import waypoints
@@ -147,7 +148,7 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
                     p.T_grasp = None
         else:
             p = plan_pose(o.name, o.T_obj2base, rec.box_size_m, rec.box_center_m, scene, gripper=g, reachable=reach,
-                          part_points_base=vis)
+                          part_points_base=vis, support_z=support)
         plans.append(p)
     return plans
 

@@ -154,6 +154,18 @@ def box_centre_base(T_obj2base, box_center_m) -> np.ndarray:
     return apply_T(T_obj2base, [np.asarray(box_center_m, float)])[0]
 
 
+def support_height(T_obj2base, box_size_m, box_center_m, table_z: float = 0.0) -> float:
+    """What the part rests on (m, base z): its estimated box's lowest corner, or the table top if
+    that is higher. The fingertips must clear it: a part on a block is held above the block's top,
+    which the table check alone let the fingers drive into (and the scene check ignores points
+    this close to the part)."""
+    T = np.asarray(T_obj2base, float)
+    h = np.asarray(box_size_m, float) / 2
+    corners = np.array([[x, y, z] for x in (-h[0], h[0]) for y in (-h[1], h[1]) for z in (-h[2], h[2])])
+    corners = corners + np.asarray(box_center_m, float)
+    return max(float(table_z), float((corners @ T[:3, :3].T + T[:3, 3])[:, 2].min()))
+
+
 def order_by_depth(items: Sequence, depth_of: Callable) -> list:
     """Items ordered by the camera depth of their centres, nearest first (the paper's rule 1)."""
     return sorted(items, key=lambda it: float(depth_of(it)))
@@ -234,8 +246,11 @@ def wrist_turns(T: np.ndarray) -> list[np.ndarray]:
 # ---------------------------------------------------------------------------------------------- paper
 
 def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_base: np.ndarray | None,
-               camera_position_base, *, gripper: GripperModel | None = None, table_z: float = 0.0) -> GraspPlan:
-    """The paper's grasp strategy (module docstring, rules 2-6) for one object."""
+               camera_position_base, *, gripper: GripperModel | None = None, table_z: float = 0.0,
+               support_z: float | None = None) -> GraspPlan:
+    """The paper's grasp strategy (module docstring, rules 2-6) for one object. ``support_z``: what
+    the part rests on (:func:`support_height`; default the table): the "table" of rule 5 and of the
+    fingers' clearance."""
     g = gripper or GripperModel()
     T = np.asarray(T_obj2base, float)
     R = T[:3, :3]
@@ -296,8 +311,9 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
         plan.notes.append(f"approach clamped to {PAPER_TILT_CLAMP_DEG:.0f} deg from the table's inward normal")
     closing = closing - np.dot(closing, approach) * approach
     # rules 2 + 5: the centre, at least 2 cm above the table
+    floor = table_z if support_z is None else max(table_z, float(support_z))
     p = c.copy()
-    p[2] = max(p[2], table_z + PAPER_RAISE_M)
+    p[2] = max(p[2], floor + PAPER_RAISE_M)
     # adaptation to the fingers' length (not in the paper): a part deeper than the fingers reach is
     # grasped nearer its visible side, or the palm would hit it
     p, moved = limit_depth(p, c, approach, R, box, g)
@@ -310,7 +326,7 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
         if abs(shift) >= 0.001:
             plan.notes.append(f"grasp moved {shift * 1000:+.0f} mm along the closing axis to the middle of the part's observed points")
     # never drive the fingers into the table (their lowest corner, at the full opening, 3 mm above it)
-    dz = table_z + 0.003 - lowest_z(T_g, g, g.stroke_m)
+    dz = floor + 0.003 - lowest_z(T_g, g, g.stroke_m)
     if dz > 0:
         T_g[:3, 3] += dz * UP
         plan.notes.append(f"grasp point raised {dz * 1000:.0f} mm to keep the fingers above the table")
@@ -402,9 +418,11 @@ def pose_candidates(T_obj2base, box_size_m, box_center_m, g: GripperModel) -> li
 def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base: np.ndarray | None, *,
               gripper: GripperModel | None = None, reachable: Callable[[np.ndarray], bool] | None = None,
               table_z: float = 0.0, max_tilt_deg: float = 75.0, max_collision_points: int = 15,
-              max_reach_checks: int = 12, part_points_base: np.ndarray | None = None) -> GraspPlan:
+              max_reach_checks: int = 12, part_points_base: np.ndarray | None = None,
+              support_z: float | None = None) -> GraspPlan:
     """The pose-conditioned planner (module docstring) for one object. ``part_points_base``: the
-    part's own depth points (its mask), to centre each grasp between its observed sides."""
+    part's own depth points (its mask), to centre each grasp between its observed sides;
+    ``support_z``: what the part rests on (default the table), which the fingertips must clear."""
     g = gripper or GripperModel()
     T = np.asarray(T_obj2base, float)
     box = np.asarray(box_size_m, float)
@@ -425,6 +443,7 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
     scored = []
     R = T[:3, :3]
     part = None if part_points_base is None else np.asarray(part_points_base, float)
+    floor = table_z if support_z is None else max(table_z, float(support_z))
     for a, c, i, label in cands:
         tilt = angle_deg(a, INWARD)
         if tilt > max_tilt_deg:
@@ -433,7 +452,7 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
         p, _ = limit_depth(c0, c0, a, R, box, g)
         T_g = tcp_pose(p, a, c, g.finger_axis_tcp)
         T_g, _ = centre_on_points(T_g, part, g)  # between the part's observed sides
-        dz = table_z + 0.003 - lowest_z(T_g, g, opening)
+        dz = floor + 0.003 - lowest_z(T_g, g, opening)
         if dz > 0:  # fingers would hit the table: raise the grasp (keep it on the object)
             extent_up = float(np.abs(R.T @ UP) @ box) / 2
             if dz > 0.8 * extent_up + 0.005:
@@ -480,5 +499,5 @@ def plan_pose(name: str, T_obj2base, box_size_m, box_center_m, scene_points_base
 
 
 __all__ = ["GraspPlan", "GripperModel", "INWARD", "LIFT_M", "PAPER_RAISE_M", "PRE_GRASP_M", "UP", "angle_deg",
-           "centre_on_points", "clamp_tilt", "collision_points", "limit_depth", "order_by_depth", "plan_paper", "plan_pose", "pose_candidates",
+           "centre_on_points", "clamp_tilt", "collision_points", "limit_depth", "order_by_depth", "plan_paper", "plan_pose", "pose_candidates", "support_height",
            "tcp_pose", "waypoints", "wrist_turns"]

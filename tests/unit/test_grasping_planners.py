@@ -241,3 +241,21 @@ def test_grasp_centred_between_the_parts_observed_sides():
     assert abs(shift) == pytest.approx(0.015)
     T_few, shift_few = centre_on_points(plan.T_grasp, top[:5], G)
     assert shift_few == 0.0 and np.array_equal(T_few, plan.T_grasp)
+
+
+def test_fingers_clear_the_block_a_part_rests_on():
+    # a flat part (150 x 50 x 16 mm) lying on a 60 mm block: its support is the block's top, and
+    # both planners keep the fingertips 3 mm above it (the table check alone let them into it)
+    from sinref_app.grasping.planners import lowest_z, support_height
+
+    size = (0.15, 0.05, 0.016)
+    T = make_T(Rz(20), [0.5, 0.0, 0.06 + 0.008])
+    support = support_height(T, size, np.zeros(3))
+    assert support == pytest.approx(0.06)
+    assert support_height(make_T(np.eye(3), [0.5, 0.0, 0.004]), size, np.zeros(3)) == 0.0  # never below the table
+    on_table = plan_pose("j", T, size, np.zeros(3), None, gripper=G)
+    assert on_table.ok and lowest_z(on_table.T_grasp, G, G.stroke_m) < 0.063  # before: closer to the block than 3 mm
+    for plan in (plan_pose("j", T, size, np.zeros(3), None, gripper=G, support_z=support),
+                 plan_paper("j", T, size, np.zeros(3), box_points_top(T, size), CAM, gripper=G, support_z=support)):
+        assert plan.ok, plan.reason
+        assert lowest_z(plan.T_grasp, G, G.stroke_m) >= 0.063 - 1e-9
