@@ -102,10 +102,14 @@ def bench_frames(dataset: BopDataset, references: dict[int, ReferenceRecord], fr
     }
 
 
-def bench_real_frame(folder: str | Path, min_visib: float = 0.1) -> dict:
-    """Proposal recall and IoU against the masks of a real BOP scene folder (e.g. the LM-O frame)."""
+def bench_real_frame(folder: str | Path, min_visib: float = 0.1, alternatives_max_m: float | None = None) -> dict:
+    """Proposal recall and IoU against the masks of a real BOP scene folder (e.g. the LM-O frame).
+
+    ``alternatives_max_m``: also the overlapping candidates up to that size (what
+    :func:`~sinref_app.perception.find.find_objects` adds from the onboarded boxes; the caller
+    passes 1.1x the largest onboarded box's diagonal); None = the partition only."""
     from sinref_app.io.bop import BopScene, load_json
-    from sinref_app.perception.proposals import propose_instances
+    from sinref_app.perception.proposals import ProposalConfig, propose_instances
 
     folder = Path(folder)
     scene = BopScene(folder, scene_id=0 if not folder.name.isdigit() else None)
@@ -115,7 +119,7 @@ def bench_real_frame(folder: str | Path, min_visib: float = 0.1) -> dict:
     for im in scene.image_ids():
         rgb, depth, K = scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics
         t0 = time.perf_counter()
-        props = propose_instances(rgb, depth, K)
+        props = propose_instances(rgb, depth, K, config=ProposalConfig(alternatives_max_m=alternatives_max_m))
         t.append(time.perf_counter() - t0)
         out["frames"] += 1
         infos = scene.gt_info(im)

@@ -75,7 +75,9 @@ def run(args: argparse.Namespace) -> int:
     r = None
     if real.is_dir():
         try:
-            r = bench_real_frame(real, args.min_visib)
+            # the candidates find_objects would make with this set onboarded (LM-O's objects are in the bench set)
+            largest = max(float(np.linalg.norm(ref.box_size_m)) for ref in references.values())
+            r = bench_real_frame(real, args.min_visib, 1.1 * largest)
         except SinrefError as e:  # the real frame is an extra; a problem with it does not end the run
             print(f"\nreal frame {real}: not scored ({e})")
     if r is not None:
