@@ -239,7 +239,10 @@ def similarity_matrix(sigs: list[ReferenceSignature], proposals: list[InstancePr
     if R == 0 or P == 0:
         return np.zeros((R, P)), {"colour": colour, "texture": texture, "shape": shape}
     hsv = _hsv(rgb)
-    hists = [colour_histogram(rgb, p.mask, hsv=hsv) for p in proposals]
+    hists = []
+    for p in proposals:  # on each candidate's box: a frame-sized boolean index per candidate adds up
+        x, y, w, h = p.bbox
+        hists.append(colour_histogram(rgb[y:y + h, x:x + w], p.mask[y:y + h, x:x + w], hsv=hsv[y:y + h, x:x + w]))
     union = np.zeros(proposals[0].mask.shape, bool)
     for p in proposals:
         union |= p.mask
