@@ -32,6 +32,8 @@ def register(subparsers) -> None:
     p.add_argument("--holdout-every", type=int, default=0,
                    help="hold out scenes N-1, 2N-1, ...: training skips them, --diagnose uses only them [default 0: none]")
     p.add_argument("--init", default=None, help="initialise the weights from this checkpoint (fresh optimiser and schedule)")
+    p.add_argument("--coarse-point-scale", type=float, default=None,
+                   help="weight of the Point-SSM features in the coarse stage [default 1: published; 0: image + geometry only]")
     p.add_argument("--bg-weight", type=float, default=None,
                    help="class weight of the background slot in the correspondence CE [default 1: published]")
     p.add_argument("--config", default="cpu-small", help="model configuration: cpu-small, paper (or tiny)")
@@ -61,6 +63,7 @@ def run(args) -> int:
               max_steps=args.steps, max_minutes=args.minutes, batch_size=args.batch_size, lr=args.lr,
               checkpoint_every_s=args.checkpoint_every, pose_loss_weight=args.pose_loss_weight,
               bg_weight=args.bg_weight, holdout_every=args.holdout_every, init=args.init,
+              coarse_point_scale=args.coarse_point_scale,
               threads=args.threads, max_instances=args.max_instances,
               progress=not args.no_progress)
     print(f"trained {s['step']} steps in {s['elapsed_s']:.0f} s; recent mean loss {s['recent_loss_mean']};"

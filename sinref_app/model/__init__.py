@@ -5,7 +5,8 @@ Modules: :mod:`config` (named configurations ``paper``, ``cpu-small``, ``tiny``)
 (VMamba-style SS2D backbone), :mod:`geo` (GeoTransformer embedding and attention),
 :mod:`network` (the two-stage matcher), :mod:`wsvd` (differentiable weighted SVD),
 :mod:`loss`, :mod:`data` (BOP training pairs), :mod:`checkpoint` (safetensors), :mod:`train`,
-:mod:`estimator` (the ``sinref`` / ``hybrid`` PoseEstimators), :mod:`benchmark`.
+:mod:`estimator` (the ``sinref`` / ``hybrid`` PoseEstimators), :mod:`benchmark`, :mod:`diagnose`
+(correspondence accuracy against the all-background baseline on held-out pairs).
 
 Fidelity to the published code (``shared/docs/model-notes.md``), and where this differs:
 
@@ -22,6 +23,9 @@ Fidelity to the published code (``shared/docs/model-notes.md``), and where this 
   attention (published: focused linear attention); the background token has no geometric
   embedding (published: a point at (100, 100, 100)).
 - Iterations, loss, thresholds, pose noise for training stage 2, dual softmax and the gated
-  soft correspondences follow the published code. An optional WSVD soft-ADD loss term
-  (``pose_loss_weight``) exists for short runs; the estimator score is not the constant 1.
+  soft correspondences follow the published code. Two optional loss changes exist for short runs:
+  a WSVD soft-ADD term (``pose_loss_weight``) and a class weight of the background slot in the
+  cross entropies (``bg_weight``, published 1; the shipped checkpoint uses 0.1 because with equal
+  weights the argmax calls nearly every point background, see :mod:`loss` and
+  :mod:`diagnose`); the estimator score is not the constant 1.
 """

@@ -52,6 +52,11 @@ class ModelConfig:
     # matching
     temperature: float = 0.1
     loss_dis_thres: float = 0.15
+    # weight of the Point-SSM term in the coarse stage's features (1 = published). Why: in the coarse
+    # stage the query (camera frame, centred) and the reference (object frame) are in unrelated
+    # frames, so the coordinate-dependent Point-SSM features carry no matching signal there, and at
+    # 4x the norm of the image features they drown them (see TRAINING.md of the shipped weights)
+    coarse_point_scale: float = 1.0
     train_iterations: int = 2
     infer_iterations: int = 3
     scan_chunk: int = 8

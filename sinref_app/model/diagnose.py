@@ -105,10 +105,10 @@ def stage_affinities(net, batch: dict, gen: torch.Generator | None = None) -> di
     f_r = net.encode_image(batch["r_img"], batch["r_uv"])
     geo_q, idx_q = net.encode_geometry(q, batch["q_sidx"])
     geo_r, idx_r = net.encode_geometry(r, batch["r_sidx"])
-    d_r = net.dense_features(r, f_r)
-
     def run(it: int, q_focal: torch.Tensor) -> torch.Tensor:
-        return net.match(it, net.dense_features(q_focal, f_q), idx_q, geo_q, d_r, idx_r, geo_r)[-1]
+        ps = net.point_scale(it)
+        d_r = net.dense_features(r, f_r, ps)
+        return net.match(it, net.dense_features(q_focal, f_q, ps), idx_q, geo_q, d_r, idx_r, geo_r)[-1]
 
     out = {"coarse": run(0, q - q.mean(dim=1, keepdim=True))}
     R0, t0 = noisy_pose(R_gt, t_gt, (15.0, 10.0, 5.0, 1.25, 1.0), 0.2, gen)

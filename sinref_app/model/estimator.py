@@ -62,6 +62,7 @@ class _RefState:
     d_r: torch.Tensor  # (1, N+1, C)
     geo_r: torch.Tensor
     idx_r: torch.Tensor
+    d_r_coarse: torch.Tensor | None = None  # the coarse stage's features when its Point-SSM weight is not 1
 
 
 @dataclass
@@ -108,7 +109,9 @@ class LearnedBackend:
         sidx = torch.from_numpy(farthest_point_sample_indices(pts, self.cfg.n_sparse))[None]
         geo_r, idx_r = self.net.encode_geometry(r_n, sidx)
         d_r = self.net.dense_features(r_n, f_img)
-        return _RefState(pts, radius, r_n, d_r, geo_r, idx_r)
+        ps0 = self.net.point_scale(0)
+        d_r0 = self.net.dense_features(r_n, f_img, ps0) if ps0 != 1.0 else None
+        return _RefState(pts, radius, r_n, d_r, geo_r, idx_r, d_r0)
 
     @torch.no_grad()
     def prepare_query(self, query_cam: CloudView) -> _QueryState:
@@ -129,8 +132,9 @@ class LearnedBackend:
     @torch.no_grad()
     def correspond(self, ref: _RefState, q: _QueryState, query_focal: np.ndarray, iteration: int) -> Correspondences:
         qf = torch.from_numpy(np.asarray(query_focal) / ref.radius).float()[None]
-        d_q = self.net.dense_features(qf, q.f_img)
-        S = self.net.match(iteration, d_q, q.idx_q, q.geo_q, ref.d_r, ref.idx_r, ref.geo_r)[-1]
+        d_q = self.net.dense_features(qf, q.f_img, self.net.point_scale(iteration))
+        d_r = ref.d_r_coarse if iteration == 0 and ref.d_r_coarse is not None else ref.d_r
+        S = self.net.match(iteration, d_q, q.idx_q, q.geo_q, d_r, ref.idx_r, ref.geo_r)[-1]
         S = S.double()
         targets, w, fg = soft_correspondences(S, ref.r_n.double())
         q.fg_frac.append(float(fg.double().mean()))

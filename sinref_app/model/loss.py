@@ -112,7 +112,7 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
     f_img_r = net.encode_image(batch["r_img"], batch["r_uv"])
     geo_q, idx_q = net.encode_geometry(q, batch["q_sidx"])
     geo_r, idx_r = net.encode_geometry(r, batch["r_sidx"])
-    d_r = net.dense_features(r, f_img_r)  # the reference is already in the object frame
+    d_r_by_scale: dict[float, torch.Tensor] = {}  # the reference is already in the object frame
     total = q.new_zeros(())
     ce_total = 0.0
     metrics: dict[str, float] = {}
@@ -122,8 +122,11 @@ def training_forward(net, batch: dict, rot_std_deg: tuple[float, ...] = (15.0, 1
         else:
             R0, t0 = noisy_pose(R_gt, t_gt, rot_std_deg, trans_std, gen)
             q_focal = (q - t0.unsqueeze(1)) @ R0
-        d_q = net.dense_features(q_focal, f_img_q)
-        sims = net.match(it, d_q, idx_q, geo_q, d_r, idx_r, geo_r, all_blocks=True)
+        ps = net.point_scale(it)
+        if ps not in d_r_by_scale:
+            d_r_by_scale[ps] = net.dense_features(r, f_img_r, ps)
+        d_q = net.dense_features(q_focal, f_img_q, ps)
+        sims = net.match(it, d_q, idx_q, geo_q, d_r_by_scale[ps], idx_r, geo_r, all_blocks=True)
         for S in sims:
             ce = correspondence_loss(S, lab1, lab2, bg_weight)
             ce_total += float(ce.detach())

@@ -141,12 +141,14 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
           split: str | None = None, seed: int = 0, max_steps: int | None = None, max_minutes: float | None = None,
           batch_size: int | None = None, lr: float | None = None, checkpoint_every_s: float | None = None,
           pose_loss_weight: float | None = None, bg_weight: float | None = None, holdout_every: int = 0,
-          init: str | os.PathLike | None = None, threads: int | None = 2, max_instances: int | None = None, progress: bool = True,
+          init: str | os.PathLike | None = None, coarse_point_scale: float | None = None, threads: int | None = 2, max_instances: int | None = None, progress: bool = True,
           sampler: BopPairSampler | None = None, should_stop: Callable[[], bool] | None = None) -> dict:
     """Train ``config`` on the BOP dataset ``data``; returns the run summary (also in train_summary.json)."""
     if threads:
         torch.set_num_threads(threads)
     cfg = get_config(config)
+    if coarse_point_scale is not None:  # saved in the checkpoint's model config
+        cfg = dataclasses.replace(cfg, coarse_point_scale=float(coarse_point_scale))
     tcfg = TRAIN_CONFIGS.get(config, TrainConfig())
     over = {k: v for k, v in (("batch_size", batch_size), ("lr", lr), ("max_steps", max_steps),
                               ("checkpoint_every_s", checkpoint_every_s), ("pose_loss_weight", pose_loss_weight),

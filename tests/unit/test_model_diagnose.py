@@ -123,3 +123,34 @@ def test_training_steps_with_a_background_weight_lower_the_loss():
     assert np.isfinite(losses).all() and 0.2 < m["fg_frac"] < 0.9
     assert 0.0 <= m["acc_1"] <= m["hit_1"] <= 1.0  # an exact label is also a hit
     assert losses[-1] < 0.85 * losses[0], losses
+
+
+def test_coarse_point_scale_zero_makes_the_coarse_affinity_rotation_invariant():
+    """With the Point-SSM term off in the coarse stage, the coarse affinity depends only on the images
+    and the rigid-invariant structure embedding: rotating the query cloud leaves it unchanged (with the
+    published weight 1 it changes)."""
+    torch.manual_seed(0)
+    rng = np.random.default_rng(1)
+    base = get_config("tiny")
+    N, M = base.n_points, base.n_sparse
+    q = torch.from_numpy(rng.uniform(-0.5, 0.5, (1, N, 3))).float() + torch.tensor([0.0, 0.0, 3.0])
+    r = torch.from_numpy(rng.uniform(-0.5, 0.5, (1, N, 3))).float()
+    img = torch.from_numpy(rng.normal(size=(1, 3, base.crop, base.crop))).float()
+    uv = torch.from_numpy(rng.uniform(-1, 1, (1, N, 2))).float()
+    sidx = torch.arange(M)[None]
+    Rq = _rot_z(70.0) @ torch.tensor([[1.0, 0, 0], [0, 0.6, -0.8], [0, 0.8, 0.6]])
+
+    def coarse(net, pts):
+        ps = net.point_scale(0)
+        f = net.encode_image(img, uv)
+        geo_q, idx_q = net.encode_geometry(pts, sidx)
+        geo_r, idx_r = net.encode_geometry(r, sidx)
+        d_q = net.dense_features(pts - pts.mean(1, keepdim=True), f, ps)
+        return net.match(0, d_q, idx_q, geo_q, net.dense_features(r, f, ps), idx_r, geo_r)[-1]
+
+    with torch.no_grad():
+        for scale, invariant in ((0.0, True), (1.0, False)):
+            net = SinRefNet(dataclasses.replace(base, coarse_point_scale=scale)).eval()
+            assert net.point_scale(0) == scale and net.point_scale(1) == 1.0
+            diff = float((coarse(net, q) - coarse(net, q @ Rq.T)).abs().max())
+            assert (diff < 1e-3) == invariant, (scale, diff)
