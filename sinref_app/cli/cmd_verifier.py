@@ -62,9 +62,19 @@ def register(subparsers) -> None:
     b.set_defaults(func=run_bench)
 
 
+def _writable_dir(path: Path) -> None:
+    from sinref_app.errors import OutputNotWritableError
+
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputNotWritableError(f"cannot create output folder {path}: {e}") from e
+
+
 def run_objects(args) -> int:
     from sinref_app.sim.procedural import write_objects
 
+    _writable_dir(args.out)
     objs = write_objects(args.out, args.n, args.seed)
     print(f"wrote {len(objs)} objects to {args.out} (render with: sinref synth --objects {args.out} --mesh-units m ...)")
     return 0
@@ -73,6 +83,7 @@ def run_objects(args) -> int:
 def run_data(args) -> int:
     from sinref_app.model.verifier_data import build_dataset
 
+    _writable_dir(args.out)
     s = build_dataset(args.dataset, args.out, split=args.split, limit_per_object=args.limit_per_object)
     print(f"{s['queries']} queries, {s['samples']} candidates in {s['chunks']} chunks -> {args.out}; "
           f"a pose within 0.1 d among the candidates: {100 * s['oracle_within_0.1d']:.1f} %, "
@@ -81,7 +92,12 @@ def run_data(args) -> int:
 
 
 def run_train(args) -> int:
+    from sinref_app.errors import InputError
     from sinref_app.model.verifier_train import TrainConfig, train_verifier
+
+    if args.epochs < 1 or args.batch < 1 or args.threads < 1 or args.max_per_query < 1 or not args.lr > 0:
+        raise InputError("--epochs, --batch, --threads and --max-per-query must be at least 1 and --lr positive")
+    _writable_dir(args.out)
 
     cfg = TrainConfig(epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, threads=args.threads,
                       max_per_query=args.max_per_query)
@@ -130,7 +146,7 @@ def run_bench(args) -> int:
     from sinref_app.metrics.overlap import reference_overlaps
 
     dataset, refs = open_dataset_with_refs(args.dataset, None)
-    args.out.mkdir(parents=True, exist_ok=True)
+    _writable_dir(args.out)
     references = build_references(dataset, refs, args.split)
     overlaps = reference_overlaps(dataset, refs, iter_targets(dataset, args.split, set(refs), refs, args.min_visib), args.split)
     estimator = make_estimator("geometric-verified", args.weights)  # gated like every registry estimator

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -195,7 +196,7 @@ def load_dataset(folders: list[Path]) -> dict[str, np.ndarray]:
                     for k in keys:
                         acc[k].append(z[k] + offset if k == "query" else z[k])
                     top = max(top, int(z["query"].max()) + 1)
-            except (OSError, ValueError, KeyError) as e:
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
                 raise DatasetError(f"{f} is not a verifier chunk: {e}") from e
         offset += top
     return {k: np.concatenate(v) for k, v in acc.items()}
