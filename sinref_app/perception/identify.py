@@ -49,6 +49,11 @@ class IdentifyConfig:
     # 0.13 / 0.35 gave 76.1 % / 81.7 % identified, 0.97 / 0.37 false finds per frame; 0.16 / 0.5
     # 77.2 % / 84.5 %, 0.94 / 0.37 (colour power 3: +2 points at +0.1-0.2 false finds per frame)
     min_similarity: float = 0.16
+    # the same for a piece of a split component (InstanceProposal.piece): the prop under a part is
+    # such a piece and resembles some reference a little (a blue block, the blue hole puncher).
+    # Seed 7 / trial frames 2027 / 2026: 0.16 gave 77.2 / 83.1 / 54.5 % found with 0.94 / 0.37 /
+    # 0.65 false finds per frame, 0.21 the same found with 0.81 / 0.33 / 0.65, 0.25 loses one on 2026
+    min_similarity_piece: float = 0.21
     too_big_tol: float = 1.1  # proposal extent allowed beyond the box diagonal (noise, flying pixels)
     small_sigma: float = 0.5  # log-units fall-off below the box's size (occlusion is legal)
     big_sigma: float = 0.15  # and above it
@@ -257,10 +262,11 @@ def similarity_matrix(sigs: list[ReferenceSignature], proposals: list[InstancePr
     return S, {"colour": colour, "texture": texture, "shape": shape}
 
 
-def assign(names: list[str], S: np.ndarray, min_similarity: float,
+def assign(names: list[str], S: np.ndarray, min_similarity: float | np.ndarray,
            atoms: list[frozenset] | None = None) -> list[Identification]:
     """One-to-one assignment of references (rows) to proposals (columns) maximising the summed
-    similarity above ``min_similarity``; a reference left over or below it is "not in view".
+    similarity above ``min_similarity`` (a number, or one per proposal); a reference left over or
+    below it is "not in view".
 
     ``atoms[j]``: the pieces of the frame proposal ``j`` is made of (overlapping alternatives, see
     :class:`~sinref_app.perception.proposals.ProposalConfig`); two references never get
@@ -271,7 +277,8 @@ def assign(names: list[str], S: np.ndarray, min_similarity: float,
 
     out: dict[str, Identification] = {}
     if S.size:
-        gain = np.maximum(S - min_similarity, 0.0)  # an assignment below the threshold gains nothing
+        thr = np.broadcast_to(np.asarray(min_similarity, dtype=np.float64), (S.shape[1],))
+        gain = np.maximum(S - thr[None, :], 0.0)  # an assignment below the threshold gains nothing
         for _ in range(4 * S.size + 1):
             rows, cols = linear_sum_assignment(-gain)
             pairs = sorted(((float(S[i, j]), int(i), int(j)) for i, j in zip(rows, cols)), reverse=True)
@@ -279,7 +286,7 @@ def assign(names: list[str], S: np.ndarray, min_similarity: float,
             if atoms is not None:
                 used: set = set()
                 for s, i, j in pairs:
-                    if s < min_similarity:
+                    if s < thr[j]:
                         continue
                     if atoms[j] & used:
                         clash = (i, j)
@@ -289,12 +296,12 @@ def assign(names: list[str], S: np.ndarray, min_similarity: float,
                 break
             gain[clash] = 0.0
             S = S.copy()
-            S[clash] = min(S[clash], np.nextafter(min_similarity, 0.0))  # ruled out for this reference
+            S[clash] = min(S[clash], np.nextafter(thr[clash[1]], 0.0))  # ruled out for this reference
         for s, i, j in pairs:
-            if s >= min_similarity:
+            if s >= thr[j]:
                 out[names[i]] = Identification(names[i], j, s)
             else:
-                out[names[i]] = Identification(names[i], None, s, f"not in view (best match {s:.2f} < {min_similarity:.2f})")
+                out[names[i]] = Identification(names[i], None, s, f"not in view (best match {s:.2f} < {thr[j]:.2f})")
     for n in names:
         if n not in out:
             why = "not in view (no object candidate in the frame)" if S.shape[1] == 0 else "not in view (every candidate went to another object)"
@@ -308,4 +315,5 @@ def identify(sigs: list[ReferenceSignature], proposals: list[InstanceProposal], 
     cfg = cfg or IdentifyConfig()
     S, _ = similarity_matrix(sigs, proposals, rgb, cfg)
     atoms = [p.atoms or frozenset([("own", j)]) for j, p in enumerate(proposals)]
-    return assign([s.name for s in sigs], S, cfg.min_similarity, atoms), S
+    thr = np.array([cfg.min_similarity_piece if p.piece else cfg.min_similarity for p in proposals])
+    return assign([s.name for s in sigs], S, thr, atoms), S

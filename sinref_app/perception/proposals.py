@@ -24,7 +24,7 @@ groups that are also spatially separate is split (:func:`_split_by_colour`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,6 +53,9 @@ class InstanceProposal:
     #: the pieces of the frame's partition this candidate is made of; two candidates that share a
     #: piece cannot both be objects (identification assigns non-overlapping ones). Empty: its own.
     atoms: frozenset = frozenset()
+    #: a piece of a component that was split (support, colour or plain region): the prop under a
+    #: part is such a piece, which is why identification asks more of these
+    piece: bool = False
 
 
 @dataclass(frozen=True)
@@ -482,6 +485,7 @@ def propose_instances(
     from scipy import ndimage
 
     masks: list[np.ndarray] = []
+    is_piece: list[bool] = []
     areas = np.bincount(lab.ravel())
     alt = cfg.alternatives_max_m is not None
     for k, sl in enumerate(ndimage.find_objects(lab), start=1):
@@ -498,9 +502,10 @@ def propose_instances(
         if len(pieces) == 1 and alt:
             pieces = _split_plain_region(m, rgb_c, min_px)
         masks += pieces
+        is_piece += [len(pieces) > 1] * len(pieces)
     unclaimed = (d_c <= 0) | (obj & (lab == 0))  # no depth, or an object pixel no component took
     frame = (H, W, y0, y1, x0, x1)
-    proposals = [p for i, m in enumerate(masks)
+    proposals = [replace(p, piece=is_piece[i]) for i, m in enumerate(masks)
                  if (p := _make_proposal(m, frozenset([i]), unclaimed, d_c, xyz_c, frame, min_px)) is not None]
     proposals.sort(key=lambda p: (-p.score, -p.n_points))
     proposals = proposals[: cfg.max_proposals]

@@ -95,3 +95,11 @@ def test_pieces_of_a_split_go_to_two_references_when_that_fits_best():
                   [0.05, 0.80, 0.25]])
     out = assign(["part", "prop"], S, 0.16, atoms)
     assert [o.proposal for o in out] == [0, 1]
+
+
+def test_a_threshold_per_proposal():
+    # a piece of a split component (the block under a part) must be a better match than a whole one
+    S = np.array([[0.19, 0.0], [0.0, 0.19]])
+    out = assign(["a", "b"], S, np.array([0.16, 0.21]))
+    assert out[0].proposal == 0
+    assert out[1].proposal is None and "0.21" in out[1].reason
