@@ -86,7 +86,8 @@ class ProposalConfig:
     #: pieces that meet along continuous depth (an object cut at its own crease: the LM cat's neck,
     #: a drill's handle) when the union's largest extent stays below this (metres), and both colour
     #: halves of a component (a part standing on a prop of another colour) beside the whole.
-    #: Identification picks among them; :func:`find_objects` sets it from the onboarded boxes.
+    #: Identification picks among them; :func:`find_objects` sets it from the onboarded boxes when
+    #: it is None (0 keeps the partition there too).
     alternatives_max_m: float | None = None
     union_max_atoms: int = 3
     max_alternatives: int = 30
@@ -487,7 +488,7 @@ def propose_instances(
     masks: list[np.ndarray] = []
     is_piece: list[bool] = []
     areas = np.bincount(lab.ravel())
-    alt = cfg.alternatives_max_m is not None
+    alt = cfg.alternatives_max_m is not None and cfg.alternatives_max_m > 0  # 0: the partition only
     for k, sl in enumerate(ndimage.find_objects(lab), start=1):
         if sl is None or areas[k] < min_px:
             continue
