@@ -51,6 +51,11 @@ def register(subparsers) -> None:
     e.add_argument("--data", required=True, nargs="+", type=Path)
     e.add_argument("--weights", default=None, help="verifier checkpoint folder [default: the shipped one]")
     e.set_defaults(func=run_evaluate)
+    r = sub.add_parser("rule", help="choose the ranking rule (rank weight, margin) of a checkpoint on held-out data folders")
+    r.add_argument("--weights", required=True, type=Path)
+    r.add_argument("--val", required=True, nargs="+", type=Path)
+    r.add_argument("--out", type=Path, default=None, help="write the checkpoint with the chosen rule here [default: only print]")
+    r.set_defaults(func=run_rule)
     b = sub.add_parser("bench", help="geometric and geometric-verified from ONE geometric run per query (saves half the CPU)")
     b.add_argument("--dataset", required=True, type=Path)
     b.add_argument("--split", default="test")
@@ -122,6 +127,32 @@ def run_evaluate(args) -> int:
     print(f"{r['queries']} queries: the geometric (hand-set) pick is within 0.1 d for {100 * r['hand_pick']:.1f} %, "
           f"the verifier's rule (w={net.cfg.rank_weight:g}, margin={net.cfg.margin:g}) {100 * r['rule_pick']:.1f} %, "
           f"the verifier alone {100 * r['verifier_only_pick']:.1f} %; a right candidate exists for {100 * r['oracle']:.1f} %")
+    return 0
+
+
+def run_rule(args) -> int:
+    import dataclasses
+
+    import torch
+
+    from sinref_app.model.verifier import load_verifier, save_verifier
+    from sinref_app.model.verifier_data import load_dataset
+    from sinref_app.model.verifier_train import _query_slices, best_rule, hand_and_oracle, score_queries
+
+    torch.set_num_threads(1)
+    net = load_verifier(args.weights)
+    data = load_dataset(args.val)
+    groups = _query_slices(data["query"])
+    pick, w, m, grid = best_rule(score_queries(net, data, groups), data, groups)
+    hand, oracle = hand_and_oracle(data, groups)
+    print(f"{len(groups)} queries: best rule rank_weight={w:g} margin={m:g} picks {100 * pick:.1f} % "
+          f"(hand-set {100 * hand:.1f} %, oracle {100 * oracle:.1f} %)")
+    if args.out is not None:
+        _writable_dir(args.out)
+        training = {**net.cfg.training, "rule": {"val": [str(p) for p in args.val], "val_queries": len(groups),
+                                                 "pick": pick, "hand_pick": hand, "oracle": oracle, "grid": grid}}
+        net.cfg = dataclasses.replace(net.cfg, rank_weight=float(w), margin=float(m), training=training)
+        save_verifier(args.out, net)
     return 0
 
 
