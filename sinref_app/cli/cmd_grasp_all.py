@@ -41,6 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--references", default=None, help="real cell: folder of reference records (one sub-folder each)")
     p.add_argument("--bin", default=None, help="real cell: TCP position x,y,z (m, base frame) above the bin")
     p.add_argument("--workspace", default=None, help="real cell: workspace box lo_x,lo_y,lo_z,hi_x,hi_y,hi_z (m)")
+    p.add_argument("--find-view", default=None,
+                   help="real cell: JSON file with the find view's flange pose (4x4, m, base frame)")
+    p.add_argument("--extra-views", default=None,
+                   help="real cell: JSON file with a list of flange poses (4x4, m) for a second look when the find "
+                        "view leaves an object unpicked")
     p.add_argument("--confirm", action="store_true", help="allow every motion without asking (sim trials need it)")
     p.set_defaults(func=run)
 
@@ -53,6 +58,24 @@ def _floats(text: str, n: int, what: str) -> list[float]:
     if len(v) != n:
         raise InputError(f"{what} needs {n} numbers, got {len(v)}")
     return v
+
+
+def _poses(path: str, what: str, *, one: bool = False):
+    """4x4 rigid poses (m) from a JSON file: one matrix, or a list of them."""
+    import json
+
+    from sinref_app.geometry.transforms import check_T
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"{what}: cannot read {path}: {e}") from None
+    mats = [data] if one else data
+    try:
+        out = [check_T(np.asarray(m, float), atol=1e-4) for m in mats]
+    except Exception as e:  # wrong shape, not rigid, not numbers
+        raise InputError(f"{what}: {path} must hold {'a 4x4 rigid pose' if one else 'a list of 4x4 rigid poses'} ({e})") from None
+    return out[0] if one else out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,6 +105,8 @@ def run_real(args: argparse.Namespace) -> int:
     if not args.references:
         raise InputError("--references FOLDER (the onboarded objects' records) is required at a real cell")
     bin_drop = _floats(args.bin, 3, "--bin") if args.bin else None  # checked before anything opens
+    find_view = _poses(args.find_view, "--find-view", one=True) if args.find_view else None
+    extra_views = _poses(args.extra_views, "--extra-views") if args.extra_views else None
     limits = None
     if args.workspace:
         from sinref_app.drivers.safety import Box, SafetyLimits
@@ -97,7 +122,7 @@ def run_real(args: argparse.Namespace) -> int:
     session = CellSession.open(args.camera, args.robot, args.gripper, limits=limits,
                                confirm=None if args.confirm else _ask, assume_yes=args.confirm,
                                handeye=args.handeye, tcp=args.tcp,
-                               bin_drop=bin_drop)
+                               bin_drop=bin_drop, find_view=find_view, extra_views=extra_views)
     try:
         report = run_grasp_all(session, refs, planner="paper" if args.planner == "both" else args.planner,
                                estimator=args.estimator, progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))

@@ -15,9 +15,16 @@ from sinref_app.cli.main import main
      "not found"),
     (["grasp-all", "--camera", "sim://", "--robot", "sim://", "--gripper", "sim://", "--references", ".", "--bin", "1,2"],
      "--bin"),
+    (["grasp-all", "--camera", "sim://", "--robot", "sim://", "--gripper", "sim://", "--references", ".",
+      "--extra-views", "missing.json"], "--extra-views"),
+    (["grasp-all", "--camera", "sim://", "--robot", "sim://", "--gripper", "sim://", "--references", ".",
+      "--extra-views", "views.json"], "list of 4x4"),
+    (["grasp-all", "--camera", "sim://", "--robot", "sim://", "--gripper", "sim://", "--references", ".",
+      "--find-view", "views.json"], "--find-view"),
 ])
 def test_bad_invocations_exit_2_with_one_line(argv, needle, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "views.json").write_text("[[1, 2, 3]]")  # not a list of 4x4 poses
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
