@@ -198,9 +198,6 @@ def test_screenshot_command_saves_each_section(tmp_path, section, monkeypatch):
     assert img.width() >= 800 and img.height() >= 500
 
 
-# CellSession.open does not close the robot it opened when a later step refuses (reported to its
-# owner): the HSES socket is reclaimed by the garbage collector with a ResourceWarning
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_a_device_that_cannot_be_reached_is_reported_and_the_app_stays_usable(qtbot, make_window):
     """A real-robot URL without the project's calibrations: one clear line, nothing half-open."""
     win = make_window()
