@@ -69,21 +69,26 @@ def _flatten_optimizer(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tens
     return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
 
 
-def _resolve(path: str | os.PathLike) -> Path:
+def resolve_checkpoint_folder(path: str | os.PathLike, error: type[CheckpointError] = CheckpointError,
+                              what: str = "checkpoint") -> Path:
+    """The checkpoint folder ``path`` names (the folder, its model or its config file), holding both
+    files; else ``error`` naming ``what`` (the SinRef and the verifier checkpoints share this)."""
     p = Path(path)
-    if p.is_file() and p.name == MODEL_FILE:
+    if p.is_file() and p.name in (MODEL_FILE, CONFIG_FILE):
         p = p.parent
     if not p.is_dir():
-        raise CheckpointError(f"checkpoint folder not found: {p}")
+        raise error(f"{what} folder not found: {p}")
     for f in (MODEL_FILE, CONFIG_FILE):
         if not (p / f).is_file():
-            raise CheckpointError(f"checkpoint {p} has no {f}")
+            raise error(f"{what} {p} has no {f}")
     return p
+
+
 
 
 def read_meta(path: str | os.PathLike) -> dict:
     """The checkpoint's config.json (validated format), without loading tensors."""
-    folder = _resolve(path)
+    folder = resolve_checkpoint_folder(path)
     try:
         meta = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
@@ -95,13 +100,14 @@ def read_meta(path: str | os.PathLike) -> dict:
     return meta
 
 
-def _read_tensors(file: Path) -> dict[str, torch.Tensor]:
+def read_tensors(file: Path, error: type[CheckpointError] = CheckpointError) -> dict[str, torch.Tensor]:
+    """The tensors of a safetensors file (never pickle: nothing in it can run code); ``error`` for bad bytes."""
     from safetensors.torch import load_file
 
     try:
         return load_file(str(file))
     except Exception as e:  # noqa: BLE001 - safetensors raises several types for bad bytes
-        raise CheckpointError(f"{file} is not a readable safetensors file ({type(e).__name__}: {e})") from e
+        raise error(f"{file} is not a readable safetensors file ({type(e).__name__}: {e})") from e
 
 
 def load_state_into(net: torch.nn.Module, tensors: dict[str, torch.Tensor], what: str) -> None:
@@ -128,7 +134,7 @@ def load_state_into(net: torch.nn.Module, tensors: dict[str, torch.Tensor], what
 
 def load_checkpoint(path: str | os.PathLike, expect_config: str | None = None) -> tuple[SinRefNet, dict]:
     """Build the network from the checkpoint's config and load its weights (eval mode)."""
-    folder = _resolve(path)
+    folder = resolve_checkpoint_folder(path)
     meta = read_meta(folder)
     cfg = ModelConfig.from_dict(meta.get("model", {}))
     if expect_config is not None and cfg.name != expect_config:
@@ -138,19 +144,19 @@ def load_checkpoint(path: str | os.PathLike, expect_config: str | None = None) -
     except (ValueError, RuntimeError, AssertionError, TypeError, ZeroDivisionError, IndexError, MemoryError) as e:
         raise CheckpointError(f"checkpoint {folder}: its model configuration cannot build the network"
                               f" ({type(e).__name__}: {e})") from e
-    load_state_into(net, _read_tensors(folder / MODEL_FILE), f"checkpoint {folder / MODEL_FILE}")
+    load_state_into(net, read_tensors(folder / MODEL_FILE), f"checkpoint {folder / MODEL_FILE}")
     net.eval()
     return net, meta
 
 
 def load_optimizer(path: str | os.PathLike, optimizer: torch.optim.Optimizer) -> None:
     """Restore optimizer state saved by :func:`save_checkpoint` (for ``--resume``)."""
-    folder = _resolve(path)
+    folder = resolve_checkpoint_folder(path)
     meta = read_meta(folder)
     om = meta.get("optimizer")
     if not om or not (folder / OPTIM_FILE).is_file():
         raise CheckpointError(f"checkpoint {folder} has no optimizer state to resume from")
-    tensors = _read_tensors(folder / OPTIM_FILE)
+    tensors = read_tensors(folder / OPTIM_FILE)
     state: dict[int, dict] = {}
     for key, v in tensors.items():
         pid, k = key.split(".", 1)

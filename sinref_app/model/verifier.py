@@ -19,13 +19,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from sinref_app.model.checkpoint import CheckpointError, load_state_into
+from sinref_app.model.checkpoint import (
+    CONFIG_FILE, MODEL_FILE, CheckpointError, load_state_into, read_tensors, resolve_checkpoint_folder,
+)
 from sinref_app.model.verifier_features import CHANNELS, CROP_PX, N_SCALARS
 
 FORMAT = "sinref-pose-verifier"
 FORMAT_VERSION = 1
-MODEL_FILE = "model.safetensors"
-CONFIG_FILE = "config.json"
 ERR_CAP = 1.0  # the regression target is min(ADD(-S) / d, ERR_CAP)
 
 
@@ -180,26 +180,13 @@ def load_verifier(path: str | os.PathLike) -> VerifierNet:
     """Build the network from ``config.json`` and load ``model.safetensors`` (eval mode).
 
     Safe for a user path: safetensors only (a pickle or zip file is refused), config keys all known."""
-    from safetensors.torch import load_file
-
-    folder = Path(path)
-    if folder.is_file() and folder.name in (MODEL_FILE, CONFIG_FILE):
-        folder = folder.parent
-    if not folder.is_dir():
-        raise VerifierCheckpointError(f"verifier checkpoint folder not found: {folder}")
-    for f in (MODEL_FILE, CONFIG_FILE):
-        if not (folder / f).is_file():
-            raise VerifierCheckpointError(f"verifier checkpoint {folder} has no {f}")
+    folder = resolve_checkpoint_folder(path, VerifierCheckpointError, "verifier checkpoint")
     try:
         raw = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise VerifierCheckpointError(f"{folder / CONFIG_FILE} is not valid JSON: {e}") from e
     cfg = VerifierConfig.from_json(raw)
-    try:
-        tensors = load_file(str(folder / MODEL_FILE))
-    except Exception as e:  # noqa: BLE001 - safetensors raises several types for bad bytes
-        raise VerifierCheckpointError(f"{folder / MODEL_FILE} is not a readable safetensors file "
-                                      f"({type(e).__name__}: {e})") from e
+    tensors = read_tensors(folder / MODEL_FILE, VerifierCheckpointError)
     net = VerifierNet(cfg)
     try:
         load_state_into(net, tensors, f"verifier checkpoint {folder}")
