@@ -22,7 +22,7 @@ import numpy as np
 from sinref_app.estimation.interface import PoseEstimate
 from sinref_app.model.verifier import load_verifier, predict, rank_candidates
 from sinref_app.model.verifier_data import geometric_candidates
-from sinref_app.model.verifier_features import candidate_features, reference_points
+from sinref_app.model.verifier_features import RANK_SCALAR, candidate_features, reference_points
 
 
 def default_verifier_path() -> Path:
@@ -73,7 +73,7 @@ class VerifiedGeometricEstimator:
         imgs, scalars = candidate_features(self._reference_points(reference), cands, query_rgb, query_depth_m,
                                            intrinsics, query_mask)
         logits, err = predict(self.net, imgs, scalars)
-        k = rank_candidates(logits, scalars[:, 11], self.net.cfg.rank_weight, self.net.cfg.margin)
+        k = rank_candidates(logits, scalars[:, RANK_SCALAR], self.net.cfg.rank_weight, self.net.cfg.margin)
         timings = {**est.timings, "verifier_s": time.perf_counter() - t0 - t_geo, "total_s": time.perf_counter() - t0}
         info = {"chosen": k, "candidates": len(cands), "p_within": float(1 / (1 + np.exp(-logits[k]))),
                 "err_d": float(err[k]), "logit_geometric": float(logits[0])}

@@ -36,6 +36,7 @@ CROP_MARGIN = 1.3  # side of the crop / longest side of the query mask's boundin
 MAX_REF_POINTS = 4000  # reference points carried per candidate (evenly strided)
 CHANNELS = 11
 N_SCALARS = 16
+RANK_SCALAR = 11  # column of the scalars holding the candidate's hand-set rank (what the ranking rule weighs)
 AGREE_D = 0.1  # two candidates agree when their mean point distance is below this share of d
 
 

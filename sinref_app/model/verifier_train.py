@@ -21,6 +21,7 @@ import torch
 
 from sinref_app.model.verifier import VerifierConfig, VerifierNet, rank_candidates, save_verifier, verifier_loss
 from sinref_app.model.verifier_data import dequantise, load_dataset
+from sinref_app.model.verifier_features import RANK_SCALAR
 
 RANK_WEIGHTS = (0.0, 0.5, 1.0, 2.0, 4.0)
 MARGINS = (0.0, 0.5, 1.0, 2.0)
@@ -70,7 +71,7 @@ def pick_rate(logits: np.ndarray, data: dict, groups: list[np.ndarray], rank_wei
     ok = 0
     for g in groups:
         g = g[np.argsort(data["cand"][g])]
-        k = rank_candidates(logits[g], data["scalars"][g, 11], rank_weight, margin)
+        k = rank_candidates(logits[g], data["scalars"][g, RANK_SCALAR], rank_weight, margin)
         ok += int(data["err_d"][g[k]] < 0.1)
     return ok / max(len(groups), 1)
 
