@@ -34,9 +34,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sinref_app.model.data import BopPairSampler, collate, make_pair
+from sinref_app.model.config import TrainConfig
+from sinref_app.model.data import BopPairSampler
 from sinref_app.model.loss import correspondence_labels, noisy_pose
-from sinref_app.model.wsvd import dual_softmax, ungated_correspondences, weighted_svd
+from sinref_app.model.train import sample_batch
+from sinref_app.model.wsvd import ungated_correspondences, weighted_svd
 
 STAGES = ("coarse", "refine_gt", "refine")
 
@@ -98,20 +100,22 @@ def pool(parts: list[dict[str, float]]) -> dict[str, float]:
 
 @torch.no_grad()
 def stage_affinities(net, batch: dict, gen: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-    """The last-block affinity of each diagnosed stage for one collated batch (radius units)."""
-    cfg = net.cfg
+    """The last-block affinity of each diagnosed stage for one collated batch (radius units); the
+    refine stage from ground truth gets the training's pose noise (:class:`TrainConfig`)."""
+    tc = TrainConfig()
     q, r, R_gt, t_gt = batch["q_pts"], batch["r_pts"], batch["R_gt"], batch["t_gt"]
     f_q = net.encode_image(batch["q_img"], batch["q_uv"])
     f_r = net.encode_image(batch["r_img"], batch["r_uv"])
     geo_q, idx_q = net.encode_geometry(q, batch["q_sidx"])
     geo_r, idx_r = net.encode_geometry(r, batch["r_sidx"])
+    d_r = {ps: net.dense_features(r, f_r, ps) for ps in {net.point_scale(0), net.point_scale(1)}}  # once per scale
+
     def run(it: int, q_focal: torch.Tensor) -> torch.Tensor:
         ps = net.point_scale(it)
-        d_r = net.dense_features(r, f_r, ps)
-        return net.match(it, net.dense_features(q_focal, f_q, ps), idx_q, geo_q, d_r, idx_r, geo_r)[-1]
+        return net.match(it, net.dense_features(q_focal, f_q, ps), idx_q, geo_q, d_r[ps], idx_r, geo_r)[-1]
 
     out = {"coarse": run(0, q - q.mean(dim=1, keepdim=True))}
-    R0, t0 = noisy_pose(R_gt, t_gt, (15.0, 10.0, 5.0, 1.25, 1.0), 0.2, gen)
+    R0, t0 = noisy_pose(R_gt, t_gt, tc.rot_noise_deg, tc.trans_noise, gen)
     out["refine_gt"] = run(1, (q - t0.unsqueeze(1)) @ R0)
     tg, w = ungated_correspondences(out["coarse"].double(), r.double())
     R1, t1 = weighted_svd(tg, q.double(), w + 1e-12)
@@ -128,20 +132,13 @@ def diagnose(net, sampler: BopPairSampler, n_pairs: int = 64, seed: int = 0, bat
     parts: dict[str, list] = {s: [] for s in STAGES}
     done = 0
     while done < n_pairs:
-        samples = []
-        while len(samples) < min(batch_size, n_pairs - done):
-            qi, ri = sampler.sample_indices(rng)
-            try:
-                samples.append(make_pair(sampler.views[qi], sampler.views[ri], cfg.n_points, cfg.crop, cfg.n_sparse, rng,
-                                         augment=False))
-            except Exception:  # an unusable instance (DatasetError): draw another pair
-                continue
-        batch = collate(samples)
+        # the training's sampler without augmentation (its bounded redraws of unusable instances)
+        batch = sample_batch(sampler, cfg, TrainConfig(), rng, min(batch_size, n_pairs - done), augment=False)
         sims = stage_affinities(net, batch, gen)
         for s in STAGES:
             parts[s].append(correspondence_stats(sims[s], batch["q_pts"], batch["r_pts"], batch["R_gt"], batch["t_gt"],
                                                  cfg.loss_dis_thres))
-        done += len(samples)
+        done += int(batch["q_pts"].shape[0])
     return {s: pool(parts[s]) for s in STAGES}
 
 

@@ -45,16 +45,12 @@ def correspondence_loss(S: torch.Tensor, lab1: torch.Tensor, lab2: torch.Tensor,
     masses. The mean is weighted (``F.cross_entropy(weight=...)``), so the loss scale stays that of
     the plain CE.
     """
-    if bg_weight == 1.0:
-        l1 = F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1)
-        l2 = F.cross_entropy(S[:, :, 1:], lab2)
-    else:
-        w1 = S.new_ones(S.shape[2])
-        w1[0] = bg_weight
-        w2 = S.new_ones(S.shape[1])
-        w2[0] = bg_weight
-        l1 = F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1, weight=w1)
-        l2 = F.cross_entropy(S[:, :, 1:], lab2, weight=w2)
+    w1 = S.new_ones(S.shape[2])  # all ones (bg_weight 1): exactly the plain mean CE
+    w1[0] = bg_weight
+    w2 = S.new_ones(S.shape[1])
+    w2[0] = bg_weight
+    l1 = F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1, weight=w1)
+    l2 = F.cross_entropy(S[:, :, 1:], lab2, weight=w2)
     return 0.5 * (l1 + l2)
 
 

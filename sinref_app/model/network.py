@@ -74,16 +74,12 @@ class SinRefNet(nn.Module):
 
     def point_scale(self, iteration: int) -> float:
         """Weight of the Point-SSM term for ``iteration`` (``cfg.coarse_point_scale`` at 0, else 1)."""
-        return float(getattr(self.cfg, "coarse_point_scale", 1.0)) if iteration == 0 else 1.0
+        return float(self.cfg.coarse_point_scale) if iteration == 0 else 1.0
 
     def dense_features(self, pts_focal: torch.Tensor, img_feat: torch.Tensor, point_scale: float = 1.0) -> torch.Tensor:
         """``bg ++ (s PointSSM(P) + in_proj(F^I))``: (B, N+1, C); ``s`` = ``point_scale`` (published 1)."""
-        if point_scale == 0.0:
-            f = img_feat
-        elif point_scale == 1.0:
-            f = self.point(pts_focal) + img_feat
-        else:
-            f = point_scale * self.point(pts_focal) + img_feat
+        # 0: image features only (the Point-SSM is not run at all)
+        f = img_feat if point_scale == 0.0 else point_scale * self.point(pts_focal) + img_feat
         return torch.cat([self.bg_token.expand(f.shape[0], -1, -1), f], dim=1)
 
     # -- matching ---------------------------------------------------------------------------

@@ -46,7 +46,10 @@ def lr_factor(step: int, warmup: int, total: int, floor: float = 0.01) -> float:
     return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * p))
 
 
-def sample_batch(sampler: BopPairSampler, cfg, tcfg: TrainConfig, rng: np.random.Generator, batch_size: int) -> dict:
+def sample_batch(sampler: BopPairSampler, cfg, tcfg: TrainConfig, rng: np.random.Generator, batch_size: int,
+                 augment: bool = True) -> dict:
+    """``batch_size`` collated pairs drawn from ``sampler`` (augmented as ``tcfg`` says unless
+    ``augment`` is False); unusable instances are redrawn, at most ``20 x batch_size`` tries."""
     samples = []
     tries = 0
     while len(samples) < batch_size:
@@ -56,7 +59,7 @@ def sample_batch(sampler: BopPairSampler, cfg, tcfg: TrainConfig, rng: np.random
         qi, ri = sampler.sample_indices(rng)
         try:
             samples.append(make_pair(sampler.views[qi], sampler.views[ri], cfg.n_points, cfg.crop, cfg.n_sparse, rng,
-                                     augment=True, depth_noise_m=tcfg.depth_noise_m, shift_m=tcfg.shift_m,
+                                     augment=augment, depth_noise_m=tcfg.depth_noise_m, shift_m=tcfg.shift_m,
                                      mask_morph_p=tcfg.mask_morph_p, color_jitter_p=tcfg.color_jitter_p))
         except DatasetError:
             continue
@@ -162,6 +165,8 @@ def train(data: str | os.PathLike, config: str, out: str | os.PathLike, *, resum
     net = SinRefNet(cfg).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=tcfg.lr, betas=tcfg.betas, eps=tcfg.eps, weight_decay=tcfg.weight_decay)
     start_step, elapsed0 = 0, 0.0
+    if resume is not None and init is not None:
+        raise ModelError("give --resume (continue a run) or --init (fine-tune from weights), not both")
     if resume is not None:
         meta = read_meta(resume)
         if meta["model"].get("name") != cfg.name:

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from sinref_app.model.config import get_config
 from sinref_app.model.data import held_out_scene
@@ -79,7 +80,9 @@ def test_background_weight_one_is_the_published_loss_and_lower_favours_foregroun
     q, r, R, t = _case()
     lab1, lab2 = correspondence_labels(q, r, R, t, 0.15)
     S = torch.randn(1, 5, 5, generator=torch.Generator().manual_seed(0))
-    assert float(correspondence_loss(S, lab1, lab2, 1.0)) == pytest.approx(float(correspondence_loss(S, lab1, lab2)))
+    published = 0.5 * (F.cross_entropy(S[:, 1:, :].transpose(1, 2), lab1) + F.cross_entropy(S[:, :, 1:], lab2))
+    assert float(correspondence_loss(S, lab1, lab2)) == pytest.approx(float(published), rel=1e-6)
+    assert float(correspondence_loss(S, lab1, lab2, 1.0)) == pytest.approx(float(published), rel=1e-6)
     # an affinity that calls every point background: cheap with the published weights, dearer when the
     # background class counts less (the foreground rows dominate the weighted mean)
     S_bg = torch.zeros(1, 5, 5)
