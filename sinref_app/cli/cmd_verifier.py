@@ -143,7 +143,7 @@ def run_rule(args) -> int:
     net = load_verifier(args.weights)
     data = load_dataset(args.val)
     groups = _query_slices(data["query"])
-    pick, w, m, grid = best_rule(score_queries(net, data, groups), data, groups)
+    pick, w, m, grid = best_rule(score_queries(net, data), data, groups)
     hand, oracle = hand_and_oracle(data, groups)
     print(f"{len(groups)} queries: best rule rank_weight={w:g} margin={m:g} picks {100 * pick:.1f} % "
           f"(hand-set {100 * hand:.1f} %, oracle {100 * oracle:.1f} %)")

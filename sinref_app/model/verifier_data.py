@@ -18,8 +18,8 @@ the hand-set ranking), ``obj_id`` (N,) int64.
 
 from __future__ import annotations
 
+import io
 import json
-import os
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from sinref_app.errors import DatasetError
+from sinref_app.io.atomic import atomic_write_bytes, atomic_write_json
 from sinref_app.model.verifier_features import CHANNELS, candidate_features, reference_points
 
 CHUNK_QUERIES = 50
@@ -67,10 +68,10 @@ def geometric_candidates(estimate) -> list[dict]:
 
 
 def _write_chunk(out: Path, k: int, parts: list[dict]) -> None:
-    tmp = out / f".chunk_{k:05d}.tmp.npz"
     arrays = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, out / f"chunk_{k:05d}.npz")
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(out / f"chunk_{k:05d}.npz", buf.getvalue())
 
 
 def build_dataset(dataset_root: Path, out: Path, *, split: str = "test", limit_per_object: int | None = None,
@@ -160,7 +161,7 @@ def build_dataset(dataset_root: Path, out: Path, *, split: str = "test", limit_p
                "geometric_within_0.1d": state["picked"] / max(state["query"], 1),
                "no_estimate": stats.get("no_estimate", 0), "bad_input": stats.get("bad_input", 0),
                "cancelled": bool(stats.get("cancelled", False)), "channels": CHANNELS}
-    (out / "info.json").write_text(json.dumps(summary, indent=1))
+    atomic_write_json(out / "info.json", summary, indent=1)
     return summary
 
 

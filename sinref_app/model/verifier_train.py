@@ -11,7 +11,6 @@ batch and keeps the best checkpoint so far. ``log.json`` in the output holds the
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sinref_app.io.atomic import atomic_write_json
 from sinref_app.model.verifier import VerifierConfig, VerifierNet, rank_candidates, save_verifier, verifier_loss
 from sinref_app.model.verifier_data import dequantise, load_dataset
 from sinref_app.model.verifier_features import RANK_SCALAR
@@ -54,7 +54,7 @@ def _draw(group: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
 
 
 @torch.no_grad()
-def score_queries(net: VerifierNet, data: dict, groups: list[np.ndarray], chunk: int = 2048) -> np.ndarray:
+def score_queries(net: VerifierNet, data: dict, chunk: int = 2048) -> np.ndarray:
     """Verifier logits for every sample (eval mode)."""
     net.eval()
     n = len(data["err_d"])
@@ -93,7 +93,7 @@ def evaluate_folder(net: VerifierNet, folders: list[Path]) -> dict:
     """Hand-set pick, the checkpoint's rule, the verifier alone and the oracle on data folders."""
     data = load_dataset(folders)
     groups = _query_slices(data["query"])
-    logits = score_queries(net, data, groups)
+    logits = score_queries(net, data)
     hand, oracle = hand_and_oracle(data, groups)
     return {"queries": len(groups), "hand_pick": hand, "oracle": oracle,
             "rule_pick": pick_rate(logits, data, groups, net.cfg.rank_weight, net.cfg.margin),
@@ -152,7 +152,7 @@ def train_verifier(train_dirs: list[Path], val_dirs: list[Path], out: Path, cfg:
                 sched.step()
                 losses.append(float(loss))
                 bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3f}")
-            logits = score_queries(net, va, g_va)
+            logits = score_queries(net, va)
             pick, w, m, grid = best_rule(logits, va, g_va)
             pure = pick_rate(logits, va, g_va, 0.0, 0.0)
             rec = {"epoch": ep + 1, "train_loss": float(np.mean(losses)), "val_pick": pick, "val_pick_verifier_only": pure,
@@ -175,5 +175,5 @@ def train_verifier(train_dirs: list[Path], val_dirs: list[Path], out: Path, cfg:
               "val_oracle": oracle, "train_hand_pick": hand_tr, "train_oracle": oracle_tr, "history": history,
               "best_grid": best.get("grid", {})}
     out.mkdir(parents=True, exist_ok=True)
-    (out / "log.json").write_text(json.dumps(result, indent=1))
+    atomic_write_json(out / "log.json", result, indent=1)
     return result

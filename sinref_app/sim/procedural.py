@@ -13,13 +13,13 @@ Units: metres; the mesh is centred on its bounding box (box: faces at +-size/2; 
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from sinref_app.errors import InputError
+from sinref_app.io.atomic import atomic_write_json
 
 TEXTURE_PX = 256  # side of one texture cell (a box face, a can's cap), pixels
 BOX_SIDES_M = (0.04, 0.20)  # range of each box side
@@ -173,11 +173,12 @@ def make_object(k: int, seed: int, out: Path) -> ProceduralObject:
 
 def write_objects(out: Path, n: int, seed: int) -> list[ProceduralObject]:
     """Write ``n`` objects (boxes and cylinders alternately) of ``seed`` under ``out`` and an
-    ``objects.json`` listing them; returns them."""
+    ``procedural.json`` listing them (seed, names, kinds, sizes in metres); returns them."""
     if n < 1:
         raise InputError(f"need at least one object, got {n}")
     out = Path(out)
     objs = [make_object(k, seed, out) for k in range(n)]
-    (out / "procedural.json").write_text(json.dumps(
-        {"seed": seed, "objects": [{"name": o.name, "kind": o.kind, "size_m": list(o.size_m)} for o in objs]}, indent=1))
+    atomic_write_json(out / "procedural.json",
+                      {"seed": seed, "objects": [{"name": o.name, "kind": o.kind, "size_m": list(o.size_m)} for o in objs]},
+                      indent=1)
     return objs

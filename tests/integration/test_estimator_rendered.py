@@ -151,12 +151,12 @@ def test_dense_appearance_tells_the_printed_box_from_its_flip(rendered_set):
     the true pose's reference pixels correlate with the query image and its flip's do not, so the
     flip pays the appearance factor and the truth does not."""
     from sinref_app.estimation.appearance import FULL_NCC, check_appearance
-    from sinref_app.estimation.geometric import _box_flips
+    from sinref_app.estimation.geometric import box_flips
 
     ds, refs = rendered_set
     oid, reference, est, backend, ref_view, ref_state = _cracker_backend(ds, refs)
     assert ref_state.texture is not None and len(ref_state.texture.points_obj) > 1000
-    turn_about_z = _box_flips(np.asarray(reference.box_center_m, float))[2]  # 180 degrees about the box's z axis
+    turn_about_z = box_flips(np.asarray(reference.box_center_m, float))[2]  # 180 degrees about the box's z axis
     pairs = []
     for gt, view in _query_views(ds, refs, est, oid):
         q = backend.prepare_query(view)

@@ -5,14 +5,14 @@ import itertools
 import numpy as np
 import pytest
 
-from sinref_app.estimation.geometric import GeometricConfig, _box_flips
+from sinref_app.estimation.geometric import GeometricConfig, box_flips
 from sinref_app.geometry import apply_T
 
 
-def test_box_flips_map_the_annotated_box_onto_itself():
+def testbox_flips_map_the_annotated_box_onto_itself():
     center, half = np.array([0.01, -0.02, 0.03]), np.array([0.05, 0.03, 0.02])
     corners = np.array([center + half * s for s in itertools.product((-1, 1), repeat=3)])
-    flips = _box_flips(center)
+    flips = box_flips(center)
     assert len(flips) == 3
     for F in flips:
         moved = apply_T(F, corners)

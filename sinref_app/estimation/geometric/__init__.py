@@ -39,11 +39,6 @@ from sinref_app.estimation.geometric.records import Candidate, Seed, SeedKind, c
 from sinref_app.estimation.geometric.seeds import box_flips, perturbations, principal_flips
 from sinref_app.estimation.geometric.state import QueryState, ReferenceState
 
-# the names the tests imported from the single module
-_box_flips = box_flips
-_principal_flips = principal_flips
-_perturbations = perturbations
-
 __all__ = [
     "Candidate", "GeometricBackend", "GeometricConfig", "GeometricEstimator", "QueryState", "REFINE_KEEP_MARGIN",
     "ReferenceState", "Seed", "SeedKind", "box_flips", "candidate_records", "perturbations", "principal_flips",
