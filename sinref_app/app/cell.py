@@ -178,6 +178,12 @@ class CellSession:
         return session
 
     # ------------------------------------------------------------------ state
+    @property
+    def views(self) -> list:
+        """Every flange pose a find may look from: the find view (index 0, None = where the robot
+        is), then the extra views (``find_all(view=k)``)."""
+        return [self.find_view] + list(self.extra_views)
+
     def T_flange2base(self) -> np.ndarray:
         return self.robot.T_flange2base()
 

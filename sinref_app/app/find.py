@@ -88,7 +88,7 @@ def find_all(session: CellSession, references: dict, *, estimator="geometric", m
     ``view``: 0 the session's find view, k > 0 its ``extra_views[k - 1]``."""
     say = progress or (lambda f, m: None)
     t0 = time.perf_counter()
-    views = [session.find_view] + list(getattr(session, "extra_views", None) or [])
+    views = session.views
     if not 0 <= view < len(views):
         from sinref_app.errors import InputError
 

@@ -114,7 +114,7 @@ def _points_base(report: FindReport, mask: np.ndarray | None, stride: int = 2) -
 
 
 def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "paper",
-                session: CellSession | None = None, skip: set[str] | None = None) -> list[GraspPlan]:
+                session: CellSession | None = None) -> list[GraspPlan]:
     """A plan for every accepted pose, in the paper's order (nearest estimated centre first).
 
     ``session`` (optional) supplies the gripper's geometry and, for the pose planner, the arm's
@@ -123,7 +123,7 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
         raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     g = gripper_model(session)
     cam = find_report.T_cam2base[:3, 3]
-    todo = [o for o in find_report.accepted if not (skip and o.name in skip)]
+    todo = list(find_report.accepted)
     scene = _points_base(find_report, None, stride=3) if planner == "pose" else None
     reach = None
     if session is not None:
@@ -314,7 +314,7 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
     def cancelled() -> bool:
         return (cancel is not None and cancel.is_set()) or session.stopped.is_set()
 
-    views = 1 + len(getattr(session, "extra_views", None) or [])
+    views = len(session.views)
     n_views = views if max_views is None else max(1, min(int(max_views), views))
     view = 0  # where the next find looks from: the find view, or another side after a failed pick
     try:

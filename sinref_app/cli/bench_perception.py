@@ -51,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from sinref_app.metrics.evaluation import evaluate_results
     from sinref_app.paths import shared_data_root
     from sinref_app.bench.perception import bench_frames, bench_real_frame, frames_of
+    from sinref_app.perception.find import proposal_config_for
 
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     out = Path(args.out)
@@ -76,8 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if real.is_dir():
         try:
             # the candidates find_objects would make with this set onboarded (LM-O's objects are in the bench set)
-            largest = max(float(np.linalg.norm(ref.box_size_m)) for ref in references.values())
-            r = bench_real_frame(real, args.min_visib, 1.1 * largest)
+            r = bench_real_frame(real, args.min_visib, proposal_config_for(references).alternatives_max_m)
         except SinrefError as e:  # the real frame is an extra; a problem with it does not end the run
             print(f"\nreal frame {real}: not scored ({e})")
     if r is not None:

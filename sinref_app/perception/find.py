@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -81,6 +81,22 @@ class SignatureCache:
 _DEFAULT_CACHE = SignatureCache()
 
 
+def proposal_config_for(references: dict, base: ProposalConfig | None = None) -> ProposalConfig:
+    """``base`` (default :class:`ProposalConfig`) with its size-dependent fields that are None filled
+    from the onboarded boxes (metres, diagonals): a component larger than 1.2x the largest object is
+    worth splitting by colour, and overlapping candidates go up to 1.1x its size (identification
+    picks among them)."""
+    pcfg = base or ProposalConfig()
+    if not references:
+        return pcfg
+    largest = max(float(np.linalg.norm(r.box_size_m)) for r in references.values())
+    if pcfg.colour_split_above_m is None:
+        pcfg = replace(pcfg, colour_split_above_m=1.2 * largest)
+    if pcfg.alternatives_max_m is None:
+        pcfg = replace(pcfg, alternatives_max_m=1.1 * largest)
+    return pcfg
+
+
 def find_objects(
     references: Mapping[str, ReferenceRecord],
     rgb: np.ndarray,
@@ -101,7 +117,6 @@ def find_objects(
     ``cancel()`` is checked between stages and between objects; a cancelled run returns what it
     has, the objects it did not reach with reason "cancelled".
     """
-    from dataclasses import replace
 
     cancel = cancel or (lambda: False)
     report = progress or (lambda msg, frac: None)
@@ -110,15 +125,7 @@ def find_objects(
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
 
-    pcfg = proposal_config or ProposalConfig()
-    if pcfg.colour_split_above_m is None and references:
-        # a component larger than any onboarded object is worth splitting by colour
-        largest = max(float(np.linalg.norm(r.box_size_m)) for r in references.values())
-        pcfg = replace(pcfg, colour_split_above_m=1.2 * largest)
-    if pcfg.alternatives_max_m is None and references:
-        # overlapping candidates up to the largest onboarded object's size; identification picks
-        largest = max(float(np.linalg.norm(r.box_size_m)) for r in references.values())
-        pcfg = replace(pcfg, alternatives_max_m=1.1 * largest)
+    pcfg = proposal_config_for(references, proposal_config)
     report("proposals", 0.0)
     proposals = propose_instances(rgb, depth_m, intrinsics, config=pcfg)
     timings["proposals"] = time.perf_counter() - t0

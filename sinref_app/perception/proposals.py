@@ -348,13 +348,13 @@ def _split_plain_region(mask: np.ndarray, rgb: np.ndarray, min_px: int, *, k: in
     return [mask & (d0 <= d1), mask & (d1 < d0)]
 
 
-def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int, **kw) -> list[np.ndarray]:
+def _split_by_support(mask: np.ndarray, xyz: np.ndarray, min_px: int) -> list[np.ndarray]:
     """:func:`_support_split` on the mask's bounding box (the pieces are returned full size)."""
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         return [mask]
     sl = (slice(int(ys.min()), int(ys.max()) + 1), slice(int(xs.min()), int(xs.max()) + 1))
-    pieces = _support_split(mask[sl], xyz[sl], min_px, **kw)
+    pieces = _support_split(mask[sl], xyz[sl], min_px)
     if len(pieces) == 1:
         return [mask]
     out = []
@@ -511,7 +511,7 @@ def propose_instances(
     proposals.sort(key=lambda p: (-p.score, -p.n_points))
     proposals = proposals[: cfg.max_proposals]
     if alt and len(masks) > 1:
-        proposals += _alternatives(masks, d_c, xyz_c, intrinsics.fx, cfg, unclaimed, frame, min_px)
+        proposals += _alternatives(masks, d_c, xyz_c, cfg, unclaimed, frame, min_px)
     return proposals
 
 
@@ -573,7 +573,7 @@ def _atom_adjacency(masks: list[np.ndarray], xyz: np.ndarray, max_gap_m: float =
     return {k for k, c in counts.items() if c >= min_contact_px}
 
 
-def _alternatives(masks: list[np.ndarray], d_c: np.ndarray, xyz_c: np.ndarray, fx: float, cfg: ProposalConfig,
+def _alternatives(masks: list[np.ndarray], d_c: np.ndarray, xyz_c: np.ndarray, cfg: ProposalConfig,
                   unclaimed: np.ndarray, frame: tuple, min_px: int) -> list[InstanceProposal]:
     """Unions of 2..``union_max_atoms`` pieces connected along continuous depth whose largest
     extent stays within ``alternatives_max_m`` (smaller unions first, at most ``max_alternatives``)."""
