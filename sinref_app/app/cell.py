@@ -123,18 +123,15 @@ class CellSession:
             extra_views = [check_T(T, atol=1e-4) for T in extra_views]
         if bin_drop is not None:
             bin_drop = np.asarray(bin_drop, float).reshape(3)
-        opened: list = []  # released again if anything below fails (no device is left connected)
+        camera = raw_robot = gripper = None  # released again if anything below fails (no device is left connected)
         try:
             if is_sim:
                 from sinref_app.drivers.sim.trials import SimCellHooks
 
                 sim_hooks = SimCellHooks(robot_url)
             camera = registry.open_camera(camera_url)
-            opened.append(camera)
             raw_robot = registry.open_robot(robot_url)
-            opened.append(raw_robot)
             gripper = registry.open_gripper(gripper_url)
-            opened.append(gripper)
             if limits is None:
                 limits = sim_hooks.default_limits()
             elif sim_hooks is not None and limits.joint_lower is None:
@@ -173,7 +170,7 @@ class CellSession:
             camera.start()
             gripper.initialize()
         except BaseException:
-            _release(opened)
+            _release(camera, raw_robot, gripper)
             raise
         return session
 
@@ -266,32 +263,26 @@ class CellSession:
 
     def close(self) -> None:
         """Stop the camera and release the devices (the simulated cell stays for other sessions)."""
-        from sinref_app.drivers import registry
-
-        for dev in (self.camera,):
-            try:
-                dev.stop()
-            except Exception as e:
-                log.warning("camera stop failed: %s", e)
-        for dev in (self._raw_robot, self.gripper):
-            try:
-                registry.disconnect(dev)
-            except Exception as e:
-                log.warning("disconnect failed: %s", e)
+        _release(self.camera, self._raw_robot, self.gripper)
 
 
-def _release(devices: list) -> None:
-    """Stop the camera and disconnect every device of a cell whose opening failed (never raises)."""
+def _release(camera, robot, gripper) -> None:
+    """Stop the camera and disconnect the robot and the gripper, skipping any not opened (None);
+    never raises: on close, and after a failed open, where the original error matters more."""
     from sinref_app.drivers import registry
 
-    for dev in devices:
+    if camera is not None:
         try:
-            if hasattr(dev, "stop") and hasattr(dev, "get_frame"):
-                dev.stop()
-            else:
-                registry.disconnect(dev)
-        except Exception as e:  # the original error matters more
-            log.warning("releasing %s after a failed open: %s", type(dev).__name__, e)
+            camera.stop()
+        except Exception as e:
+            log.warning("camera stop failed: %s", e)
+    for dev in (robot, gripper):
+        if dev is None:
+            continue
+        try:
+            registry.disconnect(dev)
+        except Exception as e:
+            log.warning("disconnecting %s failed: %s", type(dev).__name__, e)
 
 
 __all__ = ["ACCEL", "APPROACH_SPEED", "CellSession", "TRAVEL_SPEED"]

@@ -126,7 +126,7 @@ def test_a_refused_cell_opens_no_device_and_a_failed_open_releases_them(tmp_path
             with pytest.raises(SinrefError) as exc:
                 CellSession.open(cam_url, robot_emu.url + "&timeout=0.1&retries=0", grip_emu.url + "&timeout=0.1",
                                  limits=limits, assume_yes=True, handeye=hand_eye, tcp=tcp)
-            opened = _local(exc.value, "opened")
+            opened = [d for d in (_local(exc.value, n) for n in ("camera", "raw_robot", "gripper")) if d is not None]
             kinds = {type(d).__name__ for d in opened}
             assert "HsesRobot" in kinds
             for dev in opened:
