@@ -77,14 +77,12 @@ def _write_chunk(out: Path, k: int, parts: list[dict]) -> None:
 def build_dataset(dataset_root: Path, out: Path, *, split: str = "test", limit_per_object: int | None = None,
                   progress: bool = True, cancelled: Callable[[], bool] = lambda: False, log=print) -> dict:
     """Run the geometric estimator over every query and write the labelled candidates; returns stats."""
-    from tqdm import tqdm
-
-    from sinref_app.errors import InputError
     from sinref_app.estimation.geometric import GeometricEstimator
     from sinref_app.geometry.pointcloud import farthest_point_sample_indices
     from sinref_app.io.bop import BopDataset
-    from sinref_app.io.bop_protocol import iter_targets, load_refs
-    from sinref_app.io.bop_reference import reference_from_bop
+    from sinref_app.io.bop_protocol import (
+        build_references, for_each_target, iter_targets, limit_per_object_targets, load_refs,
+    )
     from sinref_app.metrics.evaluation import N_MODEL_POINTS
     from sinref_app.metrics.pose_errors import add_or_adds
 
@@ -96,21 +94,15 @@ def build_dataset(dataset_root: Path, out: Path, *, split: str = "test", limit_p
     out.mkdir(parents=True, exist_ok=True)
     if any(out.glob("chunk_*.npz")):
         raise DatasetError(f"{out} already holds verifier chunks; choose an empty folder")
-    references = {oid: reference_from_bop(ds, ds.scene(sid, split), im, oid) for oid, (sid, im) in sorted(refs.items())}
+    references = build_references(ds, refs, split)
     ref_pts = {oid: reference_points(r) for oid, r in references.items()}
-    targets, seen = [], {}
-    for t in iter_targets(ds, split, set(references), refs, 0.1):  # the first limit_per_object per object
-        seen[t[3].obj_id] = seen.get(t[3].obj_id, 0) + 1
-        if limit_per_object is None or seen[t[3].obj_id] <= limit_per_object:
-            targets.append(t)
+    targets = limit_per_object_targets(list(iter_targets(ds, split, set(references), refs, 0.1)), limit_per_object)
     est = GeometricEstimator()
     model_pts: dict[int, np.ndarray] = {}
     parts: list[dict] = []
     state = {"chunk": 0, "query": 0, "samples": 0, "found": 0, "picked": 0}
 
-    def one(scene, im_id, gi, inst, stats):
-        rgb, depth, K = scene.load_rgb(im_id), scene.load_depth_m(im_id), scene.camera(im_id).intrinsics
-        mask = scene.load_mask_visib(im_id, gi)
+    def one(scene, im_id, inst, rgb, depth, K, mask, stats):
         oid = inst.obj_id
         e = est.estimate(references[oid], rgb, depth, K, mask)
         cands = geometric_candidates(e) if e.ok else []
@@ -138,19 +130,11 @@ def build_dataset(dataset_root: Path, out: Path, *, split: str = "test", limit_p
             state["chunk"] += 1
             parts.clear()
 
-    stats = {"estimated": 0, "no_estimate": 0, "bad_input": 0, "cancelled": False}
-    try:
-        for scene, im_id, gi, inst in tqdm(targets, desc="verifier data", unit="query", disable=not progress):
-            if cancelled():
-                stats["cancelled"] = True
-                break
-            try:
-                one(scene, im_id, gi, inst, stats)
-            except InputError as e:  # one unreadable frame costs its own target
-                stats["bad_input"] += 1
-                log(f"skipped scene {scene.scene_id} image {im_id}: {e}")
-    except KeyboardInterrupt:
-        stats["cancelled"] = True
+    # the protocol's loop: each frame loaded once, bad input counted per target, Ctrl-C keeps what is done
+    stats = for_each_target(targets, one, "verifier data", progress, cancelled, estimated=0, no_estimate=0)
+    stats["cancelled"] = stats.get("cancelled", False) or len(stats["target_keys"]) < len(targets)
+    for reason, n in stats["reasons"].items():
+        log(f"skipped {n} target(s): {reason}")
     if parts:  # also after Ctrl-C: keep the finished queries
         _write_chunk(out, state["chunk"], parts)
         state["chunk"] += 1
