@@ -26,7 +26,9 @@ without augmentation and from scenes the training run did not use:
 
 Stages: ``coarse`` (iteration 0, centred query), ``refine_gt`` (refine stage from the noisy GT
 pose, as in training) and ``refine`` (refine stage from the pose the coarse stage solves with the
-ungated weighted SVD, as at inference).
+ungated weighted SVD; inference solves with the gated correspondences first and falls back to the
+ungated ones, so this row is the fallback's start, a lower bound of inference's when the gate finds
+nothing).
 """
 
 from __future__ import annotations
