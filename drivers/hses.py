@@ -10,7 +10,10 @@ Frames: ``T_flange2base`` is read from 0x75 instance 101 (base frame, tool 0 is 
 flange). Units on the wire are converted in :mod:`sinref_app.drivers.hses_protocol`.
 Joint angles: HSES reports encoder pulses; converting them to radians needs the controller's
 pulses-per-degree per axis (``pulses_per_rad``); without it ``joints_rad`` is NaN and joint moves
-are refused.
+are refused. ``axes``: the robot group's axis count (6 for the MH12; 7 for a SIA-series arm and
+the simulated cell's stand-in arm; the position and pulse-move payloads hold 8 axis slots).
+A move the controller refuses as out of range (added status 0x5200) raises
+:class:`~sinref_app.errors.UnreachableError`.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from sinref_app.errors import (
     DeviceTimeoutError,
     DriverError,
     ProtocolError,
+    UnreachableError,
 )
 
 DEFAULT_PORT = 10040
@@ -60,7 +64,10 @@ class HsesRobot:
         the joint speed that 100 % link speed corresponds to; the default is the fastest MH12 axis
         (T, 610 deg/s) so that a requested rad/s is never exceeded by any axis.
     position_tol_m, angle_tol_rad:
-        arrival tolerances when waiting for a move.
+        arrival tolerances when waiting for a move; ``joint_tol_rad`` for joint moves (default two
+        encoder pulses).
+    axes:
+        the robot group's axis count (6; 7 for a SIA-series arm).
     """
 
     def __init__(
@@ -75,8 +82,15 @@ class HsesRobot:
         position_tol_m: float = 1e-3,
         angle_tol_rad: float = np.deg2rad(0.2),
         poll_s: float = 0.02,
+        axes: int = 6,
+        joint_tol_rad: float | None = None,
         _stop_channel: bool = False,
     ) -> None:
+        if not 1 <= int(axes) <= 8:
+            raise ValueError(f"an HSES robot group has 1-8 axes, not {axes}")
+        self.axes = int(axes)
+        #: arrival tolerance of joint moves (rad); None: two encoder pulses
+        self.joint_tol_rad = joint_tol_rad
         self.host, self.port = host, int(port)
         self.timeout_s, self.retries = float(timeout_s), int(retries)
         self.pulses_per_rad = None if pulses_per_rad is None else np.asarray(pulses_per_rad, float)
@@ -87,6 +101,8 @@ class HsesRobot:
         self._sock: socket.socket | None = None
         self._stop_lock = threading.Lock()
         self._stop_client: HsesRobot | None = None
+        if self.pulses_per_rad is not None and len(self.pulses_per_rad) != self.axes:
+            raise ValueError(f"pulses_per_rad has {len(self.pulses_per_rad)} values for {self.axes} axes")
         self._open_socket()
 
     # ------------------------------------------------------------------ transport
@@ -164,6 +180,9 @@ class HsesRobot:
               **kw: int) -> bytes:
         reply = self._exchange(command, instance, attribute, service, payload, **kw)
         if not reply.ok:
+            if reply.added_status == hp.ADDED_OUT_OF_RANGE:
+                raise UnreachableError(f"controller refused command 0x{command:02X}/{instance}: "
+                                       f"{hp.describe_status(reply.status, reply.added_status)}")
             raise HsesCommandError(
                 f"controller refused command 0x{command:02X}/{instance}: "
                 f"{hp.describe_status(reply.status, reply.added_status)}",
@@ -198,9 +217,9 @@ class HsesRobot:
         return hp.ints(self._call(hp.CMD_POSITION, instance, 0, hp.SVC_GET_ALL), hp.POSITION_WORDS, "position")
 
     def read_pulses(self) -> NDArray[np.int64]:
-        """Robot-axis encoder pulses (axes 1..6)."""
+        """Robot-axis encoder pulses (axes 1..``axes``)."""
         w = self.read_position_raw(hp.POS_R1_PULSE)
-        return np.asarray(w[5:11], dtype=np.int64)
+        return np.asarray(w[5:5 + self.axes], dtype=np.int64)
 
     # ------------------------------------------------------------------ RobotState
     def T_flange2base(self) -> NDArray[np.float64]:
@@ -212,8 +231,8 @@ class HsesRobot:
     def joints(self) -> NDArray[np.float64]:
         pulses = self.read_pulses()
         if self.pulses_per_rad is None:
-            return np.full(6, np.nan)
-        return pulses / self.pulses_per_rad[:6]
+            return np.full(self.axes, np.nan)
+        return pulses / self.pulses_per_rad
 
     def status(self) -> RobotStatus:
         d1, d2 = self.read_status_words()
@@ -222,7 +241,7 @@ class HsesRobot:
             al = self.read_alarms()
             alarms = tuple(f"{a['code']}: {a['name']}" for a in al) or ("alarm/error bit set (no alarm text)",)
         pulses = self.read_pulses()
-        joints = np.full(6, np.nan) if self.pulses_per_rad is None else pulses / self.pulses_per_rad[:6]
+        joints = np.full(self.axes, np.nan) if self.pulses_per_rad is None else pulses / self.pulses_per_rad
         if d1 & hp.D1_TEACH:
             mode = RobotMode.TEACH
         elif d1 & hp.D1_PLAY:
@@ -261,7 +280,7 @@ class HsesRobot:
         with self._stop_lock:
             if self._stop_client is None:
                 self._stop_client = HsesRobot(self.host, self.port, timeout_s=self.timeout_s, retries=self.retries,
-                                              _stop_channel=True)
+                                              axes=self.axes, _stop_channel=True)
             self._stop_client.hold(True)
 
     def reset_alarms(self) -> None:
@@ -311,18 +330,19 @@ class HsesRobot:
         if self.pulses_per_rad is None:
             raise DriverError("joint moves need pulses_per_rad (the controller's pulse parameters); set"
                               " ?pulses_per_rad=a,b,c,d,e,f in the hses:// URL")
-        q = np.asarray(joints_rad, float).reshape(6)
+        q = np.asarray(joints_rad, float).reshape(self.axes)
         pct = hp.joint_speed_to_wire(min(1.0, speed / self.joint_max_speed_rad_s))
         if pct <= 0:
             raise ValueError(f"joint speed {speed} rad/s rounds to 0 % of the maximum")
         self._preflight()
-        pulses = np.round(q * self.pulses_per_rad[:6]).astype(int)
+        pulses = np.round(q * self.pulses_per_rad).astype(int)
+        slots = [*pulses, *([0] * (8 - self.axes))]
         # 22 words: group, station, speed class, speed, 8 axis pulses, tool no, 3 base + 6 station axes
-        payload = hp.pack_ints(1, 0, hp.SPEED_LINK_PCT, pct, *pulses, 0, 0, 0, *([0] * 9))
+        payload = hp.pack_ints(1, 0, hp.SPEED_LINK_PCT, pct, *slots, 0, *([0] * 9))
         self._call(hp.CMD_MOVE_PULSE, 1, 1, hp.SVC_SET_ALL, payload, retries=0)
         if wait:
-            tol = np.max(np.abs(2.0 / self.pulses_per_rad[:6]))
-            self._wait_arrival(lambda: (float(np.max(np.abs(self.read_pulses() / self.pulses_per_rad[:6] - q))) - tol, 0.0),
+            tol = self.joint_tol_rad if self.joint_tol_rad is not None else np.max(np.abs(2.0 / self.pulses_per_rad))
+            self._wait_arrival(lambda: (float(np.max(np.abs(self.read_pulses() / self.pulses_per_rad - q))) - tol, 0.0),
                                timeout_s)
 
     def _cart_error(self, T_target: NDArray[np.float64]) -> tuple[float, float]:

@@ -171,3 +171,34 @@ def require_object(gripper: Gripper) -> GripperStatus:
     if st.state is not GripState.OBJECT_CAUGHT:
         raise DeviceFaultError(f"gripper is not holding an object (state {st.state.value}, position {st.position:.3f})")
     return st
+
+
+@runtime_checkable
+class ArmModel(Protocol):
+    """The arm's kinematic model: what the planners and the flows ask before anything moves.
+    ``T_flange2base`` in metres, joint angles in radians."""
+
+    def reachable(self, T_flange2base: np.ndarray) -> bool: ...
+
+    def view_joints(self, T_flange2base: np.ndarray) -> np.ndarray | None:
+        """Joint angles that put the flange at the pose, solved from the arm's home posture (a joint
+        move gets there from anywhere), or None."""
+        ...
+
+    def fk(self, joints_rad: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class CellFacts:
+    """What a cell's provider knows about it when no calibration file says otherwise (the simulated
+    cell: its camera mount, its hand's TCP, views, bin and limits). Each value given from a file at
+    a real cell takes precedence; each one used is listed as a stand-in."""
+
+    T_cam2flange: np.ndarray
+    T_tcp2flange: np.ndarray
+    finger_axis_tcp: np.ndarray
+    find_view: np.ndarray | None
+    extra_views: tuple
+    bin_drop: np.ndarray | None
+    limits: object  # drivers.safety.SafetyLimits
+    stand_in: str = ""

@@ -6,7 +6,11 @@ URL                                                    backend
 ``sim://[NAME]``                                       simulated cell (camera, robot, gripper)
 ``realsense://[SERIAL]``                               Intel RealSense (L515), extra ``[realsense]``
 ``replay:///path/to/bop/scene``                        recorded RGB-D frames (BOP scene folder)
-``hses://HOST[:PORT]?pulses_per_rad=a,b,c,d,e,f``      Yaskawa MOTOMAN via HSES (UDP 10040)
+``rgbd-stream://HOST:PORT``                            RGB-D frames over a local TCP stream
+                                                       (:mod:`~sinref_app.drivers.rgbd_stream`)
+``hses://HOST[:PORT]?pulses_per_rad=a,b,c,d,e,f``      Yaskawa MOTOMAN via HSES (UDP 10040);
+                                                       ``axes=7`` (SIA / the sim stand-in),
+                                                       ``tol_mm``, ``tol_deg``, ``joint_tol_deg``: arrival tolerances
 ``ur://HOST``                                          Universal Robots via ur-rtde, extra ``[ur]``
 ``dh-modbus:///dev/ttyUSB0?baud=115200&id=1``          DH gripper, Modbus-RTU on a serial port
 ``dh-modbus://socket://HOST:PORT?id=1``                … on any pyserial URL
@@ -27,7 +31,7 @@ from urllib.parse import parse_qs
 
 from sinref_app.errors import DriverError
 
-CAMERA_SCHEMES = ("sim", "realsense", "replay")
+CAMERA_SCHEMES = ("sim", "realsense", "replay", "rgbd-stream")
 ROBOT_SCHEMES = ("sim", "hses", "ur")
 GRIPPER_SCHEMES = ("sim", "dh-modbus", "dh-modbus-tcp", "dh-can")
 #: the longest reply timeout a URL may ask for (seconds): longer is a typo, and a "nan" or "1e308"
@@ -133,6 +137,11 @@ def open_camera(url: str):
         if not u.location:
             raise DeviceUrlError(f"{url}: missing folder, e.g. replay:///data/bop/lmo/test/000002")
         return ReplayCamera(u.location, loop=u.query.get("loop", "1") not in ("0", "false", "no"))
+    if u.scheme == "rgbd-stream":
+        from sinref_app.drivers.rgbd_stream import StreamCamera
+
+        host, port = u.host_port()
+        return StreamCamera(host, port, timeout_s=u.get_float("timeout", 10.0))
     raise _wrong_kind(u, "camera", CAMERA_SCHEMES)
 
 
@@ -145,16 +154,26 @@ def open_robot(url: str):
         from sinref_app.drivers.hses import DEFAULT_PORT, HsesRobot
 
         host, port = u.host_port(DEFAULT_PORT)
+        axes = u.get_int("axes", 6)
+        if not 1 <= axes <= 8:
+            raise DeviceUrlError(f"{url}: axes={axes} must lie in 1-8 (an HSES robot group)")
         ppr = None
         if "pulses_per_rad" in u.query:
             try:
                 ppr = [float(v) for v in u.query["pulses_per_rad"].split(",")]
             except ValueError:
-                raise DeviceUrlError(f"{url}: pulses_per_rad must be 6 comma-separated numbers") from None
-            if len(ppr) != 6:
-                raise DeviceUrlError(f"{url}: pulses_per_rad needs 6 values, got {len(ppr)}")
+                raise DeviceUrlError(f"{url}: pulses_per_rad must be {axes} comma-separated numbers") from None
+            if len(ppr) != axes or not all(math.isfinite(v) and v > 0 for v in ppr):
+                raise DeviceUrlError(f"{url}: pulses_per_rad needs {axes} positive values, got {len(ppr)}")
+        kw = {}
+        if "tol_mm" in u.query:
+            kw["position_tol_m"] = u.get_float("tol_mm", 1.0) * 1e-3
+        if "tol_deg" in u.query:
+            kw["angle_tol_rad"] = math.radians(u.get_float("tol_deg", 0.2))
+        if "joint_tol_deg" in u.query:
+            kw["joint_tol_rad"] = math.radians(u.get_float("joint_tol_deg", 0.01))
         return HsesRobot(host, port, timeout_s=u.get_float("timeout", 0.5), retries=u.get_int("retries", 2),
-                         pulses_per_rad=ppr)
+                         pulses_per_rad=ppr, axes=axes, **kw)
     if u.scheme == "ur":
         from sinref_app.drivers.ur import UrRobot
 
@@ -206,3 +225,75 @@ def disconnect(device) -> None:
         if callable(fn):
             fn()
             return
+
+
+@dataclass(frozen=True)
+class ResolvedCell:
+    """The device URLs a cell is opened with, and what its provider knows about it.
+
+    For ``sim://`` the simulated cell runs as its own process (:mod:`sinref_app.drivers.sim.process`)
+    and ``urls`` are the real protocols it serves (``hses://``, ``dh-modbus-tcp://``,
+    ``rgbd-stream://``); ``facts`` and ``arm_model`` come from its control channel. At a real cell
+    the URLs are the ones given, ``facts`` and ``arm_model`` are None.
+    """
+
+    urls: dict
+    requested: dict
+    facts: object | None = None  # interfaces.CellFacts
+    arm_model: object | None = None  # interfaces.ArmModel
+
+
+def cell_has_provider(robot_url: str) -> bool:
+    """Whether the cell behind this robot URL knows its own facts (the simulated cell does; a real
+    cell's come from calibration files and the caller's limits)."""
+    return parse_url(robot_url).scheme == "sim"
+
+
+def check_cell_urls(camera_url: str, robot_url: str, gripper_url: str) -> None:
+    """Refuse a combination of URLs that cannot be one cell (before anything is opened)."""
+    from sinref_app.errors import SafetyViolation
+
+    for url in (camera_url, robot_url, gripper_url):
+        parse_url(url)
+    if robot_url.startswith("sim://") and camera_url.startswith("sim://") and camera_url != robot_url:
+        # the wrist camera must be the simulated arm's camera
+        raise SafetyViolation(f"the simulated camera {camera_url!r} must belong to the simulated robot {robot_url!r}")
+
+
+def resolve_cell(camera_url: str, robot_url: str, gripper_url: str) -> ResolvedCell:
+    """Resolve the three device URLs of a cell (see :class:`ResolvedCell`)."""
+    requested = {"camera": camera_url, "robot": robot_url, "gripper": gripper_url}
+    check_cell_urls(camera_url, robot_url, gripper_url)
+    if not cell_has_provider(robot_url):
+        return ResolvedCell(dict(requested), requested)
+    from sinref_app.drivers.interfaces import CellFacts
+
+    process = _sim_process().cell_process(robot_url)
+    urls = {k: (process.urls[k] if parse_url(u).scheme == "sim" else u) for k, u in requested.items()}
+    f = process.scene.facts()
+    facts = CellFacts(T_cam2flange=f["T_cam2flange"], T_tcp2flange=f["T_tcp2flange"],
+                      finger_axis_tcp=f["finger_axis_tcp"], find_view=f["find_view"],
+                      extra_views=tuple(f["extra_views"]), bin_drop=f["bin_drop"], limits=f["limits"],
+                      stand_in=f.get("stand_in", ""))
+    return ResolvedCell(urls, requested, facts, process.scene)
+
+
+def scene_for(requested_urls: dict):
+    """The scene control (:class:`~sinref_app.drivers.sim.process.RemoteScene`) of the simulated cell
+    behind these requested URLs, or None at a real cell. Harnesses only: staging objects, trial
+    scenes, ground truth."""
+    robot_url = requested_urls.get("robot", "")
+    if not robot_url or parse_url(robot_url).scheme != "sim":
+        return None
+    p = _sim_process().find_cell_process(robot_url)
+    return None if p is None else p.scene
+
+
+def _sim_process():
+    try:
+        from sinref_app.drivers.sim import process
+    except ModuleNotFoundError as e:
+        if e.name and e.name.startswith("sinref_app.drivers.sim"):
+            raise DeviceUrlError("the simulated cell (sinref_app.drivers.sim) is not installed in this build") from e
+        raise
+    return process

@@ -11,9 +11,11 @@ Tree::
     │   ├── MissingFileError
     │   ├── CorruptFileError
     │   ├── InvalidDepthError   depth all zero / NaN / wrong shape
+    │   │   └── DepthUnitError  depth in the wrong unit (the object comes out the wrong size)
     │   ├── InvalidMaskError    mask empty, too few points, wrong shape
     │   ├── IntrinsicsError     intrinsics that do not fit the image
     │   ├── OutputNotWritableError  an output folder/file cannot be written
+    │   ├── InvalidOptionError  a command-line option outside its allowed range
     │   └── AnnotationError     the annotator cannot go on (board, object, autosave)
     │       ├── BoardNotVisibleError
     │       ├── ObjectNotFoundError  nothing standing on or near the board
@@ -28,6 +30,7 @@ Tree::
         ├── DeviceTimeoutError
         ├── ProtocolError
         ├── DeviceFaultError
+        │   └── UnreachableError  the arm cannot reach the target (refused before motion)
         ├── MissingExtraError  optional package not installed (names the extra)
         └── SafetyViolation    motion refused or stopped by the safety layer
 """
@@ -55,6 +58,11 @@ class InvalidDepthError(InputError):
     """A depth image is all zero, NaN, negative or of the wrong shape."""
 
 
+class DepthUnitError(InvalidDepthError):
+    """Depth that looks metric but is in the wrong unit: the masked object comes out several times
+    too small or too large for its reference (the message says which depth scale would fit)."""
+
+
 class InvalidMaskError(InputError):
     """A mask is empty, has too few valid depth pixels, or has the wrong shape."""
 
@@ -65,6 +73,10 @@ class IntrinsicsError(InputError):
 
 class OutputNotWritableError(InputError):
     """An output folder or file cannot be created or written (permissions, read-only disk)."""
+
+
+class InvalidOptionError(InputError):
+    """A command-line option outside its allowed range (the message states the range)."""
 
 
 class AnnotationError(InputError):
@@ -121,6 +133,11 @@ class ProtocolError(DriverError):
 
 class DeviceFaultError(DriverError):
     """The device reports a fault or alarm."""
+
+
+class UnreachableError(DeviceFaultError):
+    """The arm cannot reach a target (no inverse-kinematics solution, outside its range); the
+    controller refused the move before anything moved."""
 
 
 class MissingExtraError(DriverError):

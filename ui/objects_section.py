@@ -154,29 +154,38 @@ class ObjectsSection(QWidget):
         session = self.ctl.require_session()
         if name is None:
             default = ""
-            if getattr(session, "sim", None) is not None:  # offer the next simulated object not taught yet
-                cell_objects = list(getattr(getattr(session.sim, "cell", None), "objects", {}))
-                default = next((n for n in cell_objects if n not in proj.object_names()), "")
+            default = self._next_staged_object(session, proj)  # a cell that stages its objects offers the next
             name = self.ask_name("Teach an object", default)
             if name is None:
                 return
         check_object_name(name)
         if name in proj.object_names() and not replace:
             raise SinrefError(f"an object named {name!r} exists already; use Re-annotate")
+        staging = _staging(session)
         operator = self.teach_operator
+        if operator is None and staging is not None:
+            # nobody at the keyboard on a simulated cell: its simulated operator presses the keys,
+            # and the log says so (the record's stand-ins list it too)
+            from sinref_app.annotation.sim_operator import SceneOperator
+
+            operator = SceneOperator(staging, name)
+        if operator is None:
+            raise SinrefError("Teach on board needs an operator at the annotator: use Annotate frame")
+        by = " by the simulated operator" if getattr(operator, "stand_in", "") else ""
 
         def job(state):
             import tempfile
 
             out = Path(tempfile.mkdtemp(prefix="teach_", dir=proj.folder))
-            return teach_object(session, name, operator=operator, out_dir=out, progress=state.progress)
+            return teach_object(session, name, operator=operator, out_dir=out, progress=state.progress,
+                                staging=staging)
 
         def done(result) -> None:
             if not getattr(result, "ok", False):
                 self.ctl.warn(f"teach {name}: {getattr(result, 'reason', 'no record')}")
                 return
             proj.add_object(result.record, replace=replace)
-            self.ctl.info(f"taught {name} ({getattr(result, 'presses', 0)} key presses)")
+            self.ctl.info(f"taught {name}{by} ({result.presses} key presses)")
             self.refresh()
 
         self.ctl.run_job(f"teach {name}", job, on_done=done)
@@ -196,7 +205,7 @@ class ObjectsSection(QWidget):
         if self.annotator_dialog is not None:
             raise SinrefError("an annotation is open already; save or discard it first")
         if name is None:
-            name = self.ask_name("Annotate an object", self._next_sim_object(session, proj))
+            name = self.ask_name("Annotate an object", self._next_staged_object(session, proj))
             if name is None:
                 return
         check_object_name(name)
@@ -206,8 +215,10 @@ class ObjectsSection(QWidget):
                          on_done=lambda out: self._open_annotator(name, out, replace))
 
     @staticmethod
-    def _next_sim_object(session, proj) -> str:
-        cell_objects = list(getattr(getattr(session.sim, "cell", None), "objects", {}))
+    def _next_staged_object(session, proj) -> str:
+        """The next object a staging cell offers that is not taught yet ("" at a real cell)."""
+        staging = _staging(session)
+        cell_objects = staging.object_names() if staging is not None else []
         return next((n for n in cell_objects if n not in proj.object_names()), "")
 
     def _open_annotator(self, name: str, prepared, replace: bool) -> None:
@@ -302,11 +313,19 @@ class ObjectsSection(QWidget):
             self.teach(name, replace=True)
 
 
+def _staging(session):
+    """Who stands objects on the board: the simulated cell's scene control, None at a real cell
+    (the operator does)."""
+    from sinref_app.drivers.registry import scene_for
+
+    return scene_for(session.requested_urls)
+
+
 def prepare_annotation_view(state, session, name: str):
     """Worker: the app's teach view (:func:`sinref_app.app.teach.prepare_teach_view`)."""
     from sinref_app.app.teach import prepare_teach_view
 
-    return prepare_teach_view(session, name, state.progress)
+    return prepare_teach_view(session, name, state.progress, staging=_staging(session))
 
 
 def restore_after_annotation(state, session, staged, T_back) -> None:

@@ -72,7 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     session = win.ctl.session
     objs = win.sections["objects"]
     win.show_section("objects")
-    for k, name in enumerate(session.sim.cell.objects):
+    from sinref_app.drivers.registry import scene_for
+
+    for k, name in enumerate(scene_for(session.requested_urls).object_names()):
         if k == 0 and objs.annotate_btn.isEnabled():  # the first one through the annotator widget
             objs.annotate(name)
             wait(lambda: objs.annotator is not None or not win.ctl.runner.busy)

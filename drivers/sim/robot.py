@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sinref_app.drivers.interfaces import RobotMode, RobotStatus
 from sinref_app.drivers.sim.cell import ARM_JOINTS, DT, FLANGE_LINK, SimCell
-from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation
+from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, UnreachableError
 from sinref_app.geometry.transforms import R_to_quat_xyzw, check_T, make_T, rotation_angle
 from sinref_app.sim.scene import T_from_pose
 
@@ -121,7 +121,7 @@ class SimRobot:
     def _check_reach(self, T: np.ndarray) -> None:
         d = float(np.linalg.norm(T[:3, 3] - np.array([0.0, 0.0, SHOULDER_Z])))
         if d > self.cell.effective_reach_m:
-            raise SafetyViolation(f"target {np.round(T[:3, 3], 3).tolist()} m is {d:.3f} m from the shoulder, beyond"
+            raise UnreachableError(f"target {np.round(T[:3, 3], 3).tolist()} m is {d:.3f} m from the shoulder, beyond"
                                   f" the reach of {self.cell.effective_reach_m:.3f} m")
 
     def move_linear(self, T_flange2base: ArrayLike, speed: float, accel: float, *, wait: bool = True,
@@ -143,7 +143,7 @@ class SimRobot:
             Tk = make_T(_slerp(T0[:3, :3], T_goal[:3, :3], s), (1 - s) * T0[:3, 3] + s * T_goal[:3, 3])
             qk = self._ik.solve(Tk, q)
             if qk is None:
-                raise DeviceFaultError(f"no inverse-kinematics solution along the line to {np.round(T_goal[:3, 3], 3).tolist()}")
+                raise UnreachableError(f"no inverse-kinematics solution along the line to {np.round(T_goal[:3, 3], 3).tolist()}")
             path.append(qk)
             q = qk
         duration = max(dist / speed, ang / (speed * 4.0), 2 * np.sqrt(max(dist, 1e-9) / accel))
@@ -157,7 +157,7 @@ class SimRobot:
         self._check_ready()
         self._stop.clear()  # a stop from here on halts this move
         if np.any(q_goal < np.array(self._ik.lower) - 1e-6) or np.any(q_goal > np.array(self._ik.upper) + 1e-6):
-            raise SafetyViolation("joint target outside the joint limits")
+            raise UnreachableError("joint target outside the joint limits")
         q0 = self.joints()
         T_goal = self._ik.fk(q_goal)
         self._check_reach(T_goal)

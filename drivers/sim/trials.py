@@ -22,6 +22,7 @@ import numpy as np
 
 from sinref_app.errors import SimulationError
 from sinref_app.geometry.transforms import invert_T, look_at, make_T
+from sinref_app.metrics.masks import mask_iou  # re-exported for the callers of the trials' scoring
 
 #: bin on the table, on the robot's left (+y), away from the board (which lies at y < 0)
 BIN_CENTRE = np.array([0.40, 0.42, 0.0])
@@ -421,14 +422,6 @@ def surface_error(T_est_ref2base: np.ndarray, T_gt_model2base: np.ndarray, T_ref
     P_gt = Vt @ T_gt[:3, :3].T + T_gt[:3, 3]
     d, _ = cKDTree(P_gt).query(P_est)
     return float(d.mean())
-
-
-def mask_iou(a, b) -> float:
-    if a is None or b is None:
-        return 0.0
-    a, b = np.asarray(a, bool), np.asarray(b, bool)
-    u = (a | b).sum()
-    return float((a & b).sum() / u) if u else 0.0
 
 
 def classify(outcome: str, *, in_bin: bool, found_iou: float | None, pose_err: tuple[float, float] | None,

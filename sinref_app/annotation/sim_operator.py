@@ -31,6 +31,8 @@ class SimulatedOperator:
         self.budget = int(budget)
         self.press = press or (lambda session, a: session.apply(a))
         self._actions = all_actions()
+        #: what the teach flow lists among the run's stand-ins
+        self.stand_in = "annotator key presses from the simulated operator (it knows the simulator's truth)"
         self._r = float(np.linalg.norm(truth.box.size[:2]) / 2)
         self.log: list[tuple[str, BoxError]] = []
 
@@ -69,3 +71,28 @@ def operator_for_sim_object(cell, name: str, asset=None, **kw) -> SimulatedOpera
 
     asset = asset or asset_for(cell, name)
     return SimulatedOperator(true_box(asset.hull_vertices, cell.object_pose(name), cell.T_board2world), **kw)
+
+
+def operator_for_scene(scene, name: str, **kw) -> SimulatedOperator:
+    """A simulated operator for object ``name`` of a simulated cell reached through its scene
+    control (:class:`~sinref_app.drivers.sim.process.RemoteScene`): the truth is read over the
+    control channel (the object's pose, its hull, the board's pose)."""
+    T_board2world = scene.facts()["T_board2world"]
+    return SimulatedOperator(true_box(scene.hull_vertices(name), scene.object_pose(name), T_board2world), **kw)
+
+
+class SceneOperator:
+    """A simulated operator that reads the truth when the annotation starts (after the object was
+    staged on the board), through a simulated cell's scene control; for harnesses only."""
+
+    stand_in = "annotator key presses from the simulated operator (it knows the simulator's truth)"
+
+    def __init__(self, scene, name: str, **kw) -> None:
+        self.scene, self.name, self.kw = scene, name, kw
+        self.log: list[tuple[str, BoxError]] = []
+
+    def __call__(self, session) -> int:
+        op = operator_for_scene(self.scene, self.name, **self.kw)
+        presses = op(session)
+        self.log = op.log
+        return presses

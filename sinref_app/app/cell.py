@@ -1,16 +1,19 @@
 """A connected robot cell: camera, robot (behind the safety layer), gripper and their calibrations.
 
 :class:`CellSession` is what every flow (teach, find, grasp all), the window and the command line
-hold. It opens the devices by URL through :mod:`sinref_app.drivers.registry`, wraps the robot in
-:class:`~sinref_app.drivers.safety.SafeRobot` and carries the transforms the chain needs:
+hold. It resolves the device URLs through :func:`sinref_app.drivers.registry.resolve_cell` and opens
+them with the drivers of a real cell: for ``sim://`` the simulated cell runs as its own process
+and serves its arm over HSES, its gripper over Modbus TCP and its wrist camera as an RGB-D stream,
+so the session (and everything above it) runs exactly the code a real cell runs. The robot is
+wrapped in :class:`~sinref_app.drivers.safety.SafeRobot`. The session carries:
 
-- ``T_cam2flange``: from a hand-eye calibration file (``kind = hand_eye``, eye-in-hand), or on
-  ``sim://`` the simulated camera mount (a stand-in, listed in :attr:`CellSession.stand_ins`);
-- ``T_tcp2flange``: from a TCP calibration file (``T_flange2tool`` inverted), or the sim hand's TCP.
-
-On ``sim://`` the session also holds :attr:`CellSession.sim`, the simulated cell's scene hooks
-(:class:`sinref_app.drivers.sim.trials.SimCellHooks`: views, bin, IK reachability, staging). The
-app layer never touches pybullet itself; scene set-up lives in the sim driver.
+- ``T_cam2flange``: from a hand-eye calibration file (``kind = hand_eye``, eye-in-hand), or the
+  cell provider's facts (the simulated camera mount: a stand-in, listed in :attr:`CellSession.stand_ins`);
+- ``T_tcp2flange``: from a TCP calibration file (``T_flange2tool`` inverted), or the provider's;
+- ``arm_model``: the arm's kinematic model (:class:`~sinref_app.drivers.interfaces.ArmModel`:
+  reachability, view joints) where the cell has one; without one, reachability is the workspace box;
+- ``auto_recover``: the caller's choice whether a latched fault after a refused or failed move is
+  cleared by the flow (unattended harnesses) or left for the operator to inspect (the default).
 
 Threads: :meth:`CellSession.stop` may be called from any thread (the window's STOP button): it
 latches a fault in the safety layer first (every later move is refused) and then halts the robot
@@ -27,6 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+import dataclasses
+
+from sinref_app.calibration.store import load_calibration
+from sinref_app.drivers import registry
+from sinref_app.drivers.interfaces import ArmModel, CellFacts, Gripper, RGBDCamera, Robot
+from sinref_app.drivers.safety import SafeRobot, SafetyLimits
 from sinref_app.errors import SafetyViolation, SinrefError
 from sinref_app.geometry.transforms import check_T, invert_T
 
@@ -46,16 +55,21 @@ CLEAR_Z_M = 0.35
 class CellSession:
     """An open cell (see module docstring). Build it with :meth:`open`."""
 
-    camera: object
-    robot: object  # the SafeRobot
-    gripper: object
+    camera: RGBDCamera
+    robot: SafeRobot
+    gripper: Gripper
     T_cam2flange: np.ndarray
     T_tcp2flange: np.ndarray
+    #: the URLs the devices were opened with (what the drivers speak to)
     urls: dict[str, str]
+    #: the URLs the caller asked for (``sim://`` resolves to the simulated cell's served protocols)
+    requested_urls: dict[str, str] = field(default_factory=dict)
     stand_ins: list[str] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
-    #: simulated-cell scene hooks (views, bin, reachability, staging) or None at a real cell
-    sim: object | None = None
+    #: the arm's kinematic model (IK reachability, view joints) or None (workspace box only)
+    arm_model: ArmModel | None = None
+    #: clear latched faults after a refused or failed move without asking (unattended runs only)
+    auto_recover: bool = False
     #: flange pose for the find view (None: capture from wherever the robot is)
     find_view: np.ndarray | None = None
     #: further flange poses the camera looks from when the find view leaves an object unpicked
@@ -69,53 +83,43 @@ class CellSession:
     stroke_m: float = 0.080
     stopped: threading.Event = field(default_factory=threading.Event)
     stop_reason: str = ""
-    _raw_robot: object | None = None
+    _raw_robot: Robot | None = None
     _on_event: Callable[[str], None] | None = None
 
     # ------------------------------------------------------------------ opening
     @classmethod
     def open(cls, camera_url: str = "sim://", robot_url: str = "sim://", gripper_url: str = "sim://", *,
-             limits=None, confirm: Callable | None = None, on_event: Callable[[str], None] | None = None,
-             assume_yes: bool = False, handeye: str | Path | None = None, tcp: str | Path | None = None,
-             bin_drop=None, find_view=None, extra_views=None) -> "CellSession":
+             limits: SafetyLimits | None = None, confirm: Callable | None = None,
+             on_event: Callable[[str], None] | None = None, assume_yes: bool = False,
+             handeye: str | Path | None = None, tcp: str | Path | None = None,
+             bin_drop=None, find_view=None, extra_views=None, auto_recover: bool = False) -> "CellSession":
         """Open the three devices and the safety layer.
 
-        ``limits``: :class:`~sinref_app.drivers.safety.SafetyLimits` (default on ``sim://``: the sim
-        cell's workspace; required at a real robot). ``confirm(MotionRequest) -> bool`` asks the
-        operator before every motion; without it motion needs ``assume_yes=True``. ``handeye`` /
-        ``tcp``: calibration files (:mod:`sinref_app.calibration.store`). ``bin_drop``: TCP
-        position (x, y, z in m, base frame) over the bin. ``find_view``: 4x4 flange pose of the find view;
-        ``extra_views``: further view poses for a second look (sim default: the cell's reachable ones).
+        ``limits``: :class:`~sinref_app.drivers.safety.SafetyLimits` (default: the cell provider's,
+        e.g. the simulated cell's workspace; required at a real robot). ``confirm(MotionRequest) ->
+        bool`` asks the operator before every motion; without it motion needs ``assume_yes=True``.
+        ``handeye`` / ``tcp``: calibration files (:mod:`sinref_app.calibration.store`). ``bin_drop``:
+        TCP position (x, y, z in m, base frame) over the bin. ``find_view``: 4x4 flange pose of the
+        find view; ``extra_views``: further view poses for a second look. ``auto_recover``: see the
+        module docstring.
         """
-        from sinref_app.drivers import registry
-        from sinref_app.drivers.safety import SafeRobot
-
-        stand_ins: list[str] = []
-        events: list[str] = []
-        sim_hooks = None
-        is_sim = robot_url.startswith("sim://")
-        if is_sim and camera_url.startswith("sim://") and camera_url != robot_url:
-            # the wrist camera must be the simulated arm's camera
-            raise SafetyViolation(f"the simulated camera {camera_url!r} must belong to the simulated robot {robot_url!r}")
+        registry.check_cell_urls(camera_url, robot_url, gripper_url)
         # every refusal that needs no device comes first: nothing is opened for a cell that is refused
-        if limits is None and not is_sim:
+        provided = registry.cell_has_provider(robot_url)  # the cell's provider knows its facts
+        if limits is None and not provided:
             raise SafetyViolation("a real robot needs safety limits (workspace box); none were given")
         T_cam2flange = T_tcp2flange = None
         if handeye is not None:
-            from sinref_app.calibration.store import load_calibration
-
             rec = load_calibration(handeye, "hand_eye")
             if "T_cam2flange" not in rec["result"]:
                 raise SafetyViolation(f"{handeye}: is an eye-to-hand calibration; the grasp flows need eye-in-hand T_cam2flange")
             T_cam2flange = check_T(rec["result"]["T_cam2flange"], atol=1e-4)
-        elif not is_sim:
+        elif not provided:
             raise SafetyViolation("a real cell needs a hand-eye calibration file (--handeye) for T_cam2flange")
         if tcp is not None:
-            from sinref_app.calibration.store import load_calibration
-
             rec = load_calibration(tcp, "tcp")
             T_tcp2flange = invert_T(check_T(rec["result"]["T_flange2tool"], atol=1e-4))
-        elif not is_sim:
+        elif not provided:
             raise SafetyViolation("a real cell needs a TCP calibration file (--tcp) for T_tcp2flange")
         if find_view is not None:
             find_view = check_T(find_view, atol=1e-4)
@@ -123,44 +127,51 @@ class CellSession:
             extra_views = [check_T(T, atol=1e-4) for T in extra_views]
         if bin_drop is not None:
             bin_drop = np.asarray(bin_drop, float).reshape(3)
+        resolved = registry.resolve_cell(camera_url, robot_url, gripper_url)
+        facts: CellFacts | None = resolved.facts  # type: ignore[assignment]
+        stand_ins: list[str] = []
+        events: list[str] = []
         camera = raw_robot = gripper = None  # released again if anything below fails (no device is left connected)
         try:
-            if is_sim:
-                from sinref_app.drivers.sim.trials import SimCellHooks
-
-                sim_hooks = SimCellHooks(robot_url)
-            camera = registry.open_camera(camera_url)
-            raw_robot = registry.open_robot(robot_url)
-            gripper = registry.open_gripper(gripper_url)
-            if limits is None:
-                limits = sim_hooks.default_limits()
-            elif sim_hooks is not None and limits.joint_lower is None:
-                import dataclasses
-
-                sim_lim = sim_hooks.default_limits()  # the sim arm's joint limits, so views are reached by joint moves
-                limits = dataclasses.replace(limits, joint_lower=sim_lim.joint_lower, joint_upper=sim_lim.joint_upper)
+            camera = registry.open_camera(resolved.urls["camera"])
+            raw_robot = registry.open_robot(resolved.urls["robot"])
+            gripper = registry.open_gripper(resolved.urls["gripper"])
+            if facts is not None:
+                if limits is None:
+                    limits = facts.limits
+                elif limits.joint_lower is None:
+                    # the arm's joint limits, so views are reached by joint moves
+                    limits = dataclasses.replace(limits, joint_lower=facts.limits.joint_lower,
+                                                 joint_upper=facts.limits.joint_upper)
+            assert limits is not None
 
             def event(msg: str) -> None:
                 events.append(msg)
                 if on_event is not None:
                     on_event(msg)
 
+            arm_model: ArmModel | None = resolved.arm_model  # type: ignore[assignment]
             safe = SafeRobot(raw_robot, limits, confirm=confirm, assume_yes=assume_yes, on_event=event,
-                             forward_kinematics=sim_hooks.fk if sim_hooks is not None else None)
-            if T_cam2flange is None:  # sim:// only (checked above)
-                T_cam2flange = sim_hooks.T_cam2flange_mount()
+                             forward_kinematics=arm_model.fk if arm_model is not None else None)
+            if T_cam2flange is None:  # the provider's (checked above)
+                assert facts is not None
+                T_cam2flange = np.asarray(facts.T_cam2flange, float)
                 stand_ins.append("T_cam2flange = the simulated camera mount (no hand-eye file given; "
                                  "`sinref calib hand-eye` recovers it at a real cell)")
             if T_tcp2flange is None:
-                T_tcp2flange = sim_hooks.T_tcp2flange()
+                assert facts is not None
+                T_tcp2flange = np.asarray(facts.T_tcp2flange, float)
+            if facts is not None and facts.stand_in:
+                stand_ins.append(f"arm: {facts.stand_in}")
             session = cls(camera=camera, robot=safe, gripper=gripper, T_cam2flange=T_cam2flange,
-                          T_tcp2flange=T_tcp2flange, urls={"camera": camera_url, "robot": robot_url, "gripper": gripper_url},
-                          stand_ins=stand_ins, events=events, sim=sim_hooks, _raw_robot=raw_robot, _on_event=on_event)
-            if sim_hooks is not None:
-                session.finger_axis_tcp = sim_hooks.finger_axis_tcp()
-                session.find_view = sim_hooks.find_view()
-                session.extra_views = sim_hooks.extra_find_views()
-                session.bin_drop = sim_hooks.bin_drop()
+                          T_tcp2flange=T_tcp2flange, urls=dict(resolved.urls), requested_urls=dict(resolved.requested),
+                          stand_ins=stand_ins, events=events, arm_model=arm_model, auto_recover=auto_recover,
+                          _raw_robot=raw_robot, _on_event=on_event)
+            if facts is not None:
+                session.finger_axis_tcp = np.asarray(facts.finger_axis_tcp, float)
+                session.find_view = facts.find_view
+                session.extra_views = list(facts.extra_views)
+                session.bin_drop = facts.bin_drop
             if find_view is not None:
                 session.find_view = find_view
             if extra_views is not None:
@@ -194,9 +205,10 @@ class CellSession:
         return self.camera.get_frame(), T
 
     def reachable(self, T_flange2base: np.ndarray) -> bool:
-        """Whether the arm can reach this flange pose (sim: the arm's IK; real: inside the workspace)."""
-        if self.sim is not None:
-            return bool(self.sim.reachable(T_flange2base))
+        """Whether the arm can reach this flange pose (the arm model's IK where the cell has one, and
+        always inside the safety layer's workspace)."""
+        if self.arm_model is not None and not self.arm_model.reachable(T_flange2base):
+            return False
         try:
             self.robot.check_pose(T_flange2base)
             return True
@@ -216,9 +228,9 @@ class CellSession:
         self.check_stopped()
 
     def go_to_view(self, T_view: np.ndarray, *, joint_speed: float = None) -> None:
-        """Move to a view pose from anywhere: first straight up (clear of the parts), then on the
-        simulated cell by a joint move (a straight line between far-apart wrist orientations can
-        leave the arm's reachable set), at a real cell on a straight line."""
+        """Move to a view pose from anywhere: first straight up (clear of the parts), then, where the
+        arm model solves the view's joints, by a joint move (a straight line between far-apart wrist
+        orientations can leave the arm's reachable set), else on a straight line."""
         self.check_stopped()
         T = self.T_flange2base()
         if T[2, 3] < CLEAR_Z_M - 0.01:
@@ -228,16 +240,25 @@ class CellSession:
                 self.move(up, APPROACH_SPEED)
             except SinrefError:
                 self.check_stopped()
-                if self.robot.fault is not None and self.sim is None:
+                if self.robot.fault is not None and not self.auto_recover:
                     raise
-                self.robot.acknowledge_fault()  # sim: the stand-in for the operator's acknowledgement
-        q = self.sim.view_joints(T_view) if self.sim is not None else None
+                self.recover_fault()
+        q = self.arm_model.view_joints(T_view) if self.arm_model is not None else None
         if q is not None and self.robot.limits.joint_lower is not None:
             self.check_stopped()
             self.robot.move_joints(q, joint_speed or JOINT_SPEED, JOINT_ACCEL)
             self.check_stopped()
         else:
             self.move(T_view)
+
+    def recover_fault(self) -> None:
+        """Clear a latched fault and the controller's alarms and HOLD after a refused or failed move
+        (what the operator's Acknowledge does; the unattended flows call it when ``auto_recover``)."""
+        try:
+            self.robot.reset_alarms()
+        except SinrefError as e:
+            log.warning("reset alarms failed: %s", e)
+            self.robot.acknowledge_fault()
 
     # ------------------------------------------------------------------ stop / acknowledge / close
     def stop(self, reason: str = "STOP pressed") -> None:
@@ -262,21 +283,19 @@ class CellSession:
         self.robot.acknowledge_fault()
 
     def close(self) -> None:
-        """Stop the camera and release the devices (the simulated cell stays for other sessions)."""
+        """Stop the camera and release the devices (a simulated cell's process stays for other sessions)."""
         _release(self.camera, self._raw_robot, self.gripper)
 
 
 def _release(camera, robot, gripper) -> None:
     """Stop the camera and disconnect the robot and the gripper, skipping any not opened (None);
     never raises: on close, and after a failed open, where the original error matters more."""
-    from sinref_app.drivers import registry
-
     if camera is not None:
         try:
             camera.stop()
         except Exception as e:
             log.warning("camera stop failed: %s", e)
-    for dev in (robot, gripper):
+    for dev in (camera, robot, gripper):
         if dev is None:
             continue
         try:

@@ -33,7 +33,7 @@ import numpy as np
 
 from sinref_app.app.cell import APPROACH_SPEED, TRAVEL_SPEED, CellSession
 from sinref_app.app.find import FindReport, find_all
-from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError
+from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError, UnreachableError
 from sinref_app.geometry.transforms import make_T
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
 from sinref_app.grasping.planners import GraspPlan, GripperModel, order_by_depth, plan_paper, plan_pose, support_height
@@ -155,6 +155,8 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
 
 def _classify(e: BaseException) -> str:
     msg = str(e)
+    if isinstance(e, UnreachableError):
+        return "unreachable"
     if isinstance(e, SafetyViolation):
         if "stopped by the operator" in msg or "operator stop" in msg:
             return "stopped"
@@ -181,10 +183,7 @@ def _settled_status(session: CellSession, tries: int = 10):
     for _ in range(tries):
         if st.state is not GripState.MOVING:
             break
-        if session.sim is not None:
-            session.sim.settle(24)  # simulated time only advances when stepped
-        else:
-            time.sleep(0.05)
+        time.sleep(0.05)
         st = session.gripper.status()
     return st
 
@@ -218,12 +217,13 @@ def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str,
     step[0] = "pre-grasp"
     try:
         session.move(fl(plan.T_pre), TRAVEL_SPEED)
-    except DeviceFaultError as e:
+    except UnreachableError:
         # the straight line from the find view leaves the arm's reach (refused before anything
-        # moved): on the sim cell get there as to a view, straight up and a joint move
-        if session.sim is None or "inverse-kinematics" not in str(e) or session.stopped.is_set():
+        # moved): get there as to a view, straight up and a joint move, where the caller lets the
+        # flow clear the refusal's latched fault (an unattended run); else the operator decides
+        if not session.auto_recover or session.stopped.is_set():
             raise
-        session.robot.acknowledge_fault()
+        session.recover_fault()
         session.go_to_view(fl(plan.T_pre))
     step[0] = "approach"
     session.move(fl(plan.T_grasp), APPROACH_SPEED)
@@ -240,7 +240,7 @@ def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str,
     if session.bin_drop is None:
         raise SafetyViolation("no bin configured (bin_drop): cannot place the part")
     step[0] = "carry"
-    # carry it over the bin (from anywhere: up, then a joint move on the sim cell), keeping the
+    # carry it over the bin (from anywhere: up, then a joint move where the arm model solves it), keeping the
     # hand's orientation so a part held off its centre does not swing; hand down if that is not reachable
     from sinref_app.grasping.planners import INWARD, tcp_pose
 
@@ -251,35 +251,30 @@ def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str,
     st = _settled_status(session)
     held = _holding(st)
     grip.open()
-    if session.sim is not None:
-        session.sim.settle()
     if not held:
         return "dropped", f"the part slipped out on the way to the bin (gripper: {st.state.value})"
     return "placed", ""
 
 
 def _recover(session: CellSession) -> bool:
-    """After a failed pick: open, back off straight up, clear a latched fault on the sim cell. False
-    if the run must stop (STOP pressed, or a fault at a real cell that the operator must inspect)."""
+    """After a failed pick: open, back off straight up, clear a latched fault where the caller lets
+    the flow do so (``session.auto_recover``). False if the run must stop (STOP pressed, or a fault
+    that the operator must inspect)."""
     if session.stopped.is_set():
         return False
     robot = session.robot
     if robot.fault is not None:
-        if session.sim is None:
+        if not session.auto_recover:
             return False
-        robot.acknowledge_fault()  # sim: the stand-in for the operator's acknowledgement
-        try:
-            robot.reset_alarms()
-        except SinrefError:
-            pass
+        session.recover_fault()
     try:
         session.gripper.open()
         up = session.T_flange2base()
         up[2, 3] = min(up[2, 3] + 0.1, 0.6)
         session.move(up, APPROACH_SPEED)
     except SinrefError:
-        if robot.fault is not None and session.sim is not None:
-            robot.acknowledge_fault()
+        if robot.fault is not None and session.auto_recover:
+            session.recover_fault()
         return not session.stopped.is_set()
     return True
 

@@ -127,7 +127,10 @@ def run(url: str, stops: int, planner: str) -> dict:
     out["connect_s"] = time.perf_counter() - t0
     session = win.ctl.session
     objs = win.sections["objects"]
-    names = list(session.sim.cell.objects) if session.sim is not None else []
+    from sinref_app.drivers.registry import scene_for
+
+    scene = scene_for(session.requested_urls)
+    names = scene.object_names() if scene is not None else []
     for name in names:
         _say(f"teach {name}")
         objs.teach(name)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sinref_app.cli.common import print_json
+from sinref_app.cli.common import check_output_path, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from sinref_app.app.demo import DEFAULT_CELL
+    from sinref_app.bench.demo import DEFAULT_CELL
 
     p = sub.add_parser("demo", help="teach objects from one annotated view each, then grasp them all (simulated cell)")
     p.add_argument("--out", default="demo_out", help="folder for references, overlay and report")
@@ -24,13 +24,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sinref_app.app.demo import run_demo
+    from sinref_app.bench.demo import run_demo
     from sinref_app.errors import SafetyViolation
 
     if not args.cell.startswith("sim://"):
         raise SafetyViolation("the demo runs on the simulated cell only; use `sinref grasp-all --camera ... --robot ...` at a real cell")
     if not args.confirm:
         raise SafetyViolation("headless robot motion needs --confirm (the safety layer asks before every move)")
+    check_output_path(args.out, folder=True, what="--out")
     report = run_demo(args.out, args.cell, seed=args.seed, planner=args.planner, estimator=args.estimator,
                       assume_yes=True, handeye=args.handeye,
                       progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))

@@ -142,54 +142,58 @@ def run_real(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------------------------- sim trials
 
-def onboard_pool(session, pool, out_dir: Path, progress=None) -> tuple[dict, dict, list[dict]]:
-    """Teach every pool object once (alone in the cell, on the board); returns (references,
-    T_ref2model for scoring, per-object teach log)."""
+def onboard_pool(session, scene, pool: list[str], out_dir: Path, progress=None) -> tuple[dict, dict, list[dict]]:
+    """Teach every pool object once (alone in the cell, on the board, through the same teach flow
+    as the window, with the simulated operator); returns (references, T_ref2model for scoring,
+    per-object teach log). ``scene``: the cell's scene control."""
+    from sinref_app.annotation.sim_operator import SceneOperator
     from sinref_app.app.teach import teach_object
-    from sinref_app.drivers.sim.trials import TRIAL_CENTRE, reference_to_model
-    from sinref_app.geometry.transforms import make_T
-    from sinref_app.sim.randomiser import rest_height
+    from sinref_app.geometry.transforms import invert_T
 
-    hooks = session.sim
     refs, ref2model, log = {}, {}, []
-    for asset in pool:
-        hooks.clear_objects()
-        hooks.park_robot()
-        R = np.eye(3)
-        hooks.cell.add_asset(asset, make_T(R, [TRIAL_CENTRE[0], TRIAL_CENTRE[1], rest_height(asset, R) + 0.003]),
-                             name=asset.name)
-        hooks.assets[asset.name] = asset
+    for name in pool:
+        scene.place_alone(name)
         t = time.perf_counter()
-        res = teach_object(session, asset.name, out_dir=out_dir)
-        entry = {"name": asset.name, "ok": res.ok, "reason": res.reason, "presses": res.presses,
+        res = teach_object(session, name, out_dir=out_dir, staging=scene, operator=SceneOperator(scene, name))
+        entry = {"name": name, "ok": res.ok, "reason": res.reason, "presses": res.presses,
                  "seconds": round(time.perf_counter() - t, 2), "stand_ins": res.stand_ins}
         if res.ok:
-            refs[asset.name] = res.record
-            ref2model[asset.name] = reference_to_model(hooks, asset.name, res.record.T_obj2cam, hooks.staged[asset.name])
+            refs[name] = res.record
+            # the reference's object frame in the model frame, from the teach frame's truth (scoring only)
+            T_cam2world = scene.last_T_cam2world()
+            ref2model[name] = invert_T(scene.staged_pose(name)) @ T_cam2world @ np.asarray(res.record.T_obj2cam, float)
         log.append(entry)
         if progress is not None:
             progress(entry)
-    hooks.clear_objects()
+    scene.clear_objects()
     return refs, ref2model, log
 
 
-def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimator) -> dict:
-    """One trial scene with one planner; returns its scored record."""
+def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, estimator, vertices: dict) -> dict:
+    """One trial scene with one planner; returns its scored record (ground truth from the cell's
+    control channel; the flow never sees it)."""
     from sinref_app.app.grasp_all import run_grasp_all
-    from sinref_app.drivers.sim.trials import box_pose_error, classify, mask_iou, surface_error
+    from sinref_app.drivers.sim.trials import box_pose_error, classify
+    from sinref_app.metrics.masks import mask_iou
 
-    hooks = session.sim
-    trefs = {n: refs[n] for n in scene.targets if n in refs}
+    trefs = {n: refs[n] for n in trial.targets if n in refs}
     last: dict[str, dict] = {}
 
+    def verts(name: str):
+        if name not in vertices:
+            vertices[name] = scene.model_vertices(name)
+        return vertices[name]
+
     def on_find(fr) -> None:  # scoring only: compare each find with the truth of that frame
+        from sinref_app.drivers.sim.trials import surface_error
+
         for o in fr.objects:
-            truth = hooks.truth_visible_mask(o.name)
+            truth = scene.truth_visible_mask(o.name)
             d = {"iou": mask_iou(o.mask, truth) if o.found else None, "pose_err": None, "adds": None}
             if o.T_obj2base is not None:
-                T_gt = hooks.cell.object_pose(o.name)
+                T_gt = scene.object_pose(o.name)
                 d["pose_err"] = box_pose_error(o.T_obj2base, T_gt, ref2model[o.name], refs[o.name].box_center_m)
-                V = hooks.assets[o.name].vertices
+                V = verts(o.name)
                 d["adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], V)
                 d["rot_adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], V, centred=True)
             last[o.name] = d
@@ -197,15 +201,16 @@ def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimat
     t = time.perf_counter()
     report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find)
     seconds = time.perf_counter() - t
-    others_in_bin = any(hooks.in_bin(o.name) for o in scene.objects if o.role != "target" and o.name in hooks.cell.objects)
+    present = set(scene.object_names())
+    others_in_bin = any(scene.in_bin(o.name) for o in trial.objects if o.role != "target" and o.name in present)
     objs = []
     for o in report.objects:
-        inb = hooks.in_bin(o.name)
+        inb = scene.in_bin(o.name)
         info = last.get(o.name, {})
         cls = classify(o.outcome, in_bin=inb, found_iou=info.get("iou"), pose_err=info.get("pose_err"),
                        wrong_object_in_bin=others_in_bin, rotation_surface_err=info.get("rot_adds"))
         pe = info.get("pose_err")
-        objs.append({"name": o.name, "kind": next(x.kind for x in scene.objects if x.name == o.name),
+        objs.append({"name": o.name, "kind": next(x.kind for x in trial.objects if x.name == o.name),
                      "outcome": o.outcome, "reason": o.reason, "attempts": o.attempts, "in_bin": inb,
                      "failure": cls, "score": round(float(o.score), 3),
                      "mask_iou": None if info.get("iou") is None else round(info["iou"], 3),
@@ -214,8 +219,8 @@ def run_trial(session, scene, refs: dict, ref2model: dict, planner: str, estimat
                      "adds_mm": None if info.get("adds") is None else round(info["adds"] * 1000, 1),
                      "rot_adds_mm": None if info.get("rot_adds") is None else round(info["rot_adds"] * 1000, 1),
                      "view": o.view, "history": o.history})
-    return {"trial": scene.index, "planner": planner, "placement": scene.placement, "success": all(o["in_bin"] for o in objs),
-            "objects": objs, "distractors": [o.name for o in scene.objects if o.role == "distractor"],
+    return {"trial": trial.index, "planner": planner, "placement": trial.placement, "success": all(o["in_bin"] for o in objs),
+            "objects": objs, "distractors": [o.name for o in trial.objects if o.role == "distractor"],
             "finds": report.finds, "seconds": round(seconds, 2), "stopped": report.stopped}
 
 
@@ -240,8 +245,8 @@ def run_sim_trials(args: argparse.Namespace) -> int:
 
     from sinref_app.app.cell import CellSession
     from sinref_app.app.find import _estimator
-    from sinref_app.drivers.sim import close_cell
-    from sinref_app.drivers.sim.trials import distractor_pool, graspable_pool, setup_trial
+    from sinref_app.drivers.registry import scene_for
+    from sinref_app.drivers.sim.process import close_cell_process
 
     if not args.confirm:
         raise SafetyViolation("the simulated trials move the (simulated) arm without asking: pass --confirm")
@@ -251,17 +256,23 @@ def run_sim_trials(args: argparse.Namespace) -> int:
         raise InputError("--scale must be in [0.25, 1]")
     planners = ("paper", "pose") if args.planner == "both" else (args.planner,)
     url = f"sim://grasp-trials-{args.seed}?objects=none&board=1&scale={args.scale:g}&seed={args.seed}"
-    session = CellSession.open(url, url, url, assume_yes=True)
+    # the trials run the product's drivers (HSES, Modbus TCP, the RGB-D stream) against the sim
+    # cell's process; unattended, so the flow clears latched faults itself (auto_recover)
+    session = CellSession.open(url, url, url, assume_yes=True, auto_recover=True)
+    scene = scene_for(session.requested_urls)
+    assert scene is not None
     est = _estimator(args.estimator)
     records: list[dict] = []
     t0 = time.perf_counter()
     out: dict = {"command": " ".join(sys.argv), "seed": args.seed, "placement": args.placement, "scale": args.scale,
-                 "estimator": args.estimator, "stand_ins": list(session.stand_ins)}
+                 "estimator": args.estimator, "stand_ins": list(session.stand_ins),
+                 "device_urls": dict(session.urls), "requested_urls": dict(session.requested_urls)}
     interrupted = False
     try:
-        pool, dis = graspable_pool(), distractor_pool()
+        pool = scene.pool_names("graspable")
         bar = tqdm(total=len(pool), desc="onboard", file=sys.stderr, leave=False)
-        refs, ref2model, log = onboard_pool(session, pool, Path(args.out) / "references", progress=lambda e: bar.update(1))
+        refs, ref2model, log = onboard_pool(session, scene, pool, Path(args.out) / "references",
+                                            progress=lambda e: bar.update(1))
         bar.close()
         out["onboarding"] = log
         for e in log:
@@ -271,12 +282,13 @@ def run_sim_trials(args: argparse.Namespace) -> int:
         teach_s = time.perf_counter() - t0
         out["onboard_seconds"] = round(teach_s, 1)
         print(f"onboarded {len(refs)}/{len(pool)} objects in {teach_s:.0f} s", file=sys.stderr)
-        avail = [a for a in pool if a.name in refs]
+        avail = [n for n in pool if n in refs]
+        vertices: dict = {}
         bar = tqdm(total=args.trials * len(planners), desc=f"trials ({args.placement})", file=sys.stderr)
         for i in range(args.trials):
             for planner in planners:
-                scene = setup_trial(session.sim, i, args.seed, args.placement, avail, dis)
-                rec = run_trial(session, scene, refs, ref2model, planner, est)
+                trial = scene.setup_trial(i, args.seed, args.placement, avail)
+                rec = run_trial(session, scene, trial, refs, ref2model, planner, est, vertices)
                 records.append(rec)
                 if args.json:  # after every trial: a killed run keeps what it did
                     _write(args.json, out, records, planners, t0, partial=True)
@@ -289,7 +301,7 @@ def run_sim_trials(args: argparse.Namespace) -> int:
         print("\ninterrupted: keeping the finished trials", file=sys.stderr)
     finally:
         session.close()
-        close_cell(url)
+        close_cell_process(url)
     _write(args.json, out, records, planners, t0, partial=interrupted)
     _print_summary(out, planners)
     return 130 if interrupted else 0

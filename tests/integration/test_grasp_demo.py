@@ -10,7 +10,7 @@ from sinref_app.io.reference import load_reference
 
 
 def test_demo_teaches_and_grasps_on_the_simulated_cell(tmp_path):
-    from sinref_app.app.demo import run_demo
+    from sinref_app.bench.demo import run_demo
     from sinref_app.drivers.sim import close_cell
 
     url = "sim://demo-test?objects=ycb:010,lm:6&board=1&scale=0.5"

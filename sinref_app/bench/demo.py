@@ -55,9 +55,11 @@ def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, pl
              handeye: str | Path | None = None, progress: Callable[[float, str], None] | None = None) -> DemoReport:
     """Run the job (see module docstring) on the cell at ``cell_url``; returns the report (also
     written to ``out/report.json``, the find overlay to ``out/find_overlay.png``)."""
+    from sinref_app.annotation.sim_operator import SceneOperator
     from sinref_app.app.cell import CellSession
     from sinref_app.app.grasp_all import run_grasp_all
     from sinref_app.app.teach import teach_object
+    from sinref_app.drivers.registry import scene_for
     from sinref_app.io.atomic import atomic_write_image, atomic_write_json
 
     say = progress or (lambda f, m: None)
@@ -65,18 +67,20 @@ def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, pl
     report = DemoReport()
     t0 = time.perf_counter()
     session = CellSession.open(cell_url, cell_url, cell_url, confirm=confirm, assume_yes=assume_yes,
-                               handeye=handeye, on_event=report.safety_events.append)
+                               handeye=handeye, on_event=report.safety_events.append, auto_recover=True)
     try:
-        if session.sim is None:
+        scene = scene_for(session.requested_urls)
+        if scene is None:
             raise SinrefError("the demo needs a cell whose objects it can stage (sim://); use `sinref grasp-all` at a real cell")
-        names = list(session.sim.cell.objects)
+        names = scene.object_names()
         if not names:
             raise SinrefError(f"the cell {cell_url} has no objects to teach")
         report.stand_ins = list(session.stand_ins)
         refs = {}
         for k, name in enumerate(names):
             say(0.4 * k / len(names), f"teach {name}")
-            res = teach_object(session, name, out_dir=out / "references")
+            res = teach_object(session, name, out_dir=out / "references", staging=scene,
+                               operator=SceneOperator(scene, name))
             report.taught[name] = {"ok": res.ok, "reason": res.reason, "presses": res.presses,
                                    "path": str(res.path) if res.path else None}
             for s in res.stand_ins:
@@ -85,7 +89,7 @@ def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, pl
             if res.ok:
                 refs[name] = res.record
         report.timings_s["teach"] = time.perf_counter() - t0
-        session.sim.rearrange(names, seed)
+        scene.rearrange(names, seed)
         t1 = time.perf_counter()
         overlays = []
 
