@@ -116,6 +116,9 @@ class RemoteScene:
     def pool_names(self, kind: str) -> list[str]:
         return self.call("pool_names", kind)
 
+    def add_box(self, name: str, size_m, T_obj2world, mass_kg: float = 0.15) -> None:
+        self.call("add_box", name, list(size_m), np.asarray(T_obj2world, float), mass_kg)
+
     def place_alone(self, name: str) -> None:
         self.call("place_alone", name)
 

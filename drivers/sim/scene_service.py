@@ -101,6 +101,11 @@ class SceneService:
         """Object names of the trial pools (``"graspable"`` or ``"distractor"``)."""
         return [a.name for a in self._pool(kind)]
 
+    def add_box(self, name: str, size_m, T_obj2world, mass_kg: float = 0.15) -> None:
+        """A dynamic box-shaped part of ``size_m`` (x, y, z) at ``T_obj2world``, settled."""
+        self.cell.add_box(name, tuple(float(v) for v in size_m), np.asarray(T_obj2world, float), mass_kg=mass_kg)
+        self.cell.step(60)
+
     def place_alone(self, name: str) -> None:
         """Only ``name`` (a graspable-pool object) in the cell, resting upright at the trial centre."""
         from sinref_app.drivers.sim.trials import TRIAL_CENTRE

@@ -1,7 +1,8 @@
 """The headless end-to-end job on the simulated cell: teach (annotator + simulated operator), grasp all.
 
-No ground truth in the loop: the report's stand-ins list only the camera mount (no hand-eye file) and
-the simulated operator who presses the annotator's keys in place of a person.
+No ground truth in the loop: the report's stand-ins list only the camera mount (no hand-eye file), the
+stand-in arm, and the simulated operator who presses the annotator's keys in place of a person. The
+cell runs in its own process; the demo drives it through the HSES, Modbus TCP and RGB-D stream drivers.
 """
 
 import json
@@ -11,7 +12,7 @@ from sinref_app.io.reference import load_reference
 
 def test_demo_teaches_and_grasps_on_the_simulated_cell(tmp_path):
     from sinref_app.bench.demo import run_demo
-    from sinref_app.drivers.sim import close_cell
+    from sinref_app.drivers.sim.process import close_cell_process as close_cell
 
     url = "sim://demo-test?objects=ycb:010,lm:6&board=1&scale=0.5"
     try:
@@ -25,8 +26,9 @@ def test_demo_teaches_and_grasps_on_the_simulated_cell(tmp_path):
         assert rec.name == name and rec.mask.any()
     # what still stands in: the camera mount and the person at the keyboard (the annotator's model,
     # perception and estimation are the real ones)
-    assert len(report.stand_ins) == 2, report.stand_ins
+    assert len(report.stand_ins) == 3, report.stand_ins
     assert any("T_cam2flange" in s for s in report.stand_ins)
+    assert any(s.startswith("arm: Franka Panda") for s in report.stand_ins)
     assert any("simulated operator" in s for s in report.stand_ins)
     # the simulated operator really nudged the proposals (the cat's one-view footprint gives a yaw
     # and size off by far more than the 5 mm / 2 deg tolerance: bench annotate needs 14-20 presses)

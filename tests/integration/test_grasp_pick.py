@@ -1,8 +1,10 @@
 """One simulated pick end to end through the safety layer, and a STOP during a move.
 
-Real parts: the pybullet cell, the annotator with its simulated operator, perception, the
-geometric estimator, the SafeRobot. Ground truth only in the assertions (the part in the bin).
-Small images (``scale=0.5``) keep each test in seconds.
+Real parts: the pybullet cell in its own process, reached through the HSES driver (arm), the DH
+Modbus TCP driver (gripper) and the RGB-D stream (camera), as a real cell; the annotator with its
+simulated operator, perception, the geometric estimator, the SafeRobot. Ground truth (over the
+cell's control channel) only in the assertions (the part in the bin). Small images
+(``scale=0.5``) keep each test in seconds.
 """
 
 import threading
@@ -19,11 +21,20 @@ def _session(url, **kw):
     return CellSession.open(url, url, url, **kw)
 
 
+def _scene(session):
+    from sinref_app.drivers.registry import scene_for
+
+    scene = scene_for(session.requested_urls)
+    assert scene is not None
+    return scene
+
+
 @pytest.fixture
 def taught(tmp_path):
     """A cell with one taught object, put back on the table turned about the vertical."""
+    from sinref_app.annotation.sim_operator import SceneOperator
     from sinref_app.app.teach import teach_object
-    from sinref_app.drivers.sim import close_cell
+    from sinref_app.drivers.sim.process import close_cell_process
 
     url = "sim://pick-test?objects=ycb:010&board=1&scale=0.5&seed=3"
     requests = []
@@ -32,16 +43,17 @@ def taught(tmp_path):
         requests.append(req)
         return True
 
-    session = _session(url, confirm=confirm)
+    session = _session(url, confirm=confirm, auto_recover=True)
     try:
-        name = next(iter(session.sim.cell.objects))
-        res = teach_object(session, name, out_dir=tmp_path / "refs")
+        scene = _scene(session)
+        name = scene.object_names()[0]
+        res = teach_object(session, name, out_dir=tmp_path / "refs", staging=scene, operator=SceneOperator(scene, name))
         assert res.ok, res.reason
-        session.sim.rearrange([name], seed=1)
+        scene.rearrange([name], seed=1)
         yield session, {name: res.record}, requests
     finally:
         session.close()
-        close_cell(url)
+        close_cell_process(url)
 
 
 def test_one_pick_ends_in_the_bin_through_the_safety_layer(taught):
@@ -57,7 +69,8 @@ def test_one_pick_ends_in_the_bin_through_the_safety_layer(taught):
     # lift, bin, views): the robot was never commanded around it
     assert len(requests) - n_before >= 4
     assert report.objects[0].outcome == "placed", report.to_json()
-    assert session.sim.in_bin(name)  # ground truth: the part really lies in the bin
+    assert session.urls["robot"].startswith("hses://") and session.urls["gripper"].startswith("dh-modbus-tcp://")
+    assert _scene(session).in_bin(name)  # ground truth: the part really lies in the bin
     assert report.placed == 1 and not report.stopped and report.finds >= 1
 
 
@@ -65,23 +78,10 @@ def test_stop_during_a_move_halts_the_arm_and_the_session_stays_usable(taught):
     from sinref_app.app.grasp_all import run_grasp_all
 
     session, refs, requests = taught
-    cell = session.sim.cell
-    robot = session.sim.robot
+    robot = session._raw_robot  # the HSES driver: its status is what the controller reports
     armed = threading.Event()  # set once the find is done: the next move is the pick's
-    moving = threading.Event()  # set by the physics step hook while that move is under way
-    target: list = []
-    steps = [0]
     n0 = [0]
-    orig_step = cell.step
-
-    def step(n=1):
-        orig_step(n)
-        if armed.is_set() and robot._moving:
-            steps[0] += 1
-            if steps[0] >= 20:  # well inside the move (it takes hundreds of steps)
-                moving.set()
-
-    cell.step = step
+    target: list = []
 
     def on_find(fr):
         n0[0] = len(requests)
@@ -95,12 +95,18 @@ def test_stop_during_a_move_halts_the_arm_and_the_session_stays_usable(taught):
     t = threading.Thread(target=worker)
     t.start()
     try:
-        assert moving.wait(120), "the pick's move never started"
+        assert armed.wait(120), "no find"
+        # wait (on the controller's status) until the pick's first move is under way
+        for _ in range(6000):
+            if len(requests) > n0[0] and robot.status().moving:
+                break
+            threading.Event().wait(0.005)
+        else:
+            raise AssertionError("the pick's move never started")
         target.append(requests[n0[0]].target)  # the move under way (the first one after the find)
         session.stop("test STOP")
     finally:
         t.join(120)
-        cell.step = orig_step
     assert not t.is_alive()
     report = result["report"]
     assert report.stopped and "test STOP" in report.stop_reason
@@ -128,10 +134,10 @@ def test_an_object_the_find_view_misses_is_picked_from_a_second_view(taught):
     name = next(iter(refs))
     seen = []
     session.extra_views = [session.find_view]
-    session.find_view = session.sim.view_pose(TRIAL_CENTRE + [0.0, 0.42, 0.0], 180.0, 75.0, 0.45)
+    session.find_view = _scene(session).view_pose(TRIAL_CENTRE + [0.0, 0.42, 0.0], 180.0, 75.0, 0.45)
     report = run_grasp_all(session, refs, planner="pose", on_find=lambda fr: seen.append((fr.view, fr.get(name).found)))
     out = report.objects[0]
     assert seen[0] == (0, False)  # not in the find view's frame
     assert (1, True) in seen
     assert out.outcome == "placed" and out.view == 1, report.to_json()
-    assert session.sim.in_bin(name)
+    assert _scene(session).in_bin(name)

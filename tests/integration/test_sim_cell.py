@@ -9,7 +9,7 @@ import pytest
 from sinref_app.drivers import sim
 from sinref_app.drivers.interfaces import Gripper, GripState, RGBDCamera, Robot
 from sinref_app.drivers.sim.cell import T_CAM2FLANGE
-from sinref_app.errors import SafetyViolation
+from sinref_app.errors import UnreachableError, SafetyViolation
 from sinref_app.geometry.transforms import invert_T, make_T, rotation_angle
 from sinref_app.sim.scene import charuco_board
 
@@ -63,7 +63,7 @@ def test_robot_moves_tcp_by_ik_and_the_camera_moves_with_it(cell):
 def test_robot_refuses_targets_beyond_the_reach_and_with_servo_off(cell):
     robot = sim.open_robot(URL)
     far = make_T(DOWN, [1.5, 0.0, 0.3])
-    with pytest.raises(SafetyViolation, match="reach"):
+    with pytest.raises(UnreachableError, match="reach"):
         robot.move_linear(far, 0.2, 1.0)
     robot.set_servo(False)
     try:

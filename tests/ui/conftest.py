@@ -30,7 +30,7 @@ def make_window(qtbot, tmp_path):
         return win
 
     yield make
-    from sinref_app.drivers.sim import close_cell
+    from sinref_app.drivers.sim.process import close_cell_process as close_cell
 
     for win, url in made:
         if win.ctl.session is not None and win.ctl.runner.busy:

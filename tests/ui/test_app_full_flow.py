@@ -11,16 +11,19 @@ from PySide6.QtCore import Qt
 
 def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_window, connect):
     from sinref_app.annotation.nudges import binding_for
-    from sinref_app.annotation.sim_operator import operator_for_sim_object
+    from sinref_app.annotation.sim_operator import operator_for_scene
+    from sinref_app.drivers.registry import scene_for
     from sinref_app.ui.annotator_widget import qt_key_for
 
     url = "sim://ui-flow?objects=ycb:010&board=1&scale=0.5&seed=3"  # the grasp flow's own pick scenario
     win = make_window(url)
     session = connect(win)
-    assert session.urls["robot"] == url
+    assert session.requested_urls["robot"] == url
+    assert session.urls["robot"].startswith("hses://")  # the window drives the arm over HSES
+    scene = scene_for(session.requested_urls)  # the harness's control channel: staging and truth
     objects = win.sections["objects"]
     objects.annotator_preview = False  # the Open3D preview is the annotator's own test
-    name = next(iter(session.sim.cell.objects))
+    name = scene.object_names()[0]
     win.show_section("objects")
     objects.ask_name = lambda title, default: default  # the operator accepts the proposed name
     qtbot.keyClick(win, Qt.Key.Key_N, Qt.KeyboardModifier.ControlModifier)  # Annotate frame
@@ -34,14 +37,14 @@ def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_windo
         qtbot.keyClick(widget, qt_key_for(key),
                        Qt.KeyboardModifier.ShiftModifier if coarse else Qt.KeyboardModifier.NoModifier)
 
-    op = operator_for_sim_object(session.sim.cell, name, press=press)
+    op = operator_for_scene(scene, name, press=press)
     op(widget.session)
     assert op.box_error(widget.session.box).within()
     qtbot.keyClick(widget, Qt.Key.Key_S, Qt.KeyboardModifier.ControlModifier)  # Save
     qtbot.waitUntil(lambda: objects.annotator is None and not win.ctl.runner.busy, timeout=60_000)
     assert objects.names() == [name], [t for _, t in win.log_lines][-5:]
-    assert not session.sim.in_bin(name)
-    session.sim.rearrange([name], seed=1)  # scene set-up: the part arrives elsewhere, turned
+    assert not scene.in_bin(name)
+    scene.rearrange([name], seed=1)  # scene set-up: the part arrives elsewhere, turned
 
     grasp = win.sections["grasp"]
     win.show_section("grasp")
@@ -54,7 +57,7 @@ def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_windo
     rep = grasp.last_report
     assert rep is not None, [t for _, t in win.log_lines][-5:]
     assert [o.outcome for o in rep.objects] == ["placed"], rep.to_json()
-    assert session.sim.in_bin(name)  # scoring with the simulator's truth
+    assert scene.in_bin(name)  # scoring with the simulator's truth
     assert grasp.result_table.rowCount() == 1 and grasp.result_table.item(0, 1).text() == "placed"
     assert grasp.tally.text().startswith("1 of 1 placed")
     assert any(level == "safety" and "confirmed with the job" in t for level, t in win.log_lines)

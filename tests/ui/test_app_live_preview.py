@@ -12,7 +12,9 @@ def test_teach_then_live_find_continuous_and_plan_preview(qtbot, make_window, co
     win = make_window(url)
     session = connect(win)
     objects = win.sections["objects"]
-    name = next(iter(session.sim.cell.objects))
+    from sinref_app.drivers.registry import scene_for
+
+    name = scene_for(session.requested_urls).object_names()[0]
     objects.ask_name = lambda title, default: default
     qtbot.keyClick(win, Qt.Key.Key_T, Qt.KeyboardModifier.ControlModifier)  # Teach on board
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=60_000)

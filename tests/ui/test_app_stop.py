@@ -26,7 +26,9 @@ def test_escape_during_a_move_stops_the_arm_and_the_app_stays_usable(qtbot, make
     assert np.linalg.norm(halted - start) > 0.002  # it was moving ...
     target = cal.board_x.value(), cal.board_y.value()
     assert np.linalg.norm(halted[:2] - np.array(target)) > 0.02  # ... and did not arrive
-    session.sim.cell.step(240)  # one more simulated second: the arm holds where it stopped
+    from sinref_app.drivers.registry import scene_for
+
+    scene_for(session.requested_urls).settle(240)  # one more simulated second: the arm holds where it stopped
     assert np.linalg.norm(session.T_flange2base()[:3, 3] - halted) < 0.003
     assert any(level == "safety" and "STOP" in t for level, t in win.log_lines)
     # refused while the fault is latched, usable again after Acknowledge
