@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "demo",
     "annotate",
     "grasp_all",
+    "sim_cell",
 )
 
 EXIT_USAGE = 2
