@@ -27,8 +27,10 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from sinref_app.bench.annotate import run_benchmark, summarise
-    from sinref_app.cli.common import print_json
+    from sinref_app.cli.common import check_output_path, print_json
     from sinref_app.errors import InputError
+
+    check_output_path(args.json, what="--json")
 
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]

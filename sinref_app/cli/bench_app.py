@@ -37,8 +37,10 @@ def _child_env() -> dict:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from sinref_app.cli.common import check_output_path
     from sinref_app.errors import SinrefError
 
+    check_output_path(args.json, what="--json")
     out: dict = {"targets": {"launch_s": 3.0, "longest_stall_ms": 100.0, "stop_to_halt_ms": 100.0}}
     launches = []
     for _ in tqdm(range(args.launches), desc="launch", unit="run", file=sys.stderr):

@@ -42,7 +42,7 @@ def register_bench(bsub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sinref_app.cli.common import open_dataset_with_refs
+    from sinref_app.cli.common import check_output_path, open_dataset_with_refs
     from sinref_app.errors import SinrefError
     from sinref_app.bench.predict import build_references, iter_targets, limit_per_object_targets, predict_dataset
     from sinref_app.app.estimators import make_estimator
@@ -53,8 +53,8 @@ def run(args: argparse.Namespace) -> int:
     from sinref_app.bench.perception import bench_frames, bench_real_frame, frames_of
     from sinref_app.perception.find import proposal_config_for
 
+    out = check_output_path(args.out, folder=True, what="--out")
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     references = build_references(dataset, refs, args.split)
     targets = limit_per_object_targets(list(iter_targets(dataset, args.split, set(references), refs, args.min_visib)), args.limit)

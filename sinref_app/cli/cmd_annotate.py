@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from sinref_app.cli.common import load_camera_file, print_json
+from sinref_app.cli.common import check_output_path, load_camera_file, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -76,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     from sinref_app.annotation import store
     from sinref_app.calibration.boards import load_board
 
-    out = Path(args.out)
+    out = check_output_path(args.out, folder=True, what="--out")
+    check_output_path(args.screenshot, what="--screenshot")
     name = args.name or out.name
     board = load_board(args.board)
     if args.discard_autosave:

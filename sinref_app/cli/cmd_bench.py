@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sinref_app.cli.common import check_output_path
 from sinref_app.errors import EstimationError
 from sinref_app.estimation.multi_reference import DEFAULT_SECOND_BELOW
 
@@ -87,8 +88,8 @@ def run_pose(args: argparse.Namespace) -> int:
     from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import LOW_OVERLAP, reference_overlaps
 
+    out = check_output_path(args.out, folder=True, what="--out")
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
     if not names:
@@ -144,9 +145,9 @@ def run_second_view(args: argparse.Namespace) -> int:
     from sinref_app.io.bop_protocol import iter_targets
     from sinref_app.metrics.overlap import reference_overlaps
 
+    out = check_output_path(args.out, folder=True, what="--out")
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     estimator = make_estimator(args.estimator, args.weights)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     # overlap with the FIRST reference: the split says which queries the one-view protocol cannot see
     overlaps = reference_overlaps(dataset, refs, iter_targets(dataset, args.split, set(refs), refs, args.min_visib), args.split)
@@ -233,6 +234,8 @@ def run_synth(args: argparse.Namespace) -> int:
         from sinref_app.sim.benchmark import run_synth_benchmark
     except ModuleNotFoundError as e:
         raise EstimationError(f"the simulated cell is not available: {e}") from e
+    if not args.existing:
+        check_output_path(args.out, folder=True, what="--out")
     run_synth_benchmark(args.out, generate_data=not args.existing, workers=args.workers, seed=args.seed)
     return 0
 

@@ -113,6 +113,15 @@ def _progress(total_desc: str):
     return cb
 
 
+def _check_outputs(args) -> None:
+    """Refuse an unwritable ``--out`` / ``--json`` (``--draw`` folder) before any detection or solve."""
+    from sinref_app.cli.common import check_output_path
+
+    for opt in ("out", "json"):
+        check_output_path(getattr(args, opt, None), what=f"--{opt}")
+    check_output_path(getattr(args, "draw", None), folder=True, what="--draw")
+
+
 def _write_outputs(args, record: dict | None, payload: dict) -> None:
     from sinref_app.calibration.store import save_calibration
     from sinref_app.io.atomic import atomic_write_json
@@ -148,6 +157,7 @@ def run_board(args) -> int:
         raise InputError("give --out board.pdf (or .png)")
     if Path(args.out).suffix.lower() not in (".pdf", ".png"):
         raise InputError(f"--out must end in .pdf or .png, got {args.out}")
+    _check_outputs(args)
     spec = load_board(args.board)
     path = export_board(spec, args.out, dpi=args.dpi, margin_m=args.margin_mm / 1000.0)
     w, h = spec.size_m
@@ -169,6 +179,7 @@ def run_detect(args) -> int:
     from sinref_app.io.atomic import atomic_write_image
     from sinref_app.io.images import read_rgb
 
+    _check_outputs(args)
     spec = load_board(args.board)
     images = list_files(args.images, IMAGE_SUFFIXES, "images")
     first = read_rgb(images[0])
@@ -204,6 +215,7 @@ def run_intrinsics(args) -> int:
     from sinref_app.calibration.intrinsics import calibrate_intrinsics
     from sinref_app.calibration.workflows import IMAGE_SUFFIXES, detect_views, intrinsics_record, list_files
 
+    _check_outputs(args)
     spec = load_board(args.board)
     images = list_files(args.images, IMAGE_SUFFIXES, "images")
     views = detect_views(images, spec, None, progress=_progress("detect"))
@@ -235,6 +247,7 @@ def run_handeye(args) -> int:
     )
     from sinref_app.io.images import read_rgb
 
+    _check_outputs(args)
     methods = None
     if args.methods:
         methods = [m.strip().lower() for m in args.methods.split(",") if m.strip()]
@@ -317,6 +330,7 @@ def run_tcp(args) -> int:
     from sinref_app.calibration.tcp import calibrate_tcp, check_tcp_acceptance
     from sinref_app.calibration.workflows import POSE_SUFFIXES, list_files, tcp_record
 
+    _check_outputs(args)
     ref = z = x = None
     p = Path(args.poses)
     if p.is_dir():
@@ -366,6 +380,7 @@ def run_plan(args) -> int:
     from sinref_app.calibration.pose_files import read_pose_file
     from sinref_app.calibration.pose_plan import WorkspaceLimits, plan_eye_in_hand, plan_eye_to_hand
 
+    _check_outputs(args)
     spec = load_board(args.board)
     fixed, mount = read_pose_file(args.fixed), read_pose_file(args.mount)
     kw: dict = {"max_tilt_deg": args.max_tilt_deg, "seed": args.seed}

@@ -10,7 +10,8 @@ Examples::
         --workspace 0.3 -0.3 0.1 0.8 0.3 0.6 --confirm
     sinref device emulate hses          # a protocol emulator for demos; prints its URL
 
-Gripper force / speed are fractions (0.3 = 30 %). Robot moves always go through the safety layer
+Gripper force / speed are fractions (0.3 = 30 %): force 0.2-1.0 (the DH force register takes 20-100 %),
+speed 0.01-1.0 (1-100 %); other values are refused before connecting. Robot moves always go through the safety layer
 (workspace box required, 250 mm/s cap); ``--confirm`` confirms a headless run, otherwise the move
 is shown and confirmed on the terminal. Unreachable devices exit with code 2 and one line.
 """
@@ -23,7 +24,12 @@ import sys
 
 import numpy as np
 
-from sinref_app.errors import SafetyViolation
+from sinref_app.errors import InvalidOptionError, SafetyViolation
+
+#: allowed gripper ``--force`` / ``--speed`` fractions: the DH registers take 20-100 % force and
+#: 1-100 % speed (``drivers.dh_common.fraction_to_percent`` refuses anything else)
+GRIPPER_FORCE_RANGE = (0.2, 1.0)
+GRIPPER_SPEED_RANGE = (0.01, 1.0)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -39,8 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g = sub.add_parser("gripper", help="initialise, open or close a gripper")
     g.add_argument("url")
     g.add_argument("action", choices=("init", "open", "close", "status"))
-    g.add_argument("--force", type=float, default=0.3, help="fraction of max force (default 0.3)")
-    g.add_argument("--speed", type=float, default=0.5, help="fraction of max speed (default 0.5)")
+    g.add_argument("--force", type=float, default=0.3, help="fraction of max force, 0.2-1.0 (default 0.3)")
+    g.add_argument("--speed", type=float, default=0.5, help="fraction of max speed, 0.01-1.0 (default 0.5)")
     g.add_argument("--full", action="store_true", help="init: full stroke re-calibration (DH 0xA5)")
     g.add_argument("--timeout", type=float, default=10.0, help="seconds to wait (default 10)")
     g.set_defaults(func=cmd_gripper)
@@ -137,9 +143,19 @@ def cmd_probe(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_gripper_options(force: float, speed: float) -> None:
+    """Refuse a ``--force`` / ``--speed`` the gripper cannot take (NaN included), before connecting."""
+    for name, value, (lo, hi), what in (("--force", force, GRIPPER_FORCE_RANGE, "force"),
+                                        ("--speed", speed, GRIPPER_SPEED_RANGE, "speed")):
+        if not lo <= value <= hi:  # False for NaN
+            raise InvalidOptionError(f"{name} must be a fraction of the gripper's maximum {what} in {lo:g}-{hi:.1f}"
+                                     f" ({lo * 100:g}-{hi * 100:g} %), got {value:g}")
+
+
 def cmd_gripper(args: argparse.Namespace) -> int:
     from sinref_app.drivers import registry
 
+    check_gripper_options(args.force, args.speed)
     _quiet_vendor_logs()
     g = registry.open_gripper(args.url)
     try:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from sinref_app.cli.common import load_camera_file, print_json
+from sinref_app.cli.common import IMAGE_SUFFIXES, check_output_path, load_camera_file, print_json
 from sinref_app.app.estimators import DEFAULT_ESTIMATOR, available_estimators, make_estimator
+from sinref_app.estimation.plausibility import check_depth_unit, check_metric_depth
 from sinref_app.geometry.camera import depth_to_metres
 from sinref_app.io.images import read_depth_raw, read_mask, read_rgb
 from sinref_app.io.reference import load_reference
@@ -26,12 +27,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_path(args.overlay, suffixes=IMAGE_SUFFIXES, what="--overlay")
     reference = load_reference(args.reference)
     rgb = read_rgb(args.rgb)
     depth_raw = read_depth_raw(args.depth)
     mask = read_mask(args.mask)
     K, depth_scale_m = load_camera_file(args.camera, rgb.shape[1], rgb.shape[0], args.im_id)
     depth_m = depth_to_metres(depth_raw, depth_scale_m)
+    # the estimator's gates check these too; here the message can name the camera file's scale
+    check_metric_depth(depth_m, "query depth")
+    check_depth_unit(reference, depth_m, K, mask, depth_scale_m=depth_scale_m, what=f"query depth {args.depth}")
     estimator = make_estimator(args.estimator, args.weights)
     est = estimator.estimate(reference, rgb, depth_m, K, mask)
     out = {"reference": reference.name, "estimator": estimator.name, **est.to_json()}

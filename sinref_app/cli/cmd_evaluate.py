@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from sinref_app.cli.common import check_output_path
 from sinref_app.io.atomic import atomic_write_json
 from sinref_app.io.bop import BopDataset
 from sinref_app.io.results_csv import read_results
@@ -24,6 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_path(args.json, what="--json")
     dataset = BopDataset(args.dataset)
     results = read_results(args.results)
     refs = load_refs(dataset, args.refs)

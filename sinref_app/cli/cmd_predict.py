@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sinref_app.cli.common import open_dataset_with_refs
+from sinref_app.cli.common import check_output_path, open_dataset_with_refs
 from sinref_app.bench.predict import predict_dataset
 from sinref_app.app.estimators import DEFAULT_ESTIMATOR, available_estimators, make_estimator
 from sinref_app.io.results_csv import write_results
@@ -27,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_path(args.out, what="--out")
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     estimator = make_estimator(args.estimator, args.weights)
     results, stats = predict_dataset(dataset, estimator, refs, args.split, args.masks, args.min_visib, args.limit)

@@ -42,9 +42,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from sinref_app.sim.generate import SynthConfig, default_workers, generate, prepare_out_dir
+    from sinref_app.cli.common import check_output_path
+    from sinref_app.sim.generate import SynthConfig, check_out_dir, default_workers, generate_replacing
     from sinref_app.sim.objects import resolve_objects
 
+    check_output_path(args.out, folder=True, what="--out")
+    check_out_dir(args.out, force=args.force)  # before the meshes are read
     bench = args.preset == "bench"
     tokens = args.objects or (["ycb", "lm"] if bench else ["ycb", "lm", "pybullet"])
     cfg = SynthConfig(
@@ -54,10 +57,9 @@ def run(args) -> int:
         image_scale=args.image_scale, workers=args.workers or default_workers(), board=not args.no_board,
         nonplanar_fraction=args.nonplanar, clutter=args.clutter,
     )
-    bak = prepare_out_dir(args.out, force=args.force)
+    res, bak = generate_replacing(cfg, force=args.force)  # built beside --out, swapped in when complete
     if bak is not None:
         print(f"kept the previous dataset as {bak}")
-    res = generate(cfg)
     n_obj = len({d["obj_id"] for d in res.instances})
     print(f"wrote {res.frames} frames in {res.scenes} scenes ({len(res.instances)} annotated instances,"
           f" {n_obj} objects) to {res.root}")

@@ -55,8 +55,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from sinref_app.cli.common import check_output_path
+
     if args.diagnose:
+        check_output_path(args.json, what="--json")
         return _diagnose(args)
+    check_output_path(args.out, folder=True, what="--out")
     from sinref_app.model.train import train
 
     s = train(args.data, args.config, args.out, resume=args.resume, split=args.split, seed=args.seed,

@@ -68,8 +68,10 @@ def register(subparsers) -> None:
 
 
 def _writable_dir(path: Path) -> None:
+    from sinref_app.cli.common import check_output_path
     from sinref_app.errors import OutputNotWritableError
 
+    check_output_path(path, folder=True, what="--out")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -137,8 +139,10 @@ def run_rule(args) -> int:
 
     from sinref_app.model.verifier import load_verifier, save_verifier
     from sinref_app.model.verifier_data import load_dataset
+    from sinref_app.cli.common import check_output_path
     from sinref_app.model.verifier_train import _query_slices, best_rule, hand_and_oracle, score_queries
 
+    check_output_path(args.out, folder=True, what="--out")  # before the search, not after
     torch.set_num_threads(1)
     net = load_verifier(args.weights)
     data = load_dataset(args.val)

@@ -1,13 +1,15 @@
-"""Helpers shared by the ``sinref`` sub-commands: camera files, JSON output."""
+"""Helpers shared by the ``sinref`` sub-commands: camera files, JSON output, output paths."""
 
 from __future__ import annotations
 
 import numpy as np
 
+import os
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
-from sinref_app.errors import IntrinsicsError
+from sinref_app.errors import IntrinsicsError, OutputNotWritableError
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.io.atomic import to_json_text
 from sinref_app.io.bop import load_json
@@ -62,6 +64,51 @@ def load_camera_file(path: str | Path, width: int, height: int, im_id: int | Non
     raise IntrinsicsError(f"{path}: expected cam_K (+ depth_scale in mm) or fx/fy/cx/cy (+ depth_scale_m)")
 
 
+#: image formats OpenCV writes (``cv2.imencode``), for overlays and drawings
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def check_output_path(path: str | os.PathLike | None, *, suffixes: Iterable[str] | None = None, folder: bool = False,
+                      what: str = "output") -> Path | None:
+    """Refuse an output path that cannot be written, before any work is done; returns it as a Path
+    (``None`` passes through, for an option not given).
+
+    A file: not an existing folder, its name ending in one of ``suffixes`` (lower-case, with the
+    dot; e.g. :data:`IMAGE_SUFFIXES`) when given. ``folder``: the path is a folder to write into;
+    an existing one must be a writable folder. Either way, a folder that does not exist yet must be
+    creatable: its nearest existing ancestor is a folder (not a file) and writable. Nothing is
+    created. Raises :class:`~sinref_app.errors.OutputNotWritableError` with ``what`` (the option)
+    and the path in a one-line message.
+    """
+    if path is None:
+        return None
+    p = Path(path)
+    head = f"{what} {p}"
+    if suffixes is not None and not folder:
+        allowed = tuple(s.lower() for s in suffixes)
+        if p.suffix.lower() not in allowed:
+            got = f"'{p.suffix}' files" if p.suffix else "a file without an extension"
+            raise OutputNotWritableError(f"{head}: cannot write {got}; use one of {', '.join(allowed)}")
+    if os.path.lexists(p):
+        if folder:
+            if not p.is_dir():
+                raise OutputNotWritableError(f"{head}: cannot write into it, it is a file, not a folder")
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise OutputNotWritableError(f"{head}: cannot write into it, the folder is not writable")
+            return p
+        if p.is_dir():
+            raise OutputNotWritableError(f"{head}: cannot write it, it is a folder; give a file name")
+    # the file (or the new folder) is created in its parent: the nearest existing ancestor decides
+    anc = p.absolute().parent
+    while not os.path.lexists(anc) and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise OutputNotWritableError(f"{head}: cannot write it, {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise OutputNotWritableError(f"{head}: cannot write it, the folder {anc} is not writable")
+    return p
+
+
 def print_json(obj) -> None:
     sys.stdout.write(to_json_text(obj) + "\n")
     sys.stdout.flush()
@@ -81,4 +128,4 @@ def open_dataset_with_refs(root: str | Path, refs_path: str | Path | None):
     return dataset, refs
 
 
-__all__ = ["load_camera_file", "open_dataset_with_refs", "print_json"]
+__all__ = ["IMAGE_SUFFIXES", "check_output_path", "load_camera_file", "open_dataset_with_refs", "print_json"]

@@ -78,22 +78,21 @@ def run_synth_benchmark(out_dir: str | Path, *, generate_data: bool = True, work
                         seed: int = 2026, image_scale: float = 1.0, rounds: int = 5, frames: int = 8,
                         progress: bool = True, print_fn=print) -> dict:
     """Generate the bench preset into ``out_dir`` (unless ``generate_data`` is False and it exists;
-    an existing folder is renamed to ``.bak`` first),
+    it is built beside ``out_dir`` and swapped in when complete, an existing folder kept as ``.bak``),
     print generation frames/s and the set's statistics, and return them as a dict.
 
     Keys: everything of :func:`dataset_statistics` plus ``frames_per_s``, ``seconds``, ``workers``.
     """
-    from sinref_app.sim.generate import bench_config, default_workers, generate, prepare_out_dir
+    from sinref_app.sim.generate import bench_config, default_workers, generate_replacing
 
     out_dir = Path(out_dir)
     res: dict = {}
     if generate_data or not (out_dir / "refs.json").exists():
         w = workers or default_workers()
-        bak = prepare_out_dir(out_dir, force=True)
+        cfg = bench_config(out_dir, seed=seed, workers=w, image_scale=image_scale, rounds=rounds, frames=frames)
+        g, bak = generate_replacing(cfg, force=True, progress=progress)  # built beside out_dir, then swapped in
         if bak is not None:
             print_fn(f"kept the previous dataset as {bak}")
-        cfg = bench_config(out_dir, seed=seed, workers=w, image_scale=image_scale, rounds=rounds, frames=frames)
-        g = generate(cfg, progress=progress)
         res.update(frames_per_s=g.frames_per_s, steady_frames_per_s=g.steady_frames_per_s, seconds=g.seconds,
                    workers=g.workers, generated_frames=g.frames, cpu_frames_per_s_2cores=g.cpu_frames_per_s(2))
         print_fn(f"generation speed: {g.frames_per_s:.2f} frames/s wall clock ({g.frames} frames in {g.seconds:.1f} s,"

@@ -18,8 +18,12 @@ reference is a random well-visible instance (the training protocol).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import glob
 import os
 import shutil
+import signal
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -28,7 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sinref_app.errors import SimulationError
+from sinref_app.errors import OutputNotWritableError, SimulationError
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.transforms import apply_T, invert_T, make_T, rotvec_to_R
 from sinref_app.io.atomic import atomic_write_json
@@ -294,8 +298,25 @@ class _Worker:
 _WORKER: _Worker | None = None
 
 
-def _init_worker(cfg: SynthConfig) -> None:
+def die_with_parent(parent_pid: int) -> None:
+    """Make this (worker) process die when ``parent_pid``, the process that started it, dies: a killed
+    ``synth`` must not leave workers rendering on. Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; pool
+    workers are daemonic as well, so a parent that exits normally terminates them everywhere."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the signal was armed
+        os._exit(1)
+
+
+def _init_worker(cfg: SynthConfig, parent_pid: int | None = None) -> None:
     global _WORKER
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     _WORKER = _Worker(cfg)
 
 
@@ -373,7 +394,7 @@ def generate(cfg: SynthConfig, *, progress: bool = True) -> GenerationResult:
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg,)) as pool:
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, os.getpid())) as pool:
                 for r in pool.imap_unordered(_run_job, jobs):
                     results.append(r)
                     bar.update(r["frames"])
@@ -394,20 +415,92 @@ def generate(cfg: SynthConfig, *, progress: bool = True) -> GenerationResult:
                             sum(r.get("cpu_seconds", 0.0) for r in results))
 
 
-def prepare_out_dir(out: Path, *, force: bool) -> Path | None:
-    """Refuse to write into a non-empty folder unless ``force``; then the old folder is renamed
-    to ``NAME.<timestamp>.bak`` (nothing generated earlier is lost). Returns the backup path."""
-    out = Path(out)
-    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
-        return None
-    if not force:
+def _has_content(out: Path) -> bool:
+    return out.exists() and not (out.is_dir() and not any(out.iterdir()))
+
+
+def check_out_dir(out: Path, *, force: bool) -> None:
+    """Refuse to replace a non-empty ``out`` unless ``force`` (before any work is done)."""
+    if _has_content(Path(out)) and not force:
         raise SimulationError(f"{out} exists and is not empty; pass --force to replace it"
                               " (the old folder is kept as a .bak)")
-    from sinref_app.io.atomic import backup_name
 
-    bak = backup_name(out)
-    out.rename(bak)
+
+PARTIAL_TAG = ".partial-"
+
+
+def partial_dir(out: Path, pid: int | None = None) -> Path:
+    """The hidden sibling ``.NAME.partial-PID`` a dataset is built in before it replaces ``out``."""
+    out = Path(out)
+    return out.with_name(f".{out.name}{PARTIAL_TAG}{os.getpid() if pid is None else pid}")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale_partials(out: Path) -> None:
+    """Remove the build folders of earlier runs that were killed (their process is gone)."""
+    prefix = f".{out.name}{PARTIAL_TAG}"
+    for p in out.parent.glob(f"{glob.escape(prefix)}*"):
+        pid = p.name[len(prefix):]
+        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def swap_in(built: Path, out: Path) -> Path | None:
+    """Move the finished dataset ``built`` to ``out``; a non-empty ``out`` is renamed to
+    ``NAME.<timestamp>.bak`` first (an empty one removed). Returns the backup path."""
+    from sinref_app.io.atomic import _fsync_dir, backup_name
+
+    out = Path(out)
+    bak = None
+    if _has_content(out):
+        bak = backup_name(out)
+        out.rename(bak)
+    elif out.is_dir():
+        out.rmdir()
+    try:
+        os.rename(built, out)
+    except OSError:
+        if bak is not None:
+            bak.rename(out)  # put the previous dataset back
+        raise
+    _fsync_dir(out.parent)
     return bak
+
+
+def generate_replacing(cfg: SynthConfig, *, force: bool, progress: bool = True,
+                       build=None) -> tuple[GenerationResult, Path | None]:
+    """Generate ``cfg`` into a hidden sibling of ``cfg.out`` (:func:`partial_dir`) and swap it in
+    when complete (:func:`swap_in`): a run that fails, is cancelled or killed leaves the previous
+    ``out`` as it was and never a half-written one (a killed run's build folder is removed by the
+    next run). Refuses a non-empty ``out`` without ``force`` before any work. ``build(cfg)``
+    replaces :func:`generate` (tests). Returns the result (``root`` = ``out``) and the backup path."""
+    out = Path(os.path.abspath(cfg.out))  # "data/x/.." or "." have a real name and parent
+    check_out_dir(out, force=force)
+    build = build or (lambda c: generate(c, progress=progress))
+    tmp = partial_dir(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        _remove_stale_partials(out)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+    except OSError as e:
+        raise OutputNotWritableError(f"cannot create the build folder {tmp} next to {out}: {e}") from e
+    try:
+        res = build(dataclasses.replace(cfg, out=tmp))
+        bak = swap_in(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return dataclasses.replace(res, root=Path(cfg.out)), bak
 
 
 def default_workers() -> int:
