@@ -164,7 +164,7 @@ def open_robot(url: str):
             except ValueError:
                 raise DeviceUrlError(f"{url}: pulses_per_rad must be {axes} comma-separated numbers") from None
             if len(ppr) != axes or not all(math.isfinite(v) and v > 0 for v in ppr):
-                raise DeviceUrlError(f"{url}: pulses_per_rad needs {axes} positive values, got {len(ppr)}")
+                raise DeviceUrlError(f"{url}: pulses_per_rad needs {axes} values, all positive, got {len(ppr)}")
         kw = {}
         if "tol_mm" in u.query:
             kw["position_tol_m"] = u.get_float("tol_mm", 1.0) * 1e-3
