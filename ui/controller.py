@@ -140,9 +140,10 @@ class AppController(QObject):
 
         def job(state: TaskState):
             state.progress(0.1, "opening devices")
-            lim = None
-            if not s.robot_url.startswith("sim://"):
-                lim = s.limits.safety_limits()
+            from sinref_app.drivers.registry import cell_has_provider
+
+            # a cell whose provider knows its limits (the simulated cell) uses them; else the settings'
+            lim = None if cell_has_provider(s.robot_url) else s.limits.safety_limits()
             return CellSession.open(s.camera_url, s.robot_url, s.gripper_url, limits=lim,
                                     confirm=self.confirm_motion, on_event=self._safety_event, handeye=handeye,
                                     tcp=tcp)
