@@ -77,6 +77,8 @@ class CellConfig:
     reach_m: float = MH12_REACH_M
     depth_noise: bool = True
     max_force_n: float = PGI_MAX_FORCE_N  # gripper force at 100 % (the stroke is the fingers' 80 mm)
+    #: arm motion paced to wall-clock time at this factor (1 = real time); 0 = as fast as the CPU allows
+    realtime: float = 0.0
 
     @classmethod
     def from_url(cls, url: str) -> "CellConfig":
@@ -101,6 +103,8 @@ class CellConfig:
                 kw["depth_noise"] = q["noise"] not in ("0", "false", "no")
             if "force" in q:
                 kw["max_force_n"] = float(q["force"])
+            if "realtime" in q:
+                kw["realtime"] = max(0.0, float(q["realtime"]))
         except ValueError as e:
             raise SimulationError(f"bad option in {url!r}: {e}") from e
         return cls(**kw)
@@ -294,7 +298,7 @@ _CELLS_LOCK = threading.Lock()
 
 def cell_key(url: str) -> tuple:
     cfg = CellConfig.from_url(url)
-    return (cfg.name, cfg.seed, cfg.objects, cfg.board, cfg.image_scale, cfg.reach_m, cfg.depth_noise, cfg.max_force_n)
+    return (cfg.name, cfg.seed, cfg.objects, cfg.board, cfg.image_scale, cfg.reach_m, cfg.depth_noise, cfg.max_force_n, cfg.realtime)
 
 
 def get_cell(url: str = "sim://") -> SimCell:

@@ -12,6 +12,7 @@ Targets beyond the reach (``min(MH12 reach parameter, Panda reach)`` from the sh
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -196,6 +197,8 @@ class SimRobot:
         t_start = cell.sim_time
         full = np.vstack([cell.joints()[None], path])
         last = len(full) - 1
+        rt = float(cell.config.realtime)
+        w0 = time.monotonic()
         # piecewise-linear joint targets along the path, time-parameterised over `duration`
         for i in range(steps):
             if self._stop.is_set():
@@ -209,6 +212,10 @@ class SimRobot:
             with cell.lock:
                 cell.arm_targets = full[k] + (full[k + 1] - full[k]) * frac
                 cell.step(1)
+            if rt > 0:  # paced like a real arm (a STOP test can catch it mid-move on any machine)
+                lag = w0 + (i + 1) * DT / rt - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
         with cell.lock:
             cell.arm_targets = path[-1].copy()
         # settle onto the final target

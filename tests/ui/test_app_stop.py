@@ -7,7 +7,7 @@ from PySide6.QtCore import Qt
 
 
 def test_escape_during_a_move_stops_the_arm_and_the_app_stays_usable(qtbot, make_window, connect):
-    url = "sim://ui-stop?objects=none&scale=0.5"
+    url = "sim://ui-stop?objects=none&scale=0.5&realtime=1"  # the arm moves in real time: STOP catches it mid-move
     win = make_window(url)
     session = connect(win)
     cal = win.sections["calibration"]
