@@ -112,14 +112,16 @@ def _wrong_kind(u: DeviceUrl, kind: str, schemes: tuple[str, ...]) -> DeviceUrlE
     return DeviceUrlError(f"{u.raw!r} is not a {kind} URL; {kind} schemes: " + ", ".join(f"{s}://" for s in schemes))
 
 
-def _sim():
+def _sim(module: str = ""):
+    """``sinref_app.drivers.sim`` (or its submodule ``module``), or a typed error in a build without it."""
+    import importlib
+
     try:
-        from sinref_app.drivers import sim
+        return importlib.import_module("sinref_app.drivers.sim" + (f".{module}" if module else ""))
     except ModuleNotFoundError as e:
         if e.name and e.name.startswith("sinref_app.drivers.sim"):
             raise DeviceUrlError("the simulated cell (sinref_app.drivers.sim) is not installed in this build") from e
         raise
-    return sim
 
 
 def open_camera(url: str):
@@ -268,7 +270,7 @@ def resolve_cell(camera_url: str, robot_url: str, gripper_url: str) -> ResolvedC
         return ResolvedCell(dict(requested), requested)
     from sinref_app.drivers.interfaces import CellFacts
 
-    process = _sim_process().cell_process(robot_url)
+    process = _sim("process").cell_process(robot_url)
     urls = {k: (process.urls[k] if parse_url(u).scheme == "sim" else u) for k, u in requested.items()}
     f = process.scene.facts()
     facts = CellFacts(T_cam2flange=f["T_cam2flange"], T_tcp2flange=f["T_tcp2flange"],
@@ -283,17 +285,7 @@ def scene_for(requested_urls: dict):
     behind these requested URLs, or None at a real cell. Harnesses only: staging objects, trial
     scenes, ground truth."""
     robot_url = requested_urls.get("robot", "")
-    if not robot_url or parse_url(robot_url).scheme != "sim":
+    if not robot_url or not cell_has_provider(robot_url):
         return None
-    p = _sim_process().find_cell_process(robot_url)
+    p = _sim("process").find_cell_process(robot_url)
     return None if p is None else p.scene
-
-
-def _sim_process():
-    try:
-        from sinref_app.drivers.sim import process
-    except ModuleNotFoundError as e:
-        if e.name and e.name.startswith("sinref_app.drivers.sim"):
-            raise DeviceUrlError("the simulated cell (sinref_app.drivers.sim) is not installed in this build") from e
-        raise
-    return process

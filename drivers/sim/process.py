@@ -188,11 +188,9 @@ def start_cell_process(sim_url: str, *, timeout_s: float = START_TIMEOUT_S) -> S
     from sinref_app.drivers.sim.cell import CellConfig
 
     CellConfig.from_url(sim_url)  # a bad URL is refused here, before a process starts
-    env = dict(os.environ)
-    env.setdefault("QT_QPA_PLATFORM", "offscreen")
     proc = subprocess.Popen([sys.executable, "-m", "sinref_app.drivers.sim.server", "--url", sim_url,
                              "--parent-pid", str(os.getpid())],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=None, env=env, text=True)
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=None, text=True)
     line: list[str] = []
     reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
     reader.start()

@@ -15,8 +15,6 @@ Frames: world = robot base (z up, table top z = 0); metres.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from sinref_app.errors import SimulationError
@@ -25,12 +23,11 @@ from sinref_app.errors import SimulationError
 class SceneService:
     """The control calls of one simulated cell (see module docstring)."""
 
-    def __init__(self, url: str, busy: Callable[[], bool] | None = None) -> None:
+    def __init__(self, url: str) -> None:
         from sinref_app.drivers.sim.trials import SimCellHooks
 
         self.hooks = SimCellHooks(url)
         self.cell = self.hooks.cell
-        self._busy = busy or (lambda: False)
         self._pools: dict[str, object] = {}
         self._facts = self._read_facts()  # now, with the fingers open (their axis is read off them)
 
@@ -49,9 +46,6 @@ class SceneService:
     # -- kinematic model -------------------------------------------------------------------------
     def reachable(self, T_flange2base) -> bool:
         return bool(self.hooks.reachable(np.asarray(T_flange2base, float)))
-
-    def reachable_many(self, poses) -> list[bool]:
-        return [self.reachable(T) for T in poses]
 
     def view_joints(self, T_flange2base):
         return self.hooks.view_joints(np.asarray(T_flange2base, float))
@@ -152,10 +146,5 @@ class SceneService:
 
     def hull_vertices(self, name: str) -> np.ndarray:
         return np.asarray(self.hooks.asset(name).hull_vertices, float)
-
-    def idle(self) -> bool:
-        """Whether no arm or finger command is running."""
-        return not self._busy()
-
 
 __all__ = ["SceneService"]

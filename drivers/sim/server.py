@@ -29,7 +29,6 @@ cell, as in-process), while the fingers have not come to rest (a part shifting i
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import os
 import secrets
@@ -45,6 +44,8 @@ from multiprocessing.connection import Listener
 import numpy as np
 
 from sinref_app.drivers import hses_protocol as hp
+from sinref_app.drivers.emulators.dh_modbus_emulator import DhModbusEmulator
+from sinref_app.drivers.sim.camera import DEPTH_UNIT_M
 from sinref_app.errors import SinrefError, UnreachableError
 
 #: simulated encoder pulses per radian on every axis of the stand-in arm
@@ -249,66 +250,23 @@ def _alarm_name(text: str) -> str:
 
 # ---------------------------------------------------------------------------------------------- gripper (Modbus TCP)
 
-class SimModbusGripperServer:
+class SimModbusGripperServer(DhModbusEmulator):
     """The DH PGI register map over Modbus TCP (MBAP) backed by a
     :class:`~sinref_app.drivers.sim.gripper.SimGripper`; each position command runs on a worker
-    thread that steps the cell until the fingers settle, as the in-process ``move_to(wait=True)``."""
+    thread that steps the cell until the fingers settle, as the in-process ``move_to(wait=True)``.
+    The pymodbus server itself (start, stop, register blocks) is the emulator's; only the registers'
+    meaning (:meth:`_action`) comes from the simulated hand."""
 
     def __init__(self, gripper, host: str = "127.0.0.1", device_id: int = 1) -> None:
+        super().__init__(device_id, host=host, port=0, framing="tcp")
         self.gripper = gripper
-        self.host, self.port, self.device_id = host, 0, device_id
         self.force, self.speed, self.target = 30, 50, 1000
         self.init_state = 0
         self._busy = threading.Event()
-        self._lock = threading.Lock()
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._server = None
 
+    @property
     def url(self) -> str:
-        return f"dh-modbus-tcp://127.0.0.1:{self.port}?id={self.device_id}&framing=tcp&timeout=2"
-
-    def start(self, timeout_s: float = 10.0) -> "SimModbusGripperServer":
-        threading.Thread(target=self._run, name="sim-modbus", daemon=True).start()
-        if not self._ready.wait(timeout_s) or self._error is not None:
-            raise RuntimeError(f"the simulated gripper's Modbus server did not start: {self._error}")
-        return self
-
-    def close(self) -> None:
-        if self._loop is not None and self._server is not None:
-            try:
-                asyncio.run_coroutine_threadsafe(self._server.shutdown(), self._loop).result(5)
-            except Exception:
-                pass
-
-    def _run(self) -> None:
-        from pymodbus import FramerType
-        from pymodbus.server import ModbusTcpServer
-        from pymodbus.simulator import DataType, SimData, SimDevice
-
-        loop = asyncio.new_event_loop()
-        self._loop = loop
-        asyncio.set_event_loop(loop)
-
-        async def main() -> None:
-            dev = SimDevice(id=self.device_id, simdata=[SimData(0x0100, count=5, datatype=DataType.REGISTERS),
-                                                        SimData(0x0200, count=3, datatype=DataType.REGISTERS),
-                                                        SimData(0x0300, count=6, datatype=DataType.REGISTERS)],
-                            action=self._action)
-            self._server = ModbusTcpServer(dev, framer=FramerType.SOCKET, address=(self.host, 0))
-            await self._server.serve_forever(background=True)
-            self.port = self._server.transport.sockets[0].getsockname()[1]
-            self._ready.set()
-            await self._server.serving
-
-        try:
-            loop.run_until_complete(main())
-        except BaseException as e:
-            self._error = e
-            self._ready.set()
-        finally:
-            loop.close()
+        return super().url + "&timeout=2"
 
     def _command(self, fn) -> None:
         """Run one finger command on a worker thread (the Modbus reply does not wait for it)."""
@@ -385,7 +343,7 @@ class FrameStreamServer:
         def info() -> dict:
             k = cam.intrinsics
             return {"ok": True, "serial": cam.serial, "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-                    "width": k.width, "height": k.height, "depth_scale_m": _depth_scale(cam)}
+                    "width": k.width, "height": k.height, "depth_scale_m": DEPTH_UNIT_M}
 
         class Handler(socketserver.StreamRequestHandler):
             def handle(self) -> None:
@@ -429,12 +387,6 @@ class FrameStreamServer:
     def close(self) -> None:
         self.server.shutdown()
         self.server.server_close()
-
-
-def _depth_scale(camera) -> float:
-    from sinref_app.drivers.sim.camera import DEPTH_UNIT_M
-
-    return DEPTH_UNIT_M
 
 
 # ---------------------------------------------------------------------------------------------- control channel
@@ -505,7 +457,7 @@ class CellServer:
         self.hses = SimHsesServer(self.robot).start()
         self.modbus = SimModbusGripperServer(self.gripper).start()
         self.frames = FrameStreamServer(self.camera).start()
-        self.service = SceneService(url, busy=self._busy)
+        self.service = SceneService(url)
         self.control = ControlServer(self.service).start()
         threading.Thread(target=self._world, name="sim-world", daemon=True).start()
 
@@ -523,7 +475,7 @@ class CellServer:
                 return
 
     def endpoints(self) -> dict:
-        return {"ready": True, "camera": self.frames.url(), "robot": self.hses.url(), "gripper": self.modbus.url(),
+        return {"ready": True, "camera": self.frames.url(), "robot": self.hses.url(), "gripper": self.modbus.url,
                 "control": list(self.control.address), "authkey": self.control.authkey.hex(), "pid": os.getpid(),
                 "sim_url": self.url}
 

@@ -147,7 +147,7 @@ def teach_object(session: CellSession, name: str, *, board=None, operator=None, 
         frame = session.capture()
         session.check_stopped()
         say(0.6, f"teach {name}: annotate")
-        if callable(operator) and hasattr(operator, "stand_in"):
+        if getattr(operator, "stand_in", ""):  # a simulated operator says what it stands in for
             result.stand_ins.append(str(operator.stand_in))
         rec, presses, notes = _annotate(session, name, frame, board, operator, out_dir)
         result.presses = presses
