@@ -32,7 +32,8 @@ class CalibrationSection(QWidget):
         self.tcp = cf.TcpWizard()
         from sinref_app.calibration.boards import list_boards
 
-        self.image = ImageView("Detect board (Ctrl+B) shows the board's corners and axes")
+        self.image = ImageView("No board image yet.\nConnect the devices (Ctrl+D), then press 'Camera over the board'"
+                               " and Detect board (Ctrl+B): the board's corners and axes appear here.")
         # board
         board_box = QGroupBox("Board")
         bf = QFormLayout(board_box)

@@ -23,6 +23,11 @@ URL_EXAMPLES = {
 }
 
 
+DEVICES_PLACEHOLDER_OFF = "No camera image: not connected.\nPress Connect (Ctrl+D) to open the devices above."
+DEVICES_PLACEHOLDER_WAIT = "Connected: waiting for the first camera image ..."
+DEVICES_PLACEHOLDER_NO_LIVE = "Live camera image is off: tick 'Live camera image' to see the camera."
+
+
 class _PollSignals(QObject):
     polled = Signal(object)
 
@@ -95,7 +100,8 @@ class DevicesSection(QWidget):
         self.robot_label = QLabel("-")
         self.gripper_label = QLabel("-")
         self.camera_label = QLabel("-")
-        for w in (self.robot_label, self.gripper_label, self.camera_label):
+        # long URLs wrap instead of being cut at the group's edge ("connected: ... sim:/")
+        for w in (self.conn_label, self.robot_label, self.gripper_label, self.camera_label):
             w.setWordWrap(True)
         sform.addRow("Connection", self.conn_label)
         sform.addRow("Robot", self.robot_label)
@@ -119,7 +125,8 @@ class DevicesSection(QWidget):
         right = QVBoxLayout()
         self.live_check = QCheckBox("Live camera image")
         self.live_check.setChecked(True)
-        self.image = ImageView("connect to see the camera")
+        self.image = ImageView(DEVICES_PLACEHOLDER_OFF)
+        self.live_check.toggled.connect(lambda _on: self._update_placeholder())
         right.addWidget(self.live_check)
         right.addWidget(self.image, 1)
         lay = QHBoxLayout(self)
@@ -167,10 +174,21 @@ class DevicesSection(QWidget):
                                       f"{session.camera.intrinsics.width}x{session.camera.intrinsics.height}")
             self.poll()
         else:
+            self.image.set_image(None)  # a stale frame of a closed cell would look live
             self.conn_label.setText("not connected")
             self.robot_label.setText("-")
             self.gripper_label.setText("-")
             self.camera_label.setText("-")
+        self._update_placeholder()
+
+    def _update_placeholder(self) -> None:
+        """The empty camera panel says what to do next: connect, wait, or turn the live image on."""
+        if self.ctl.session is None:
+            self.image.set_placeholder(DEVICES_PLACEHOLDER_OFF)
+        elif not self.live_check.isChecked():
+            self.image.set_placeholder(DEVICES_PLACEHOLDER_NO_LIVE)
+        else:
+            self.image.set_placeholder(DEVICES_PLACEHOLDER_WAIT)
 
     # ------------------------------------------------------------------ polling
     def poll(self) -> None:

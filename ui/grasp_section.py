@@ -72,7 +72,8 @@ class GraspSection(QWidget):
             bar.addWidget(w)
         bar.addStretch(1)
         bar.addWidget(self.tally)
-        self.image = ImageView("Preview plan shows the pick order and grasp poses")
+        self.image = ImageView("No plan yet.\nTeach objects in the Objects section, then press Preview plan (Ctrl+P) to see"
+                               " the pick order and grasp poses, or Grasp all (Ctrl+G).")
         self.plan_table = QTableWidget(0, 3)
         self.plan_table.setHorizontalHeaderLabels(["#", "object", "grasp"])
         self.plan_table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)

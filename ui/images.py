@@ -21,16 +21,30 @@ def to_qimage(rgb: np.ndarray) -> QImage:
 
 
 class ImageView(QLabel):
-    """Shows the last image set, scaled to the label keeping its aspect ratio."""
+    """Shows the last image set, scaled to the label keeping its aspect ratio; while there is none,
+    the ``placeholder`` text says what to do next (kept through resizes and ``set_image(None)``)."""
 
     def __init__(self, placeholder: str = "no image", parent=None) -> None:
         super().__init__(placeholder, parent)
         self.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.setMinimumSize(320, 240)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
-        self.setStyleSheet("QLabel { background: #202124; color: #9aa0a6; }")
+        self.setWordWrap(True)
+        self.setStyleSheet("QLabel { background: #202124; color: #c8ccd0; font-size: 13pt; padding: 12px; }")
+        self.placeholder = placeholder
         self._pix: QPixmap | None = None
         self.image: np.ndarray | None = None
+
+    def set_placeholder(self, text: str) -> None:
+        """Change the "what to do next" text (shown only while no image is set)."""
+        self.placeholder = text
+        if self._pix is None:
+            self.setText(text)
+
+    @property
+    def showing_placeholder(self) -> bool:
+        """True while the label shows the placeholder text instead of an image."""
+        return self._pix is None and self.text() == self.placeholder
 
     def set_image(self, rgb: np.ndarray | None) -> None:
         self.image = None if rgb is None else np.asarray(rgb)
@@ -39,7 +53,10 @@ class ImageView(QLabel):
 
     def _rescale(self) -> None:
         if self._pix is None:
-            self.setPixmap(QPixmap())
+            # setPixmap(QPixmap()) would clear the label's text: the panel went black, without the
+            # placeholder, on every resize before the first image
+            if self.text() != self.placeholder:
+                self.setText(self.placeholder)
             return
         self.setPixmap(self._pix.scaled(self.size(), Qt.AspectRatioMode.KeepAspectRatio,
                                         Qt.TransformationMode.SmoothTransformation))

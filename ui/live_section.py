@@ -30,7 +30,8 @@ class LiveSection(QWidget):
         self.ctl = ctl
         self.last_report = None
         self.last_overlay = None
-        self.image = ImageView("press Find (Ctrl+F) to locate the onboarded objects")
+        self.image = ImageView("No find yet.\nPress Find now (Ctrl+F) to locate the onboarded objects: their poses and"
+                               " scores appear here.")
         self.find_btn = QPushButton("Find now (Ctrl+F)")
         self.find_btn.clicked.connect(self.find_now)
         self.continuous = QCheckBox("Continuous")
