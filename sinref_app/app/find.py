@@ -43,10 +43,14 @@ class FoundPose:
     accepted: bool = False
     reason: str = ""
     centre_depth_m: float = float("inf")
+    #: angle (degrees) between this view's and the reference's viewing directions in the object's
+    #: frame (:func:`sinref_app.grasping.viewpoint.viewpoint_gap_deg`); None without a pose
+    gap_deg: float | None = None
 
     def to_json(self) -> dict:
         return {"name": self.name, "found": self.found, "identity_score": float(self.identity_score),
                 "score": float(self.score), "accepted": self.accepted, "reason": self.reason,
+                "gap_deg": None if self.gap_deg is None else round(float(self.gap_deg), 1),
                 "T_obj2base": None if self.T_obj2base is None else np.round(self.T_obj2base, 6).tolist()}
 
 
@@ -60,7 +64,8 @@ class FindReport:
     T_flange2base: np.ndarray
     T_cam2base: np.ndarray
     objects: list[FoundPose] = field(default_factory=list)
-    #: which view the frame came from: 0 the find view, k > 0 the session's ``extra_views[k - 1]``
+    #: which view the frame came from: 0 the find view, k > 0 the session's ``extra_views[k - 1]``,
+    #: ``LOOK_AGAIN_VIEW`` a pose chosen for one object (looking again the way it was taught)
     view: int = 0
     timings_s: dict[str, float] = field(default_factory=dict)
     stand_ins: list[str] = field(default_factory=list)
@@ -73,6 +78,10 @@ class FindReport:
         return [o for o in self.objects if o.accepted]
 
 
+#: ``FindReport.view`` of a find from a pose given by the caller (``find_all(T_view=...)``)
+LOOK_AGAIN_VIEW = -1
+
+
 def _estimator(name_or_obj):
     if not isinstance(name_or_obj, str):
         return name_or_obj
@@ -83,19 +92,25 @@ def _estimator(name_or_obj):
 
 def find_all(session: CellSession, references: dict, *, estimator="geometric", min_score: float = DEFAULT_MIN_SCORE,
              progress: Callable[[float, str], None] | None = None, cancel: threading.Event | None = None,
-             move_to_view: bool = True, view: int = 0) -> FindReport:
+             move_to_view: bool = True, view: int = 0, T_view: np.ndarray | None = None) -> FindReport:
     """Find every reference (``{name: ReferenceRecord}``) in one new frame (see module docstring).
-    ``view``: 0 the session's find view, k > 0 its ``extra_views[k - 1]``."""
+    ``view``: 0 the session's find view, k > 0 its ``extra_views[k - 1]``; ``T_view`` (a flange
+    pose, base frame, m) looks from there instead (the report's view is ``LOOK_AGAIN_VIEW``)."""
     say = progress or (lambda f, m: None)
     t0 = time.perf_counter()
-    views = session.views
-    if not 0 <= view < len(views):
-        from sinref_app.errors import InputError
+    if T_view is not None:
+        view = LOOK_AGAIN_VIEW
+        label = "find: camera to look again"
+    else:
+        views = session.views
+        if not 0 <= view < len(views):
+            from sinref_app.errors import InputError
 
-        raise InputError(f"find view {view} does not exist (the session has {len(views)})")
-    T_view = views[view]
+            raise InputError(f"find view {view} does not exist (the session has {len(views)})")
+        T_view = views[view]
+        label = "find: camera to the find view" if view == 0 else f"find: camera to the extra view {view}"
     if move_to_view and T_view is not None:
-        say(0.05, "find: camera to the find view" if view == 0 else f"find: camera to the extra view {view}")
+        say(0.05, label)
         session.go_to_view(T_view)
     frame, T_flange2base = session.capture_posed()
     session.check_stopped()
@@ -124,10 +139,21 @@ def find_all(session: CellSession, references: dict, *, estimator="geometric", m
         fo.T_obj2cam = np.asarray(pe.T_obj2cam, float)
         fo.T_obj2base = obj2base(T_flange2base, session.T_cam2flange, fo.T_obj2cam)
         fo.centre_depth_m = float(apply_T(fo.T_obj2cam, [np.asarray(rec.box_center_m, float)])[0, 2])
+        fo.gap_deg = _gap(rec, fo.T_obj2cam)
         gate = confidence_gate(fo.score, min_score)
         fo.accepted, fo.reason = gate.accepted, gate.reason
     report.timings_s["total"] = time.perf_counter() - t0
     return report
+
+
+def _gap(rec, T_obj2cam: np.ndarray) -> float | None:
+    """The viewpoint gap (degrees) between the reference's view and this one, None if undefined."""
+    from sinref_app.grasping.viewpoint import viewpoint_gap_deg
+
+    try:
+        return viewpoint_gap_deg(np.asarray(rec.T_obj2cam, float), T_obj2cam, np.asarray(rec.box_center_m, float))
+    except ValueError:
+        return None
 
 
 def _find_objects(session, report: FindReport, references: dict, est, say, cancel) -> dict:
@@ -142,4 +168,4 @@ def _find_objects(session, report: FindReport, references: dict, est, say, cance
     return {fo.name: fo for fo in res.objects if fo.name in references and fo.mask is not None}
 
 
-__all__ = ["FindReport", "FoundPose", "find_all"]
+__all__ = ["FindReport", "FoundPose", "LOOK_AGAIN_VIEW", "find_all"]

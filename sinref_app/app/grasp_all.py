@@ -33,6 +33,7 @@ import numpy as np
 
 from sinref_app.app.cell import APPROACH_SPEED, TRAVEL_SPEED, CellSession
 from sinref_app.app.find import FindReport, find_all
+from sinref_app.app.look_again import LookAgainPolicy, LookBudget, LookRecord, look_again, why_look_again
 from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError, UnreachableError
 from sinref_app.geometry.transforms import make_T
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
@@ -58,8 +59,12 @@ class PickOutcome:
     score: float = 0.0
     plan: dict | None = None
     T_obj2base: list | None = None
-    view: int = 0  # the view of the find the last pick was planned from (0: the find view)
+    view: int = 0  # the view of the find the last pick was planned from (0: the find view, -1: a look again)
     history: list = field(default_factory=list)  # (outcome, reason) of every attempt
+    looks: int = 0  # times the camera looked again at it the way it was taught
+    #: the gripper's opening after the last close (mm) and the width the plan expected (mm)
+    grip_mm: float | None = None
+    expected_mm: float | None = None
 
     @property
     def placed(self) -> bool:
@@ -75,6 +80,8 @@ class GraspAllReport:
     finds: int = 0
     timings_s: dict[str, float] = field(default_factory=dict)
     stand_ins: list[str] = field(default_factory=list)
+    #: every look again (:class:`~sinref_app.app.look_again.LookRecord`), in order
+    looks: list = field(default_factory=list)
 
     @property
     def placed(self) -> int:
@@ -89,7 +96,8 @@ class GraspAllReport:
     def to_json(self) -> dict:
         return {"planner": self.planner, "placed": self.placed, "of": len(self.objects), "stopped": self.stopped,
                 "stop_reason": self.stop_reason, "finds": self.finds, "tally": self.tally(),
-                "objects": [o.__dict__ for o in self.objects], "timings_s": self.timings_s, "stand_ins": self.stand_ins}
+                "objects": [o.__dict__ for o in self.objects], "timings_s": self.timings_s, "stand_ins": self.stand_ins,
+                "looks": [r.to_json() for r in self.looks]}
 
 
 def gripper_model(session: CellSession | None) -> GripperModel:
@@ -198,17 +206,35 @@ def _holding(st) -> bool:
     return st.state is GripState.MOVING and (st.position_mm or 0.0) > HELD_MIN_OPENING_MM
 
 
-def execute_pick(session: CellSession, plan: GraspPlan) -> tuple[str, str]:
+def execute_pick(session: CellSession, plan: GraspPlan, info: dict | None = None) -> tuple[str, str]:
     """Run one planned pick through the safety layer; returns (outcome, reason). A motion that
-    fails raises its error with the step it failed in (pre-grasp, approach, lift, carry)."""
+    fails raises its error with the step it failed in (pre-grasp, approach, lift, carry).
+    ``info`` (optional) receives ``grip_mm`` (the gripper's opening after the close) and
+    ``expected_mm`` (the plan's width across the fingers)."""
     step = ["open"]
+    info = {} if info is None else info
     try:
-        return _pick_steps(session, plan, step)
+        return _pick_steps(session, plan, step, info)
     except SinrefError as e:
         raise type(e)(f"{step[0]}: {e}") from e
 
 
-def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str, str]:
+def _level(R_tcp2base: np.ndarray) -> np.ndarray:
+    """The hand's orientation turned by the smallest rotation that points its approach (TCP z)
+    straight down: a part released from a level hand drops into the bin instead of sliding off
+    the tilted fingers (the paper planner carries at its 30-degree grasp tilt)."""
+    from sinref_app.geometry.transforms import rotvec_to_R
+    from sinref_app.grasping.planners import INWARD
+
+    z = R_tcp2base[:, 2]
+    axis = np.cross(z, INWARD)
+    s_, c_ = float(np.linalg.norm(axis)), float(z @ INWARD)
+    if s_ < 1e-9:
+        return R_tcp2base.copy() if c_ > 0 else rotvec_to_R([np.pi, 0.0, 0.0]) @ R_tcp2base
+    return rotvec_to_R(axis / s_ * np.arctan2(s_, c_)) @ R_tcp2base
+
+
+def _pick_steps(session: CellSession, plan: GraspPlan, step: list, info: dict) -> tuple[str, str]:
     from sinref_app.drivers.interfaces import GripState
 
     fl = (lambda T_tcp: flange_target(T_tcp, session.T_tcp2flange))
@@ -230,8 +256,25 @@ def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str,
     step[0] = "close"
     grip.close(force=GRIP_FORCE)
     session.check_stopped()
+    st = _settled_status(session)
+    info["grip_mm"] = None if st.position_mm is None else round(float(st.position_mm), 1)
+    info["expected_mm"] = round(float(plan.width_m) * 1000.0, 1)
+    if st.state is GripState.ARRIVED and (st.position_mm or 0.0) <= HELD_MIN_OPENING_MM:
+        # closed on nothing: back out along the approach instead of lifting an empty hand
+        grip.open()
+        step[0] = "back out"
+        session.move(fl(plan.T_pre), APPROACH_SPEED)
+        return "not caught", f"the fingers closed on nothing (opening {st.position_mm or 0:.1f} mm)"
     step[0] = "lift"
-    session.move(fl(plan.T_lift), APPROACH_SPEED)
+    try:
+        session.move(fl(plan.T_lift), APPROACH_SPEED)
+    except UnreachableError:
+        # the lift is out of the arm's reach (refused before it moved): retreat along the approach
+        if not session.auto_recover or session.stopped.is_set():
+            raise
+        session.recover_fault()
+        step[0] = "retreat"
+        session.move(fl(plan.T_pre), APPROACH_SPEED)
     st = _settled_status(session)
     if not _holding(st):
         grip.open()
@@ -240,11 +283,15 @@ def _pick_steps(session: CellSession, plan: GraspPlan, step: list) -> tuple[str,
     if session.bin_drop is None:
         raise SafetyViolation("no bin configured (bin_drop): cannot place the part")
     step[0] = "carry"
-    # carry it over the bin (from anywhere: up, then a joint move where the arm model solves it), keeping the
-    # hand's orientation so a part held off its centre does not swing; hand down if that is not reachable
+    # carry it over the bin (from anywhere: up, then a joint move where the arm model solves it)
+    # with the hand level (approach straight down, the same wrist turn), so the part drops into
+    # the bin; the hand as it was if level is not reachable, else straight down
     from sinref_app.grasping.planners import INWARD, tcp_pose
 
-    T_place = make_T(plan.T_lift[:3, :3], session.bin_drop)
+    T_here = session.T_flange2base() @ session.T_tcp2flange
+    T_place = make_T(_level(T_here[:3, :3]), session.bin_drop)
+    if not session.reachable(fl(T_place)):
+        T_place = make_T(T_here[:3, :3], session.bin_drop)
     if not session.reachable(fl(T_place)):
         T_place = tcp_pose(session.bin_drop, INWARD, [1.0, 0.0, 0.0], session.finger_axis_tcp)
     session.go_to_view(fl(T_place), joint_speed=CARRY_JOINT_SPEED)
@@ -282,12 +329,14 @@ def _recover(session: CellSession) -> bool:
 def run_grasp_all(session: CellSession, references: dict, *, planner: str = "paper", estimator="geometric",
                   min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[float, str], None] | None = None,
                   cancel: threading.Event | None = None, max_attempts: int = 2,
-                  on_find: Callable[[FindReport], None] | None = None, max_views: int | None = None) -> GraspAllReport:
+                  on_find: Callable[[FindReport], None] | None = None, max_views: int | None = None,
+                  look_policy: LookAgainPolicy | None = LookAgainPolicy()) -> GraspAllReport:
     """Pick every referenced object into the bin (see module docstring). ``on_find(find_report)``
     is called after every find (the window's live view; the benchmark's scoring). ``max_attempts``:
     picks per object (a retry follows "not caught", "dropped" and "collision"); ``max_views``: how
     many of the views (the find view, then the session's ``extra_views``) a find may look from
-    (default all; 1 = the find view only)."""
+    (default all; 1 = the find view only); ``look_policy``: when to look again the way an object
+    was taught (:mod:`sinref_app.app.look_again`; None: never)."""
     if planner not in PLANNERS:
         raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     if not references:
@@ -312,6 +361,60 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
     views = len(session.views)
     n_views = views if max_views is None else max(1, min(int(max_views), views))
     view = 0  # where the next find looks from: the find view, or another side after a failed pick
+    budget = LookBudget(look_policy) if look_policy is not None else None
+
+    def note_find(fr_: FindReport) -> None:
+        report.finds += 1
+        if on_find is not None:
+            on_find(fr_)
+        for s_ in fr_.stand_ins:
+            if s_ not in report.stand_ins:
+                report.stand_ins.append(s_)
+
+    def look_before_grasping(fr_: FindReport, plan_, todo_: dict):
+        """Look again at the object about to be picked when its pose is doubtful, or, when nothing
+        can be picked, at a rejected one; returns (plan, find report) to go on with."""
+        if budget is None:
+            return plan_, fr_
+        if plan_ is not None:
+            names = [plan_.name]
+        else:
+            names = [o.name for o in sorted(fr_.objects, key=lambda o: o.centre_depth_m)
+                     if o.T_obj2base is not None and not o.accepted]
+        for name in names:
+            why = why_look_again(fr_.get(name), budget.policy)
+            if why is None or not budget.allows(name) or cancelled():
+                continue
+            budget.spend(name)
+            outcomes[name].looks += 1
+            say(len(done) / n, f"look again at {name} ({why})")
+            try:
+                rec_, fr2 = look_again(session, fr_, name, todo_, estimator=est, min_score=min_score,
+                                       policy=budget.policy, why=why, cancel=cancel)
+            except SinrefError as e:  # the move there was refused or failed: go on with the first estimate
+                if cancelled() or session.robot.fault is not None and not session.auto_recover:
+                    raise
+                if session.robot.fault is not None:
+                    session.recover_fault()
+                report.looks.append(LookRecord(name, why, gap_before_deg=fr_.get(name).gap_deg,
+                                               score_before=fr_.get(name).score, kept="first", reason=f"look failed: {e}"))
+                continue
+            report.looks.append(rec_)
+            if fr2 is None:
+                continue
+            note_find(fr2)
+            if rec_.kept != "second":
+                continue
+            fo2 = fr2.get(name)
+            out_ = outcomes[name]
+            out_.score = fo2.score
+            p2 = plan_grasps(fr2, {name: todo_[name]}, planner=planner, session=session)[0]
+            if p2.ok:
+                return p2, fr2
+            if plan_ is None:
+                out_.outcome, out_.reason = ("unreachable" if "reachable" in p2.reason else "no grasp"), p2.reason
+            rec_.reason = f"the second estimate has no grasp: {p2.reason}"
+        return plan_, fr_
     try:
         while len(done) < n:
             if cancelled():
@@ -333,12 +436,7 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                         report.stop_reason = f"find failed: {e}"
                     ended = True
                     break
-                report.finds += 1
-                if on_find is not None:
-                    on_find(fr)
-                for s_ in fr.stand_ins:
-                    if s_ not in report.stand_ins:
-                        report.stand_ins.append(s_)
+                note_find(fr)
                 for o in fr.objects:  # what the latest frame says about every object still to do
                     out = outcomes[o.name]
                     out.score = o.score
@@ -352,6 +450,13 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                         outcomes[p.name].outcome, outcomes[p.name].reason = (
                             "unreachable" if "reachable" in p.reason else "no grasp"), p.reason
                 plan = next((p for p in plans if p.ok), None)
+                try:
+                    plan, fr = look_before_grasping(fr, plan, todo)
+                except SinrefError as e:  # STOP during the look, or a fault left to the operator
+                    if not cancelled():
+                        report.stop_reason = f"look again failed: {e}"
+                    ended = True
+                    break
                 if plan is not None or cancelled():
                     break
             if ended or plan is None or cancelled():
@@ -363,10 +468,12 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
             attempts[plan.name] += 1
             out.attempts = attempts[plan.name]
             say((len(done) + 0.5) / n, f"pick {plan.name} (attempt {out.attempts})")
+            grip_info: dict = {}
             try:
-                outcome, reason = execute_pick(session, plan)
+                outcome, reason = execute_pick(session, plan, grip_info)
             except SinrefError as e:
                 outcome, reason = _classify(e), str(e)
+            out.grip_mm, out.expected_mm = grip_info.get("grip_mm"), grip_info.get("expected_mm")
             out.outcome, out.reason = outcome, reason
             out.history.append([outcome, reason])
             if outcome == "stopped" or cancelled():

@@ -178,6 +178,7 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
 
     trefs = {n: refs[n] for n in trial.targets if n in refs}
     last: dict[str, dict] = {}
+    seen: dict[str, list[dict]] = {}  # every find's scoring of each object, in order
 
     def verts(name: str):
         if name not in vertices:
@@ -196,7 +197,10 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
                 V = verts(o.name)
                 d["adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], V)
                 d["rot_adds"] = surface_error(o.T_obj2base, T_gt, ref2model[o.name], V, centred=True)
+            d["gap_deg"] = o.gap_deg
+            d["view"] = fr.view
             last[o.name] = d
+            seen.setdefault(o.name, []).append(d)
 
     t = time.perf_counter()
     report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find)
@@ -218,10 +222,23 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
                      "axis_err_deg": None if pe is None else round(pe[1], 1),
                      "adds_mm": None if info.get("adds") is None else round(info["adds"] * 1000, 1),
                      "rot_adds_mm": None if info.get("rot_adds") is None else round(info["rot_adds"] * 1000, 1),
-                     "view": o.view, "history": o.history})
+                     "view": o.view, "history": o.history, "looks": o.looks, "grip_mm": o.grip_mm,
+                     "expected_mm": o.expected_mm, "finds": [_brief(x) for x in seen.get(o.name, [])]})
     return {"trial": trial.index, "planner": planner, "placement": trial.placement, "success": all(o["in_bin"] for o in objs),
             "objects": objs, "distractors": [o.name for o in trial.objects if o.role == "distractor"],
-            "finds": report.finds, "seconds": round(seconds, 2), "stopped": report.stopped}
+            "finds": report.finds, "seconds": round(seconds, 2), "stopped": report.stopped,
+            "looks": [r.to_json() for r in report.looks]}
+
+
+def _brief(d: dict) -> dict:
+    """One find's scoring of one object, for the trial JSON: the view it was taken from (-1: a look
+    again), the viewpoint gap (deg), the pose error (box centre mm, axis deg) and ADD-S (mm)."""
+    pe = d.get("pose_err")
+    return {"view": d.get("view"), "gap_deg": None if d.get("gap_deg") is None else round(float(d["gap_deg"]), 1),
+            "iou": None if d.get("iou") is None else round(float(d["iou"]), 3),
+            "centre_err_mm": None if pe is None else round(pe[0] * 1000, 1),
+            "axis_err_deg": None if pe is None else round(pe[1], 1),
+            "adds_mm": None if d.get("adds") is None else round(d["adds"] * 1000, 1)}
 
 
 def summarise(records: list[dict], planner: str) -> dict:
