@@ -11,6 +11,9 @@ E-stop chain (``hardware-facts.md`` §7):
 * a confirmation callback runs before each motion; without one, motion needs ``assume_yes=True``
   (headless runs must opt in explicitly);
 * ``dry_run=True`` checks and records motions without sending them;
+* a move shorter than :data:`MIN_MOVE_M` (1 mm) and :data:`MIN_MOVE_RAD` (0.5 deg) at the flange is
+  checked like any other, then neither confirmed nor sent (nothing for an operator to judge; a
+  "move of 0 mm" dialog teaches them to click yes without reading); it is reported as skipped;
 * watchdogs: a deadline per move (``move_timeout_s``) stops a move that does not finish; for
   ``wait=False`` moves a monitor thread polls the status and stops the robot on an alarm or when
   the caller stops calling :meth:`SafeRobot.kick` within ``heartbeat_s``;
@@ -41,6 +44,12 @@ REDUCED_LINEAR_SPEED = 0.25  # m/s, ISO 10218 manual reduced speed
 DEFAULT_LINEAR_ACCEL = 1.0  # m/s^2
 DEFAULT_JOINT_SPEED = np.deg2rad(30.0)  # rad/s
 DEFAULT_JOINT_ACCEL = np.deg2rad(90.0)  # rad/s^2
+#: a move is "tiny" (not asked, not sent) when the flange moves less than both of these
+MIN_MOVE_M = 0.001  # m, flange translation
+MIN_MOVE_RAD = np.deg2rad(0.5)  # rad, flange rotation
+#: without forward kinematics a joint move is tiny only when no joint turns more than this: at
+#: 1.2 m of reach 0.045 deg moves the flange by under 1 mm
+MIN_JOINT_MOVE_RAD = np.deg2rad(0.045)
 
 
 @dataclass(frozen=True)
@@ -79,23 +88,108 @@ class SafetyLimits:
     monitor_margin_m: float = 0.01
 
 
+def _rotation_rad(R_a: NDArray[np.float64], R_b: NDArray[np.float64]) -> float:
+    """Angle (rad) of the rotation taking ``R_a`` to ``R_b``."""
+    c = (np.trace(np.asarray(R_a, float).T @ np.asarray(R_b, float)) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
 @dataclass(frozen=True)
 class MotionRequest:
-    """What the operator is asked to confirm."""
+    """What the operator is asked to confirm.
+
+    ``target``: T_flange2base (4x4, base frame, metres) for ``"linear"``, joints (rad) for
+    ``"joints"``. ``T_target``: the target flange pose in the base frame for either kind (None for a
+    joint move without forward kinematics). ``speed``: m/s (linear) or rad/s (joints).
+    """
 
     kind: str  # "linear" or "joints"
     target: NDArray[np.float64]  # T_flange2base (4x4) or joints (rad)
     current: RobotStatus
     speed: float
     accel: float
+    T_target: NDArray[np.float64] | None = None
+
+    @property
+    def T_goal(self) -> NDArray[np.float64] | None:
+        """The target flange pose T_flange2base (base frame, m), when known."""
+        if self.kind == "linear":
+            return np.asarray(self.target, float)
+        return None if self.T_target is None else np.asarray(self.T_target, float)
+
+    def length(self) -> tuple[float | None, float | None]:
+        """(flange translation in m, flange rotation in rad) of the move; None where unknown."""
+        T1 = self.T_goal
+        if T1 is None:
+            return None, None
+        T0 = np.asarray(self.current.T_flange2base, float)
+        return float(np.linalg.norm(T1[:3, 3] - T0[:3, 3])), _rotation_rad(T0[:3, :3], T1[:3, :3])
+
+    def max_joint_change_rad(self) -> float | None:
+        """The largest joint change (rad) of a joint move (None for a linear move or unknown joints)."""
+        if self.kind != "joints" or self.current.joints_rad is None:
+            return None
+        q0 = np.asarray(self.current.joints_rad, float).ravel()
+        q1 = np.asarray(self.target, float).ravel()
+        return float(np.max(np.abs(q1 - q0))) if q0.shape == q1.shape and q0.size else None
+
+    def is_tiny(self) -> bool:
+        """Shorter than :data:`MIN_MOVE_M` and :data:`MIN_MOVE_RAD` at the flange (a joint move also
+        needs every joint to turn less than 0.5 deg; without forward kinematics less than
+        :data:`MIN_JOINT_MOVE_RAD`)."""
+        d, a = self.length()
+        if self.kind == "joints":
+            dq = self.max_joint_change_rad()
+            if dq is None:
+                return False
+            if d is None:
+                return dq < MIN_JOINT_MOVE_RAD
+            if dq >= MIN_MOVE_RAD:
+                return False
+        return d is not None and a is not None and d < MIN_MOVE_M and a < MIN_MOVE_RAD
+
+    def length_text(self) -> str:
+        d, a = self.length()
+        if d is None:
+            dq = self.max_joint_change_rad()
+            return "unknown at the flange" + (f" (largest joint change {np.rad2deg(dq):.1f} deg)" if dq else "")
+        return f"{d * 1000:.1f} mm, turning {np.rad2deg(a):.1f} deg"
+
+    def speed_text(self) -> str:
+        if self.kind == "linear":
+            return f"{self.speed * 1000:.0f} mm/s on a straight line"
+        return f"{np.rad2deg(self.speed):.1f} deg/s per joint (a joint move: the path is not a straight line)"
 
     def describe(self) -> str:
+        """One line: the kind, the length at the flange and the speed (logs, the command line)."""
         if self.kind == "linear":
             cur, tgt = self.current.T_flange2base[:3, 3], self.target[:3, 3]
             return (f"linear move of the flange from {np.round(cur, 4).tolist()} to {np.round(tgt, 4).tolist()} m"
                     f" ({np.linalg.norm(tgt - cur) * 1000:.1f} mm) at {self.speed * 1000:.0f} mm/s")
-        return (f"joint move from {np.round(np.rad2deg(self.current.joints_rad), 2).tolist()} to "
-                f"{np.round(np.rad2deg(self.target), 2).tolist()} deg at {np.rad2deg(self.speed):.1f} deg/s")
+        return f"joint move of {self.length_text()} at {np.rad2deg(self.speed):.1f} deg/s per joint"
+
+    def details(self, T_tcp2flange: ArrayLike | None = None, purpose: str = "") -> str:
+        """Several lines for an operator's confirmation: what for, the target TCP (base frame, mm and
+        roll/pitch/yaw in deg; the flange where no TCP is given), the length and the speed."""
+        lines = [f"What for: {purpose}"] if purpose else []
+        T1 = self.T_goal
+        what = "TCP"
+        if T1 is not None:
+            if T_tcp2flange is not None:
+                T1 = T1 @ np.asarray(T_tcp2flange, float)
+            else:
+                what = "flange"
+            p = T1[:3, 3] * 1000.0
+            rpy = Rotation.from_matrix(T1[:3, :3]).as_euler("xyz", degrees=True)
+            lines.append(f"Target {what}: x {p[0]:.1f}, y {p[1]:.1f}, z {p[2]:.1f} mm; roll {rpy[0]:.1f}, "
+                         f"pitch {rpy[1]:.1f}, yaw {rpy[2]:.1f} deg (robot base frame)")
+        else:
+            lines.append("Target TCP: not known (no arm model for this joint move)")
+        lines.append(f"Length: {self.length_text()}")
+        lines.append(f"Speed: {self.speed_text()}")
+        if self.kind == "joints":
+            lines.append("Joints (deg): " + ", ".join(f"{v:.1f}" for v in np.rad2deg(np.asarray(self.target).ravel())))
+        return "\n".join(lines)
 
 
 @dataclass
@@ -134,6 +228,7 @@ class SafeRobot:
         self.fault: str | None = None
         self.events: list[str] = []
         self.planned: list[MotionRequest] = []  # dry-run record
+        self.skipped: list[MotionRequest] = []  # tiny moves neither confirmed nor sent
         self._monitor: _Monitor | None = None
         self._last_kick = time.monotonic()
 
@@ -252,7 +347,8 @@ class SafeRobot:
 
     def _preconditions(self) -> RobotStatus:
         if self.fault is not None:
-            raise SafetyViolation(f"a previous fault is latched ({self.fault}); inspect the cell, then reset alarms")
+            raise SafetyViolation(f"a previous fault is latched ({self.fault}); inspect the cell, then press "
+                                  "Acknowledge (in the window) or reset alarms")
         st = self.robot.status()
         if st.moving:  # the running move (and its monitor) stay as they are
             raise SafetyViolation("the robot is still moving; wait for it (wait_idle) or stop it first")
@@ -284,10 +380,20 @@ class SafeRobot:
                     timeout_s: float = 60.0) -> None:
         st = self._preconditions()
         q = self.check_joints(joints_rad, speed, accel)
-        req = MotionRequest("joints", q, st, speed, accel)
+        T_fk = None
+        if self.forward_kinematics is not None:
+            try:
+                T_fk = np.asarray(self.forward_kinematics(q), float)
+            except Exception:  # the target's pose is only for the operator's dialog and the tiny-move rule
+                log.debug("forward kinematics failed for the confirmation", exc_info=True)
+        req = MotionRequest("joints", q, st, speed, accel, T_fk)
         self._execute(req, lambda t: self.robot.move_joints(q, speed, accel, wait=wait, timeout_s=t), wait, timeout_s)
 
     def _execute(self, req: MotionRequest, send: Callable[[float], None], wait: bool, timeout_s: float) -> None:
+        if req.is_tiny():  # checked already; too short to be worth a question or a command
+            self.skipped.append(req)
+            self._report(f"not sent, shorter than 1 mm / 0.5 deg: {req.describe()}", logging.INFO)
+            return
         if self.dry_run:
             self.planned.append(req)
             self._report(f"dry run, not sent: {req.describe()}")
@@ -419,4 +525,5 @@ class SafeRobot:
         self.acknowledge_fault()
 
 
-__all__: Sequence[str] = ["Box", "SafetyLimits", "MotionRequest", "SafeRobot", "REDUCED_LINEAR_SPEED"]
+__all__: Sequence[str] = ["Box", "SafetyLimits", "MotionRequest", "SafeRobot", "REDUCED_LINEAR_SPEED", "MIN_MOVE_M",
+                          "MIN_MOVE_RAD"]

@@ -30,6 +30,29 @@ from sinref_app.ui.worker import JobRunner, TaskState
 log = logging.getLogger(__name__)
 
 
+#: what a job's motions are for, in the operator's words (by the job name's first word(s))
+MOTION_PURPOSES = {
+    "camera over board": "put the wrist camera over the calibration board",
+    "hand-eye wizard": "hand-eye calibration: look at the board from the next pose",
+    "view": "look at {rest} on the board, for its annotation",
+    "teach": "look at {rest} on the board, to teach it",
+    "put back": "take the arm back to where it was before annotating {rest}",
+    "find": "move the camera to the find view",
+    "plan preview": "move the camera to the find view (plan preview)",
+    "grasp all": "pick the objects into the bin",
+}
+
+
+def motion_purpose(job: str | None) -> str:
+    """What a motion of the job ``job`` is for, in operator terms ("" when no job runs)."""
+    if not job:
+        return ""
+    for key, text in MOTION_PURPOSES.items():
+        if job == key or job.startswith(key + " "):
+            return text.format(rest=job[len(key):].strip() or "the object")
+    return f"the job '{job}'"
+
+
 class _AskRequest:
     def __init__(self, title: str, text: str) -> None:
         self.title, self.text = title, text
@@ -63,7 +86,7 @@ class AppController(QObject):
         self._ask.connect(self._answer)
         self.runner.started.connect(lambda n: self.info(f"job started: {n}"))
         self.runner.finished.connect(self._job_finished)
-        self.runner.failed.connect(lambda n, m: self.error(f"{n} failed: {m}"))
+        self.runner.failed.connect(self._job_failed)
 
     # ------------------------------------------------------------------ log
     def info(self, text: str) -> None:
@@ -193,6 +216,21 @@ class AppController(QObject):
         return self.runner.start(name, fn, *args, on_done=on_done, on_error=on_error, on_partial=on_partial,
                                  **kwargs)
 
+    @property
+    def is_stopped(self) -> bool:
+        """STOP pressed or a safety fault latched: motion is refused until Acknowledge."""
+        from sinref_app.ui.banner import stop_reason
+
+        return stop_reason(self.session) is not None
+
+    def _job_failed(self, name: str, message: str) -> None:
+        if self.is_stopped:  # a refused move while stopped says what gets the cell going again
+            from sinref_app.ui.banner import ACK_HINT
+
+            first, _, rest = message.partition("\n")
+            message = f"{first} - the cell is STOPPED: {ACK_HINT}" + (f"\n{rest}" if rest else "")
+        self.error(f"{name} failed: {message}")
+
     def _job_finished(self, name: str) -> None:
         self._approved_job = None
         self.info(f"job finished: {name}")
@@ -200,16 +238,19 @@ class AppController(QObject):
     # ------------------------------------------------------------------ confirmation (worker thread)
     def confirm_motion(self, request) -> bool:
         """The SafeRobot's confirmation callback; called on the worker thread that moves."""
-        text = request.describe() if hasattr(request, "describe") else str(request)
+        text = summary = request.describe() if hasattr(request, "describe") else str(request)
+        if hasattr(request, "details"):  # what for, target TCP (mm, deg), length, speed
+            T_tcp = getattr(self.session, "T_tcp2flange", None) if self.session is not None else None
+            text = request.details(T_tcp2flange=T_tcp, purpose=motion_purpose(self.runner.name))
         if self.session is not None and getattr(self.session, "stopped", None) is not None \
                 and self.session.stopped.is_set():
             return False
         if self._approved_job is not None and self.runner.busy and self.runner.name == self._approved_job:
-            self._safety_event(f"confirmed with the job '{self._approved_job}': {text}")
+            self._safety_event(f"confirmed with the job '{self._approved_job}': {summary}")
             return True
-        return self.ask_from_worker("Confirm robot motion", text + "\n\nMove the robot?")
+        return self.ask_from_worker("Confirm robot motion", text + "\n\nMove the robot? (STOP: Esc)", summary)
 
-    def ask_from_worker(self, title: str, text: str) -> bool:
+    def ask_from_worker(self, title: str, text: str, log_text: str | None = None) -> bool:
         if threading.current_thread() is threading.main_thread():
             return bool(self.asker(title, text))
         req = _AskRequest(title, text)
@@ -222,7 +263,8 @@ class AppController(QObject):
                 break
         if req in self._pending:
             self._pending.remove(req)
-        self._safety_event(("confirmed by the operator: " if req.answer else "declined: ") + text.splitlines()[0])
+        self._safety_event(("confirmed by the operator: " if req.answer else "declined: ")
+                           + (log_text or text.splitlines()[0]))
         return req.answer
 
     @Slot(object)

@@ -1,7 +1,10 @@
 """The operator's main window: five sections, an always-visible STOP, a job bar and the log.
 
-Layout: a top bar (STOP, Acknowledge, the running job with its progress and Cancel), the sections
-as tabs (Devices, Calibration, Objects, Live, Grasp) and a log panel with the safety events below.
+Layout: a top bar (STOP, Acknowledge, the cell-state banner, the project), the job bar below it (the
+running job's stage, its forward-only progress, what remains, Cancel), the sections as tabs
+(Devices, Calibration, Objects, Live, Grasp) and a log panel with the safety events below. The
+banner (:mod:`sinref_app.ui.banner`) is the persistent state; the status bar only shows transient
+messages.
 
 Keyboard (application-wide): Esc STOP; Ctrl+Shift+A acknowledge; Ctrl+1..5 sections; Ctrl+D
 connect/disconnect; Ctrl+O open project; Ctrl+B detect board; Ctrl+H hand-eye wizard; Ctrl+T teach;
@@ -17,7 +20,9 @@ from pathlib import Path
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QAction, QColor, QKeySequence, QTextCharFormat
 from PySide6.QtWidgets import (QDockWidget, QFileDialog, QHBoxLayout, QLabel, QMainWindow, QPlainTextEdit,
-                               QProgressBar, QPushButton, QTabWidget, QVBoxLayout, QWidget)
+                               QProgressBar, QPushButton, QSizePolicy, QTabWidget, QVBoxLayout, QWidget)
+
+from sinref_app.ui.banner import CellStateBanner
 
 from sinref_app.ui.calibration_section import CalibrationSection
 from sinref_app.ui.controller import AppController
@@ -52,11 +57,16 @@ class MainWindow(QMainWindow):
         self.stop_btn.clicked.connect(self.stop)
         self.ack_btn = QPushButton("Acknowledge")
         self.ack_btn.clicked.connect(self.ctl.acknowledge)
+        self.banner = CellStateBanner(self.ctl)
         self.job_label = QLabel("idle")
+        # a long stage message must not widen the window (clipped labels at 1280 px): the label may
+        # shrink, its tooltip keeps the whole line
+        self.job_label.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         self.job_bar = QProgressBar()
         self.job_bar.setRange(0, 1000)
         self.job_bar.setValue(0)
-        self.job_bar.setTextVisible(False)
+        self.job_bar.setTextVisible(True)
+        self.job_bar.setFormat("%p %")
         self.cancel_btn = QPushButton("Cancel job")
         self.cancel_btn.setEnabled(False)
         self.cancel_btn.clicked.connect(self.ctl.runner.cancel)
@@ -66,15 +76,15 @@ class MainWindow(QMainWindow):
         top = QHBoxLayout()
         top.addWidget(self.stop_btn)
         top.addWidget(self.ack_btn)
-        top.addSpacing(16)
-        job = QVBoxLayout()
-        job.addWidget(self.job_label)
-        job.addWidget(self.job_bar)
-        top.addLayout(job, 1)
-        top.addWidget(self.cancel_btn)
-        top.addSpacing(16)
+        top.addSpacing(8)
+        top.addWidget(self.banner, 1)
+        top.addSpacing(8)
         top.addWidget(self.project_label)
         top.addWidget(self.project_btn)
+        job = QHBoxLayout()
+        job.addWidget(self.job_label, 3)
+        job.addWidget(self.job_bar, 2)
+        job.addWidget(self.cancel_btn)
 
         # sections --------------------------------------------------------------------------
         self.tabs = QTabWidget()
@@ -92,6 +102,7 @@ class MainWindow(QMainWindow):
         cl = QVBoxLayout(central)
         cl.setContentsMargins(6, 6, 6, 0)
         cl.addLayout(top)
+        cl.addLayout(job)
         cl.addWidget(self.tabs, 1)
         self.setCentralWidget(central)
 
@@ -115,7 +126,8 @@ class MainWindow(QMainWindow):
         self._install_shortcuts()
         for m in self.ctl.startup_messages():
             self.ctl.warn(m)
-        self.statusBar().showMessage("ready: Devices -> Connect (Ctrl+D) opens the simulated cell")
+        # the banner shows the state; the status bar only hints (a transient message)
+        self.statusBar().showMessage("Devices -> Connect (Ctrl+D) opens the devices of the settings", 15000)
 
     # ------------------------------------------------------------------ shortcuts
     def _action(self, keys: str, slot, text: str) -> QAction:
@@ -154,7 +166,7 @@ class MainWindow(QMainWindow):
 
     def stop(self) -> None:
         self.ctl.stop("STOP pressed")
-        self.statusBar().showMessage("STOPPED: inspect the cell, then Acknowledge (Ctrl+Shift+A)")
+        self.banner.refresh()  # at once, not on the next signal
 
     def choose_project(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Open or create a project folder")
@@ -180,19 +192,27 @@ class MainWindow(QMainWindow):
         if level in ("error", "safety"):
             self.statusBar().showMessage(text.splitlines()[0][:160], 8000)
 
+    def _set_job_text(self, text: str) -> None:
+        self.job_label.setText(text)
+        self.job_label.setToolTip(text)
+
     def _job_started(self, name: str) -> None:
-        self.job_label.setText(f"{name} ...")
+        self._set_job_text(f"{name} - starting ...")
         self.job_bar.setValue(0)
         self.cancel_btn.setEnabled(True)
 
     def _job_progress(self, fraction: float, message: str) -> None:
-        self.job_bar.setValue(int(fraction * 1000))
-        if message:
-            self.job_label.setText(f"{self.ctl.runner.name}: {message}")
+        # the runner's fraction is forward-only already (MonotoneProgress); max() keeps the bar so
+        # even if a report of another job slipped in
+        view = self.ctl.runner.view
+        self.job_bar.setValue(max(self.job_bar.value(), int(round(view.fraction * 1000))))
+        self._set_job_text(view.text(self.ctl.runner.name or ""))
 
     def _job_finished(self, name: str) -> None:
-        self.job_label.setText(f"idle (last: {name})")
-        self.job_bar.setValue(1000)
+        view = self.ctl.runner.view
+        self.job_bar.setValue(int(round(view.fraction * 1000)))
+        # a job that failed or was stopped keeps its bar where it ended (it did not finish)
+        self._set_job_text(f"idle (last: {name}, {view.fraction * 100:.0f} %)")
         self.cancel_btn.setEnabled(False)
 
     def _project_changed(self, project) -> None:

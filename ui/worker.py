@@ -8,6 +8,11 @@ and errors as Qt signals, which Qt queues onto the GUI thread (a :class:`QObject
 
 Thread affinity: ``JobRunner`` and its signals live on the GUI thread; ``fn`` runs on a pool thread
 and must never touch a widget.
+
+Progress moves forward only: each job's reports pass through a
+:class:`~sinref_app.app.job_progress.MonotoneProgress` (a flow that restarts its scale, as grasp all
+does for each round, would otherwise move the bar back); ``progress`` carries the shown fraction and
+``view`` the stage and the estimate of what remains.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any
 
 from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
 
+from sinref_app.app.job_progress import MonotoneProgress, ProgressView
 from sinref_app.errors import SinrefError
 
 
@@ -75,8 +81,9 @@ class _Runnable(QRunnable):
 class JobRunner(QObject):
     """Runs one named job at a time; ``busy`` while it runs.
 
-    Signals: ``started(name)``, ``progress(fraction, message)``, ``finished(name)``,
-    ``failed(name, message)``. Per-job callbacks ``on_done(result)`` / ``on_error(message)`` /
+    Signals: ``started(name)``, ``progress(fraction, message)`` (the forward-only fraction, see the
+    module docstring; ``view`` holds the full :class:`ProgressView`), ``finished(name)``,
+    ``failed(name, message)``. ``clock`` times the estimate of what remains (injectable). Per-job callbacks ``on_done(result)`` / ``on_error(message)`` /
     ``on_partial(value)`` run on the GUI thread; ``on_done``/``on_error`` run after the runner is
     free again (``busy`` False), so they may start the next job.
     """
@@ -92,6 +99,9 @@ class JobRunner(QObject):
         self.name: str | None = None
         self.state: TaskState | None = None
         self._signals: _Signals | None = None
+        self.clock: Callable[[], float] | None = None
+        self.tracker: MonotoneProgress | None = None
+        self.view: ProgressView = ProgressView(0.0)
 
     @property
     def busy(self) -> bool:
@@ -107,7 +117,15 @@ class JobRunner(QObject):
         state = TaskState()
         state._emit = sig.progress.emit
         state.partial = sig.partial.emit
-        sig.progress.connect(self.progress)
+        tracker = MonotoneProgress(self.clock) if self.clock is not None else MonotoneProgress()
+
+        def forward(fraction: float, message: str) -> None:  # GUI thread (sig lives there)
+            if self.tracker is not tracker:
+                return  # a late report of a job that ended
+            self.view = tracker.update(fraction, message)
+            self.progress.emit(self.view.fraction, message)
+
+        sig.progress.connect(forward)
         if on_partial is not None:
             sig.partial.connect(on_partial)
         outcome: dict = {}
@@ -117,6 +135,9 @@ class JobRunner(QObject):
         def finished() -> None:
             # the runner is free again BEFORE the callbacks run, so a callback may start the next job
             self.name, self.state, self._signals = None, None, None
+            if outcome.get("error") is None:
+                self.view = tracker.finish()
+            self.tracker = None
             self.finished.emit(name)
             if "error" in outcome:
                 self.failed.emit(name, outcome["error"])
@@ -127,6 +148,7 @@ class JobRunner(QObject):
 
         sig.finished.connect(finished)
         self.name, self.state, self._signals = name, state, sig
+        self.tracker, self.view = tracker, tracker.view()
         self.started.emit(name)
         self.pool.start(_Runnable(fn, state, sig, args, kwargs))
         return state

@@ -1,0 +1,117 @@
+"""Forward progress: one job bar per run with named stages, never moving back, with an estimate of
+what remains (issue 37). The grasp-all flow restarts its scale for each round (0 -> 0.5 -> 0 ...)."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from sinref_app.app.job_progress import MonotoneProgress, format_duration, stage_of
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_a_restarting_sequence_never_moves_the_bar_back_and_still_reaches_the_end():
+    clock = FakeClock()
+    p = MonotoneProgress(clock)
+    raw = [(0.0, "find (0/1 done)"), (0.5, "pick a (attempt 1)"), (0.0, "find (0/1 done)"),
+           (0.5, "pick a (attempt 2)"), (1.0, "grasp all: 1/1 placed")]
+    shown = []
+    for f, m in raw:
+        clock.t += 2.0
+        shown.append(p.update(f, m).fraction)
+    assert shown == sorted(shown) and shown[-1] == 1.0
+    assert shown[3] > shown[1]  # the retry's pick shows progress beyond the first pick
+    assert p.stages == ["find", "pick a", "find", "pick a", "grasp all"]
+    assert p.view().stage_index == 5
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_any_callback_sequence_is_monotone_and_bounded(seed):
+    rng = np.random.default_rng(seed)
+    p = MonotoneProgress(FakeClock())
+    values = list(rng.uniform(-0.5, 1.5, 200)) + [float("nan"), float("inf"), -float("inf"), None]
+    rng.shuffle(values)
+    last = 0.0
+    for v in values:
+        f = p.update(v, "step").fraction
+        assert last <= f <= 1.0
+        last = f
+    assert p.finish().fraction == 1.0 and p.finish().remaining_s == 0.0
+
+
+def test_the_estimate_of_what_remains_follows_the_elapsed_time():
+    clock = FakeClock()
+    p = MonotoneProgress(clock)
+    assert p.update(0.0, "find").remaining_s is None  # nothing to extrapolate from yet
+    clock.t += 10.0
+    v = p.update(0.25, "pick")
+    assert v.remaining_s == pytest.approx(30.0)  # 10 s for a quarter: 30 s for the rest
+    assert "about 30 s left" in v.text("grasp all") and "25 %" in v.text("grasp all")
+    assert format_duration(125.2) == "2 min 06 s"
+    assert stage_of("find: camera to the find view") == "find"
+
+
+def _fake_grasp_all(monkeypatch):
+    """Patch the grasp-all flow's find / plan / pick steps with fakes: object ``a`` is not caught
+    once, then placed; ``b`` is placed. The flow's own loop makes the progress calls."""
+    from types import SimpleNamespace as NS
+
+    import sinref_app.app.grasp_all as ga
+    from sinref_app.app.find import FindReport, FoundPose
+
+    outcomes = {"a": ["not caught", "placed"], "b": ["placed"]}
+
+    def find_all(session, todo, *a, **kw):  # every object found with a confident pose
+        objs = [FoundPose(n, found=True, score=0.99, T_obj2cam=np.eye(4), T_obj2base=np.eye(4), accepted=True)
+                for n in todo]
+        return FindReport(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4)), None, np.eye(4), np.eye(4), objs)
+
+    def plan_grasps(fr, todo, *a, **kw):
+        return [NS(ok=True, name=n, reason="", to_json=lambda: {}) for n in sorted(todo)]
+
+    monkeypatch.setattr(ga, "find_all", find_all)
+    monkeypatch.setattr(ga, "plan_grasps", plan_grasps)
+    monkeypatch.setattr(ga, "execute_pick", lambda session, plan, *a, **kw: (outcomes[plan.name].pop(0), "fake"))
+    monkeypatch.setattr(ga, "_recover", lambda *a, **kw: True)
+    session = NS(stand_ins=[], views=[np.eye(4)], stopped=threading.Event(), stop_reason="")
+    return ga, session
+
+
+def test_the_job_bar_is_monotone_over_a_whole_grasp_all(qtbot, make_window, monkeypatch):
+    ga, session = _fake_grasp_all(monkeypatch)
+    win = make_window()
+    clock = FakeClock()
+    win.ctl.runner.clock = clock
+    raw, bar, labels = [], [], []
+
+    def job(state):
+        def progress(f, m):
+            raw.append(f)
+            clock.t += 1.0
+            state.progress(f, m)
+
+        return ga.run_grasp_all(session, {"a": None, "b": None}, estimator=object(), progress=progress)
+
+    win.ctl.runner.progress.connect(lambda f, m: (bar.append(win.job_bar.value()), labels.append(win.job_label.text())))
+    got, failed = [], []
+    win.ctl.run_job("grasp all", job, on_done=got.append, on_error=failed.append)
+    qtbot.waitUntil(lambda: bool(got or failed), timeout=10_000)
+    assert not failed, failed
+    assert got[0].placed == 2
+    assert any(b < a for a, b in zip(raw, raw[1:])), raw  # the flow's own reports do go back ...
+    assert bar == sorted(bar) and len(bar) == len(raw), (raw, bar)  # ... the window's bar never does
+    assert win.job_bar.value() == 1000
+    assert any("stage" in t and "pick a" in t for t in labels)
+    assert any("left" in t for t in labels)  # an estimate of what remains
+    grasp = win.sections["grasp"]
+    pct = [int(grasp.progress_list.item(i).text().split("%")[0]) for i in range(grasp.progress_list.count())]
+    assert pct == sorted(pct) and pct[-1] == 100, pct
