@@ -82,6 +82,7 @@ class AppController(QObject):
         self.dialog_parent: QWidget | None = None
         self._approved_job: str | None = None
         self._pending: list[_AskRequest] = []
+        self._dialogs: list[QMessageBox] = []  # open confirmation dialogs (STOP closes them: "no")
         self.stop_times: list[float] = []  # perf_counter of each STOP press (bench)
         self._ask.connect(self._answer)
         self.runner.started.connect(lambda n: self.info(f"job started: {n}"))
@@ -277,10 +278,22 @@ class AppController(QObject):
             req.done.set()
 
     def _ask_dialog(self, title: str, text: str) -> bool:
-        r = QMessageBox.question(self.dialog_parent, title, text,
-                                 QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
-                                 QMessageBox.StandardButton.No)
-        return r == QMessageBox.StandardButton.Yes
+        """A modal Yes/No question with a STOP button (STOP halts the cell and answers No)."""
+        from sinref_app.ui.stop_guard import add_stop_button
+
+        box = QMessageBox(QMessageBox.Icon.Question, title, text,
+                          QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No, self.dialog_parent)
+        box.setDefaultButton(QMessageBox.StandardButton.No)
+        add_stop_button(box, lambda: self.stop("STOP pressed in a dialog"))
+        self._dialogs.append(box)
+        try:
+            box.exec()
+            yes = box.clickedButton() is not None and box.clickedButton() is box.button(
+                QMessageBox.StandardButton.Yes)
+        finally:
+            self._dialogs.remove(box)
+            box.deleteLater()
+        return yes
 
     # ------------------------------------------------------------------ STOP
     def stop(self, reason: str = "STOP pressed") -> None:
@@ -290,6 +303,8 @@ class AppController(QObject):
         for req in list(self._pending):  # a waiting confirmation is answered "no"
             req.answer = False
             req.done.set()
+        for box in list(self._dialogs):  # ... and its dialog closes
+            box.reject()
         if self.session is not None:
             try:
                 self.session.stop(reason)

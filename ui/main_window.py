@@ -30,6 +30,7 @@ from sinref_app.ui.devices_section import DevicesSection
 from sinref_app.ui.grasp_section import GraspSection
 from sinref_app.ui.live_section import LiveSection
 from sinref_app.ui.objects_section import ObjectsSection
+from sinref_app.ui.stop_guard import StopGuard
 
 SECTIONS = ("devices", "calibration", "objects", "live", "grasp")
 LOG_COLOURS = {"info": "#d0d0d0", "warn": "#f5b942", "error": "#ff6b6b", "safety": "#ff9e4a"}
@@ -124,6 +125,8 @@ class MainWindow(QMainWindow):
         self.ctl.runner.finished.connect(self._job_finished)
         self.ctl.project_changed.connect(self._project_changed)
         self._install_shortcuts()
+        # Esc in any of the app's windows, modal dialogs included, and a STOP in every dialog
+        self.stop_guard = StopGuard(self.stop, self, self).install()
         for m in self.ctl.startup_messages():
             self.ctl.warn(m)
         # the banner shows the state; the status bar only hints (a transient message)
@@ -219,6 +222,7 @@ class MainWindow(QMainWindow):
         self.project_label.setText(f"project: {project.folder.name}" if project is not None else "no project")
 
     def closeEvent(self, e) -> None:  # noqa: N802 (Qt name)
+        self.stop_guard.uninstall()
         if self.ctl.runner.busy:
             self.ctl.stop("window closed during a job")
         self.sections["devices"].shutdown()
