@@ -118,10 +118,12 @@ class AppController(QObject):
         except (OSError, SinrefError) as e:
             self.warn(f"settings not saved: {e}")
 
-    def open_project(self, folder: str | Path) -> None:
+    def open_project(self, folder: str | Path, *, create: bool = True) -> None:
+        """Open the project in ``folder``; ``create=False`` refuses a folder without a project
+        (:class:`~sinref_app.errors.MissingFileError`) instead of making a new one."""
         from sinref_app.app.project import Project
 
-        self.project = Project.open(folder)
+        self.project = Project.open(folder, create=create)
         self.update_settings(last_project=str(Path(folder).resolve()))
         self.info(f"project: {self.project.folder} ({len(self.project.object_names())} objects)")
         self.project_changed.emit(self.project)
@@ -135,9 +137,15 @@ class AppController(QObject):
     def open_last_project(self, default: Path | None = None) -> None:
         """The last project, else ``default`` (else :meth:`default_project_folder`), so a first start
         with no configuration can onboard objects at once."""
-        folder = self.settings.last_project or str(default or self.default_project_folder())
-        if not folder:
-            return
+        from sinref_app.app.project import is_project
+
+        last = self.settings.last_project
+        if last and not is_project(last):
+            # moved, deleted or on a drive not mounted: say so instead of making an empty one there
+            self.warn(f"the last project {last} is not there any more; opening the default project "
+                      "(Ctrl+O opens another)")
+            last = None
+        folder = last or str(default or self.default_project_folder())
         try:
             self.open_project(folder)
         except SinrefError as e:

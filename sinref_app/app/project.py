@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sinref_app.errors import CorruptFileError, InputError, MissingFileError
+from sinref_app.errors import CorruptFileError, InputError, MissingFileError, OutputNotWritableError
 from sinref_app.io.atomic import atomic_write_image, atomic_write_json
 
 SCHEMA = "sinref.project"
@@ -33,6 +33,26 @@ VERSION = 1
 CALIBRATION_KINDS = ("hand_eye", "tcp", "intrinsics")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
 THUMB_PX = 96
+
+
+def check_project_folder(folder: str | os.PathLike) -> Path:
+    """The folder as a :class:`Path` if a project can live there: not a file, and no file where
+    one of its parent folders should be (else :class:`InputError`, naming the file)."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"project {folder}: is a file, not a folder; choose a folder for the project")
+    for parent in folder.parents:  # the nearest existing ancestor must be a folder
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"project {folder}: {parent} is a file, not a folder; a project cannot be "
+                                 "created under a file")
+            break
+    return folder
+
+
+def is_project(folder: str | os.PathLike) -> bool:
+    """True where ``folder`` holds a project file (``project.json``); not validated."""
+    return (Path(folder) / "project.json").is_file()
 
 
 def check_object_name(name: str) -> str:
@@ -79,7 +99,7 @@ class Project:
     # ------------------------------------------------------------------ folder
     @classmethod
     def open(cls, folder: str | os.PathLike, *, create: bool = True) -> "Project":
-        folder = Path(folder)
+        folder = check_project_folder(folder)
         meta = folder / "project.json"
         if meta.exists():
             from sinref_app.io.bop import load_json
@@ -94,12 +114,18 @@ class Project:
         elif folder.exists() and any(p.name != "project.json" for p in folder.iterdir()):
             raise InputError(f"{folder} is not empty and not a SinRef project; choose an empty or new folder")
         else:
-            folder.mkdir(parents=True, exist_ok=True)
-            atomic_write_json(meta, {"schema": SCHEMA, "version": VERSION, "name": folder.name,
-                                     "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+                atomic_write_json(meta, {"schema": SCHEMA, "version": VERSION, "name": folder.name,
+                                         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+            except OSError as e:  # permissions, a read-only disk: say so, not a raw errno
+                raise OutputNotWritableError(f"project {folder}: cannot create it ({e.strerror or e})") from e
         p = cls(folder)
-        p.references_dir.mkdir(exist_ok=True)
-        p.calibrations_dir.mkdir(exist_ok=True)
+        try:
+            p.references_dir.mkdir(exist_ok=True)
+            p.calibrations_dir.mkdir(exist_ok=True)
+        except OSError as e:
+            raise OutputNotWritableError(f"project {folder}: cannot write in it ({e.strerror or e})") from e
         return p
 
     @property
