@@ -37,6 +37,9 @@ def register_bench(bsub) -> None:
     p.add_argument("--find-frames", type=int, default=5, help="three-object frames to time find_objects with poses on")
     p.add_argument("--anchor", action="store_true", help="also time shared/bench/baseline_kp.py on the same targets")
     p.add_argument("--anchor-script", default=None, help="path of baseline_kp.py (default: shared/bench/baseline_kp.py)")
+    p.add_argument("--identify", choices=("fit", "look"), default="fit",
+                   help="fit: settle open pairs by posing them (default); look: colour, size and keypoints only")
+    p.add_argument("--scale-frames", type=int, default=3, help="frames to time find_objects on with 1, 3 and 8 onboarded objects")
     p.add_argument("--out", default="bench_perception", help="folder for the report JSON and results CSVs")
     p.set_defaults(func=run)
 
@@ -50,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     from sinref_app.io.results_csv import write_results
     from sinref_app.metrics.evaluation import evaluate_results
     from sinref_app.paths import shared_data_root
-    from sinref_app.bench.perception import bench_frames, bench_real_frame, frames_of
+    from sinref_app.bench.perception import (bench_frames, bench_real_find, bench_real_frame, frames_of, loss_table, target_passes,
+                                             time_by_reference_count)
     from sinref_app.perception.find import proposal_config_for
 
     out = check_output_path(args.out, folder=True, what="--out")
@@ -59,18 +63,74 @@ def run(args: argparse.Namespace) -> int:
     references = build_references(dataset, refs, args.split)
     targets = limit_per_object_targets(list(iter_targets(dataset, args.split, set(references), refs, args.min_visib)), args.limit)
     keys = [(s.scene_id, im, gi) for s, im, gi, _ in targets]
-    report: dict = {"dataset": str(dataset.root), "limit": args.limit, "targets": len(keys)}
+    fit = args.identify == "fit"
+    report: dict = {"dataset": str(dataset.root), "limit": args.limit, "targets": len(keys), "identify": args.identify}
 
-    print(f"perception over {len(frames_of(keys))} frames ({len(keys)} targets, {len(references)} onboarded objects)", file=sys.stderr)
+    print(f"perception over {len(frames_of(keys))} frames ({len(keys)} targets, {len(references)} onboarded objects, "
+          f"identification by {args.identify})", file=sys.stderr)
     estimator = None if args.no_pose else make_estimator(args.estimator)
-    perc = bench_frames(dataset, references, frames_of(keys), args.split, args.min_visib)
+    rows: dict = {}
+    if estimator is not None:
+        # the estimator on the GT masks first: the same targets and estimator as the find's poses below
+        results, stats = predict_dataset(dataset, estimator, refs, args.split, "gt", args.min_visib, args.limit,
+                                         references=references)
+        write_results(out / "results_gt.csv", results)
+        tk = {tuple(k) for k in stats.pop("target_keys")}
+        rows["gt"] = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, tk, vsd=False)
+        rows["gt"]["predict_stats"] = stats
+        gt_results = results
+    perc = bench_frames(dataset, references, frames_of(keys), args.split, args.min_visib, estimator=estimator,
+                        target_keys=set(keys), identify_by_fit=fit)
+    auto_results = perc.pop("results", None)
     report["perception"] = perc
     print("\n== perception (no ground truth used; scored against mask_visib) ==")
     print(f"visible objects {perc['visible_objects']} in {perc['frames']} frames, {perc['proposals_per_frame']:.1f} proposals/frame")
     print(f"proposal recall (IoU>=0.5)   {perc['proposal_recall']:.1f} %   mean best IoU {perc['mean_best_iou']:.3f}")
     print(f"identification accuracy      {perc['identification_accuracy']:.1f} %   mean identified IoU {perc['mean_identified_iou']:.3f}")
     print(f"false finds                  {perc['false_finds']} ({perc['false_finds_per_frame']:.2f} per frame)")
-    print(f"time per frame (median)      {perc['median_frame_s']:.3f} s (proposals {perc['median_proposals_s']:.3f}, identification {perc['median_identify_s']:.3f})")
+    print("lost objects                 " + ", ".join(f"{k} {v}" for k, v in perc["losses"].items()))
+    print(f"time per frame (median)      {perc['median_frame_s']:.3f} s (proposals {perc['median_proposals_s']:.3f}, "
+          f"identification {perc['median_identify_s']:.3f}, poses {perc['median_poses_s']:.3f}; "
+          f"{perc['poses_per_frame']:.1f} poses per frame)")
+
+    if estimator is not None:
+        write_results(out / "results_auto.csv", auto_results)
+        rows["auto"] = evaluate_results(dataset, auto_results, args.split, refs, set(refs), args.min_visib, tk, vsd=False)
+        rows["auto"]["predict_stats"] = {"reasons": perc["no_estimate_reasons"]}
+        report["poses"] = rows
+        print(f"\n== poses [{estimator.name}], same {len(tk)} targets (auto: the find's own poses) ==")
+        print(f"{'masks':>6} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'estimated':>9} {'median s/pose':>13}")
+        for m, rep in rows.items():
+            mm = rep["mean"]
+            print(f"{m:>6} {mm['add_s_01d']:>13.1f} {mm['auc_add_s']:>6.1f} {mm['ar_mssd']:>8.1f} {mm['estimated']:>9} {mm['median_time_s']:>13.3f}")
+        d = rows["auto"]["mean"]["add_s_01d"] - rows["gt"]["mean"]["add_s_01d"]
+        print(f"auto - gt: {d:+.1f} points (target: within 5)")
+        n_none = rows["auto"]["mean"]["targets"] - rows["auto"]["mean"]["estimated"]
+        reasons = perc["no_estimate_reasons"]
+        print(f"auto masks, targets without an estimate: {n_none}" + (
+            " (" + "; ".join(f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:5]) + ")" if reasons else ""))
+        tkl = sorted(tk)
+        gp, ap = target_passes(dataset, gt_results, tkl, args.split), target_passes(dataset, auto_results, tkl, args.split)
+        lt = loss_table(perc["objects"], gp, ap)
+        report["pose_loss_by_mask"] = lt
+        print("where the auto row loses (targets: right with GT masks -> right with auto masks, points of the mean):")
+        for k, v in lt.items():
+            print(f"  {k:<15} {v['targets']:>4} targets  {v['gt_ok']:>4} -> {v['auto_ok']:<4} {v['points']:+6.1f}")
+        report["per_object"] = _per_object(perc, rows)
+        _print_per_object(report["per_object"])
+        report["find_frame"] = _find_frame_timing(dataset, references, keys, estimator, args, rows["gt"], fit)
+
+    if args.scale_frames > 0:
+        frames = frames_of(keys)
+        step = max(1, len(frames) // args.scale_frames)
+        picked = frames[::step][: args.scale_frames]
+        counts = tuple(n for n in (1, 3, 8) if n <= len(references))
+        sc = time_by_reference_count(dataset, references, picked, estimator, counts, args.split, args.min_visib, fit)
+        report["time_by_reference_count"] = sc
+        print(f"\n== time per frame by onboarded objects ({len(picked)} frames, {'with' if estimator else 'without'} poses) ==")
+        for n, v in sc.items():
+            print(f"  {n} objects: {v['median_s']:.3f} s (proposals {v['proposals_s']:.3f}, identification {v['identify_s']:.3f}, "
+                  f"poses {v['poses_s']:.3f}; {v['poses_per_frame']:.1f} poses) = {v['median_s'] / sc[counts[0]]['median_s']:.2f}x one object")
 
     real = Path(args.real) if args.real else shared_data_root() / "real" / "lmo_scene2_im3"
     r = None
@@ -86,37 +146,49 @@ def run(args: argparse.Namespace) -> int:
         print(f"proposal recall (IoU>=0.5) {r['proposal_recall']:.1f} %  mean best IoU {r['mean_best_iou']:.3f}  "
               f"({len(r['objects'])} objects, {r['proposals'][0]} proposals, {r['median_s']:.3f} s)")
         print("  " + "  ".join(f"obj {o['obj_id']} ({o['visib_fract']:.2f} visible): {o['best_iou']:.2f}" for o in r["objects"]))
-
-    if estimator is not None:
-        rows = {}
-        for masks in ("gt", "auto"):
-            results, stats = predict_dataset(dataset, estimator, refs, args.split, masks, args.min_visib, args.limit,
-                                             references=references)
-            write_results(out / f"results_{masks}.csv", results)
-            tk = {tuple(k) for k in stats.pop("target_keys")}
-            rep = evaluate_results(dataset, results, args.split, refs, set(refs), args.min_visib, tk, vsd=False)
-            rep["predict_stats"] = stats
-            rows[masks] = rep
-        report["poses"] = rows
-        print(f"\n== poses [{estimator.name}], same {len(keys)} targets ==")
-        print(f"{'masks':>6} {'ADD(-S)-0.1d%':>13} {'AUC%':>6} {'AR_MSSD%':>8} {'estimated':>9} {'median s/pose':>13}")
-        for m, rep in rows.items():
-            mm = rep["mean"]
-            print(f"{m:>6} {mm['add_s_01d']:>13.1f} {mm['auc_add_s']:>6.1f} {mm['ar_mssd']:>8.1f} {mm['estimated']:>9} {mm['median_time_s']:>13.3f}")
-        d = rows["auto"]["mean"]["add_s_01d"] - rows["gt"]["mean"]["add_s_01d"]
-        print(f"auto - gt: {d:+.1f} points (target: within 5)")
-        reasons = rows["auto"]["predict_stats"]["reasons"]
-        if reasons:
-            print("auto masks, no estimate: " + "; ".join(f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:5]))
-        report["find_frame"] = _find_frame_timing(dataset, references, keys, estimator, args, rows["gt"])
-        if args.anchor:
-            report["speed"] = _anchor_speed(args, dataset, targets, out, rows["gt"])
+        try:
+            rf = bench_real_find(real, dataset, references, estimator, args.min_visib, fit)
+        except SinrefError as e:
+            print(f"real frame find: not run ({e})")
+            rf = None
+        if rf is not None:
+            report["real"]["find"] = rf
+            print(f"find with the set's references (rendered; a real query): proposal recall {rf['proposal_recall']:.1f} %, "
+                  f"identification {rf['identification_accuracy']:.1f} %, false finds {rf['false_finds']}"
+                  + (f", ADD(-S)-0.1d gt {rf['pose_gt']:.1f} % / auto {rf['pose_auto']:.1f} %" if "pose_gt" in rf else ""))
+            for o in rf["objects"]:
+                print(f"  obj {o['obj_id']:>2} ({o['visib_fract']:.2f} visible): best {o['best_iou']:.2f} identified {o['identified_iou']:.2f} "
+                      f"{o['loss']}" + (f"; pose gt {'ok' if o['pose_gt'] else 'x'} auto {'ok' if o['pose_auto'] else 'x'}" if "pose_gt" in o else ""))
+    if estimator is not None and args.anchor:
+        report["speed"] = _anchor_speed(args, dataset, targets, out, rows["gt"])
     atomic_write_json(out / "report.json", report)
     print(f"\nreport: {out / 'report.json'}", file=sys.stderr)
     return 0
 
 
-def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: dict) -> dict:
+def _per_object(perc: dict, rows: dict) -> dict:
+    """{obj_id: identification %, ADD(-S)-0.1d % with GT and auto masks, losses} per object."""
+    gt = {o["obj_id"]: o for o in rows["gt"]["per_object"]}
+    auto = {o["obj_id"]: o for o in rows["auto"]["per_object"]}
+    out = {}
+    for oid in sorted(gt):
+        recs = [o for o in perc["objects"] if o["obj_id"] == oid]
+        losses = {}
+        for o in recs:
+            losses[o["loss"]] = losses.get(o["loss"], 0) + 1
+        out[str(oid)] = {"targets": gt[oid]["targets"], "identification": perc["per_object_identification"].get(str(oid), float("nan")),
+                         "gt": gt[oid]["add_s_01d"], "auto": auto.get(oid, {}).get("add_s_01d", 0.0), "losses": losses}
+    return out
+
+
+def _print_per_object(per: dict) -> None:
+    print(f"{'obj':>5} {'n':>3} {'ident%':>7} {'gt%':>6} {'auto%':>6}  losses (visible objects in the targets' frames)")
+    for oid, v in per.items():
+        ls = ", ".join(f"{k} {n}" for k, n in v["losses"].items() if k != "found")
+        print(f"{oid:>5} {v['targets']:>3} {v['identification']:>7.1f} {v['gt']:>6.1f} {v['auto']:>6.1f}  {ls}")
+
+
+def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: dict, fit: bool = True) -> dict:
     """find_objects with poses on up to ``--find-frames`` frames showing exactly three onboarded
     objects: its total time against the median time of one pose (GT-mask run, same targets)."""
     from sinref_app.perception.find import find_objects
@@ -135,7 +207,8 @@ def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: di
     totals, stages, n_poses = [], [], []
     for sid, im in picked:
         scene = dataset.scene(sid, args.split)
-        res = find_objects(named, scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics, estimator)
+        res = find_objects(named, scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics, estimator,
+                           identify_by_fit=fit)
         totals.append(res.timings["total"])
         stages.append(res.timings)
         n_poses.append(sum(o.estimate is not None for o in res.objects))

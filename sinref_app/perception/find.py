@@ -18,6 +18,8 @@ import numpy as np
 from sinref_app.estimation.interface import PoseEstimate, PoseEstimator
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.io.reference import ReferenceRecord
+from sinref_app.perception.fit import RefPoints
+from sinref_app.perception.fit_assign import FitConfig
 from sinref_app.perception.identify import IdentifyConfig, ReferenceSignature, identify, reference_signature
 from sinref_app.perception.proposals import InstanceProposal, ProposalConfig, propose_instances
 
@@ -58,6 +60,8 @@ class FindResult:
     similarity: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
     cancelled: bool = False
+    #: estimator calls made (identification by fit poses the open pairs; the final pairs' poses are those)
+    n_poses: int = 0
 
     def by_name(self) -> dict[str, FoundObject]:
         return {o.name: o for o in self.objects}
@@ -79,6 +83,7 @@ class SignatureCache:
 
 
 _DEFAULT_CACHE = SignatureCache()
+_POINTS = RefPoints()  # the references' posed-fit points, once per record object
 
 
 def proposal_config_for(references: dict, base: ProposalConfig | None = None) -> ProposalConfig:
@@ -109,6 +114,8 @@ def find_objects(
     proposal_config: ProposalConfig | None = None,
     identify_config: IdentifyConfig | None = None,
     signatures: SignatureCache | None = None,
+    identify_by_fit: bool = True,
+    fit_config: FitConfig | None = None,
 ) -> FindResult:
     """Find each referenced object in the frame (see module docstring).
 
@@ -116,6 +123,13 @@ def find_objects(
     the intrinsics, depth without a valid pixel) raises a typed :class:`sinref_app.errors.InputError`.
     ``cancel()`` is checked between stages and between objects; a cancelled run returns what it
     has, the objects it did not reach with reason "cancelled".
+
+    ``identify_by_fit`` (with an estimator): the pairs colour, size and keypoints leave open are
+    posed and the assignment uses how well each posed reference explains its proposal
+    (:mod:`sinref_app.perception.fit_assign`); a found object's pose is its fit's pose, so only
+    proposals identified as some onboarded object (and their open rivals) are posed, and a mask
+    may be the reference-guided one (split or grown from its proposal). False: look only.
+    ``timings["poses"]`` holds every estimator call, ``timings["identify"]`` the rest.
     """
 
     cancel = cancel or (lambda: False)
@@ -136,8 +150,26 @@ def find_objects(
     t1 = time.perf_counter()
     sigs = [cache.get(references[n]) for n in names]
     ids, S = identify(sigs, proposals, rgb, identify_config)
+    fitted: dict[int, tuple[PoseEstimate, np.ndarray]] = {}  # reference index -> (the fit's pose, its mask)
+    t_fit_poses, n_poses = 0.0, 0
+    if identify_by_fit and estimator is not None and proposals and names:
+        # settle what look leaves open by posing those pairs; the poses of the final pairs are kept
+        from sinref_app.perception.fit_assign import identify_by_fit as settle
+
+        icfg = identify_config or IdentifyConfig()
+        thr = np.array([icfg.min_similarity_piece if p.piece else icfg.min_similarity for p in proposals])
+        atoms = [p.atoms or frozenset([("own", j)]) for j, p in enumerate(proposals)]
+        report("identify by fit", 0.3)
+        out = settle([s.name for s in sigs], [references[n] for n in names], S, thr, atoms, proposals, rgb, depth_m,
+                     intrinsics, estimator, fit_config, _POINTS, cancel)
+        ids = out.identifications
+        for k, ident in enumerate(ids):
+            pf = out.pairs.get((k, ident.proposal)) if ident.proposal is not None else None
+            if pf is not None:
+                fitted[k] = (pf.estimate, pf.mask)
+        t_fit_poses, n_poses = out.pose_s, out.n_poses
     ids = [replace(i, name=n) for i, n in zip(ids, names)]  # the caller's keys, not the records' own names
-    timings["identify"] = time.perf_counter() - t1
+    timings["identify"] = time.perf_counter() - t1 - t_fit_poses
 
     t2 = time.perf_counter()
     objects: list[FoundObject] = []
@@ -146,7 +178,11 @@ def find_objects(
         if ident.proposal is None:
             objects.append(FoundObject(ident.name, None, ident.similarity, None, ident.reason))
             continue
-        mask = proposals[ident.proposal].mask
+        mask = fitted[k][1] if k in fitted else proposals[ident.proposal].mask
+        if k in fitted:  # posed while identifying: the same estimator on the same mask
+            est = fitted[k][0]
+            objects.append(FoundObject(ident.name, mask, ident.similarity, est, "" if est.ok else est.reason, ident.proposal))
+            continue
         if cancelled or cancel():
             cancelled = True
             objects.append(FoundObject(ident.name, mask, ident.similarity, None, "cancelled", ident.proposal))
@@ -155,12 +191,13 @@ def find_objects(
         if estimator is None:
             objects.append(FoundObject(ident.name, mask, ident.similarity, None, "identified (no pose asked for)", ident.proposal))
             continue
+        n_poses += 1
         est = estimator.estimate(references[ident.name], rgb, depth_m, intrinsics, mask)
         objects.append(FoundObject(ident.name, mask, ident.similarity, est, "" if est.ok else est.reason, ident.proposal))
-    timings["poses"] = time.perf_counter() - t2
+    timings["poses"] = time.perf_counter() - t2 + t_fit_poses
     timings["total"] = time.perf_counter() - t0
     report("done", 1.0)
-    return FindResult(objects, proposals, S, timings, cancelled)
+    return FindResult(objects, proposals, S, timings, cancelled, n_poses)
 
 
 def _cancelled(names: list[str], proposals: list[InstanceProposal], timings: dict[str, float], t0: float) -> FindResult:
