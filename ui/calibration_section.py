@@ -8,8 +8,9 @@ All work runs through :mod:`sinref_app.app.calibration_flow` on the worker threa
 from __future__ import annotations
 
 import numpy as np
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
-                               QPlainTextEdit, QPushButton, QSpinBox, QVBoxLayout, QWidget)
+                               QPlainTextEdit, QPushButton, QScrollArea, QSpinBox, QVBoxLayout, QWidget)
 
 from sinref_app.app import calibration_flow as cf
 from sinref_app.errors import SinrefError
@@ -124,12 +125,21 @@ class CalibrationSection(QWidget):
         left.addStretch(1)
         lw = QWidget()
         lw.setLayout(left)
-        lw.setMaximumWidth(400)
+        # the four groups are taller than a 1280 x 800 window leaves: they scroll instead of
+        # pushing the window past the screen (and clipping the rest)
+        scroll = QScrollArea()
+        scroll.setWidget(lw)
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QScrollArea.Shape.NoFrame)
+        scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        scroll.setMinimumWidth(lw.sizeHint().width() + 16)
+        scroll.setMaximumWidth(420)
+        self.results.setMaximumHeight(120)
         right = QVBoxLayout()
         right.addWidget(self.image, 1)
         right.addWidget(self.results)
         lay = QHBoxLayout(self)
-        lay.addWidget(lw)
+        lay.addWidget(scroll)
         lay.addLayout(right, 1)
         ctl.project_changed.connect(lambda p: self.show_stored())
         from PySide6.QtCore import QTimer

@@ -42,7 +42,7 @@ class MainWindow(QMainWindow):
     def __init__(self, ctl: AppController | None = None, *, settings_path: str | Path | None = None) -> None:
         super().__init__()
         self.setWindowTitle("SinRef Studio")
-        self.resize(1280, 820)
+        self.resize(1280, 800)
         self.ctl = ctl or AppController(settings_path, self)
         self.ctl.dialog_parent = self
         self.log_lines: list[tuple[str, str]] = []
@@ -74,18 +74,24 @@ class MainWindow(QMainWindow):
         self.project_label = QLabel("no project")
         self.project_btn = QPushButton("Project ...")
         self.project_btn.clicked.connect(self.choose_project)
-        top = QHBoxLayout()
-        top.addWidget(self.stop_btn)
-        top.addWidget(self.ack_btn)
-        top.addSpacing(8)
-        top.addWidget(self.banner, 1)
-        top.addSpacing(8)
-        top.addWidget(self.project_label)
-        top.addWidget(self.project_btn)
+        # one row beside STOP: the banner over the job bar (a second row would cost the sections
+        # the height a 1280 x 800 screen does not have)
         job = QHBoxLayout()
         job.addWidget(self.job_label, 3)
         job.addWidget(self.job_bar, 2)
         job.addWidget(self.cancel_btn)
+        state = QVBoxLayout()
+        state.setSpacing(2)
+        state.addWidget(self.banner)
+        state.addLayout(job)
+        top = QHBoxLayout()
+        top.addWidget(self.stop_btn)
+        top.addWidget(self.ack_btn)
+        top.addSpacing(8)
+        top.addLayout(state, 1)
+        top.addSpacing(8)
+        top.addWidget(self.project_label)
+        top.addWidget(self.project_btn)
 
         # sections --------------------------------------------------------------------------
         self.tabs = QTabWidget()
@@ -103,7 +109,6 @@ class MainWindow(QMainWindow):
         cl = QVBoxLayout(central)
         cl.setContentsMargins(6, 6, 6, 0)
         cl.addLayout(top)
-        cl.addLayout(job)
         cl.addWidget(self.tabs, 1)
         self.setCentralWidget(central)
 
@@ -117,7 +122,9 @@ class MainWindow(QMainWindow):
         dock.setWidget(self.log)
         dock.setFeatures(QDockWidget.DockWidgetFeature.NoDockWidgetFeatures)
         self.addDockWidget(Qt.DockWidgetArea.BottomDockWidgetArea, dock)
-        self.log.setMinimumHeight(120)
+        self.log.setMinimumHeight(90)
+        # the sections get the height; the log keeps a few lines (the operator can drag it taller)
+        self.resizeDocks([dock], [140], Qt.Orientation.Vertical)
 
         self.ctl.log_line.connect(self.append_log)
         self.ctl.runner.started.connect(self._job_started)

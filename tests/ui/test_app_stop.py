@@ -31,13 +31,19 @@ def test_escape_during_a_move_stops_the_arm_and_the_app_stays_usable(qtbot, make
     scene_for(session.requested_urls).settle(240)  # one more simulated second: the arm holds where it stopped
     assert np.linalg.norm(session.T_flange2base()[:3, 3] - halted) < 0.003
     assert any(level == "safety" and "STOP" in t for level, t in win.log_lines)
+    assert win.banner.state.state == "stopped" and "Acknowledge" in win.banner.text()
     # refused while the fault is latched, usable again after Acknowledge
     win.ctl.asker = lambda title, text: True
     cal.camera_over_board()
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
     assert np.linalg.norm(session.T_flange2base()[:3, 3] - halted) < 0.003
+    refused = [t for level, t in win.log_lines if level == "error"][-1]
+    assert "press Acknowledge" in refused.splitlines()[0], refused  # the refusal says what to do
+    win.banner.refresh()
+    assert win.banner.state.state == "stopped"  # no event overwrote it
     qtbot.keyClick(win, Qt.Key.Key_A, Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.ShiftModifier)
     assert not session.stopped.is_set() and session.robot.fault is None
+    assert win.banner.state.state == "connected"
     cal.camera_over_board()
     qtbot.waitUntil(lambda: cal.board_view is not None or not win.ctl.runner.busy, timeout=60_000)
     assert cal.board_view is not None or win.ctl.runner.busy, win.log_lines[-6:]
