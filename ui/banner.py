@@ -62,8 +62,10 @@ def cell_state(session, job: str | None) -> CellState:
         return CellState("running", f"RUNNING: {job} - STOP (Esc) halts the robot at any time")
     if session is None:
         return CellState("disconnected", "DISCONNECTED - Devices: Connect (Ctrl+D)")
-    urls = getattr(session, "urls", None) or {}
-    robot = urls.get("robot", "")
+    urls = getattr(session, "requested_urls", None) or getattr(session, "urls", None) or {}
+    robot = str(urls.get("robot", ""))
+    if len(robot) > 48:  # a URL cannot wrap: keep the banner one line
+        robot = robot[:47] + "\u2026"
     return CellState("connected", "CONNECTED" + (f" to {robot}" if robot else "") + " - ready")
 
 
@@ -75,7 +77,9 @@ class CellStateBanner(QLabel):
         self.ctl = ctl
         self.setObjectName("cell_state")
         self.setWordWrap(True)
-        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Preferred)
+        # never wider than the space it gets: a long text must not widen the window
+        self.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
+        self.setMinimumWidth(200)
         self.state: CellState | None = None
         for sig in (ctl.session_changed, ctl.stopped, ctl.runner.started, ctl.runner.finished):
             sig.connect(lambda *_: self.refresh())

@@ -28,6 +28,11 @@ DEVICES_PLACEHOLDER_WAIT = "Connected: waiting for the first camera image ..."
 DEVICES_PLACEHOLDER_NO_LIVE = "Live camera image is off: tick 'Live camera image' to see the camera."
 
 
+def _short(url: str, n: int = 40) -> str:
+    """A URL cut to ``n`` characters with an ellipsis (a label cannot wrap a URL)."""
+    return url if len(url) <= n else url[: n - 1] + "\u2026"
+
+
 class _PollSignals(QObject):
     polled = Signal(object)
 
@@ -168,8 +173,12 @@ class DevicesSection(QWidget):
         for cb in self.url_edits.values():
             cb.setEnabled(not on)
         if on:
+            # what the operator asked for (short: "sim://"); what it resolved to (a long endpoint URL
+            # without spaces, which cannot wrap) goes into the tooltip
+            asked = getattr(session, "requested_urls", None) or getattr(session, "urls", {})
             urls = getattr(session, "urls", {})
-            self.conn_label.setText("connected: " + ", ".join(f"{k} {v}" for k, v in urls.items()))
+            self.conn_label.setText("connected: " + ", ".join(f"{k} {_short(v)}" for k, v in asked.items()))
+            self.conn_label.setToolTip("\n".join(f"{k}: {v}" for k, v in urls.items()))
             self.camera_label.setText(f"{getattr(session.camera, 'serial', '?')}, "
                                       f"{session.camera.intrinsics.width}x{session.camera.intrinsics.height}")
             self.poll()

@@ -29,3 +29,22 @@ def test_the_window_fits_1280_by_800_with_nothing_clipped(qtbot, make_window):
         win.show_section(name)
         qtbot.wait(5)
         assert _clipped(win) == [], name
+
+
+def test_a_long_device_url_does_not_widen_the_window(qtbot, make_window):
+    import threading
+    from types import SimpleNamespace as NS
+
+    win = make_window()
+    win.resize(1280, 800)
+    win.sections["devices"].timer.stop()
+    long_url = "hses://127.0.0.1:36213?axes=7&pulses_per_rad=" + ",".join(["100000"] * 7) + "&timeout=20&retries=1"
+    win.ctl.session = NS(robot=NS(fault=None), stopped=threading.Event(), requested_urls={"robot": long_url},
+                         urls={"robot": long_url})
+    try:
+        win.banner.refresh()
+        qtbot.wait(20)
+        assert win.banner.state.state == "connected" and len(win.banner.text()) < 90
+        assert win.minimumSizeHint().width() <= 1280 and win.width() == 1280
+    finally:
+        win.ctl.session = None
