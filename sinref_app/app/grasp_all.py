@@ -131,7 +131,7 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
         raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     g = gripper_model(session)
     cam = find_report.T_cam2base[:3, 3]
-    todo = list(find_report.accepted)
+    todo = [o for o in find_report.accepted if o.name in references]
     scene = _points_base(find_report, None, stride=3) if planner == "pose" else None
     reach = None
     if session is not None:
@@ -408,7 +408,10 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
             fo2 = fr2.get(name)
             out_ = outcomes[name]
             out_.score = fo2.score
-            p2 = plan_grasps(fr2, {name: todo_[name]}, planner=planner, session=session)[0]
+            p2s = plan_grasps(fr2, {name: todo_[name]}, planner=planner, session=session)
+            if not p2s:
+                continue
+            p2 = p2s[0]
             if p2.ok:
                 return p2, fr2
             if plan_ is None:

@@ -34,13 +34,16 @@ class LookAgainPolicy:
     """When and how often to look again. ``gap_deg``: look again when the query's viewing
     direction is further than this from the reference's (object frame); ``low_score``: ... or the
     pose scored below this (the grasp gate itself is lower); ``per_object`` / ``per_scene``: looks
-    allowed; ``max_checks``: viewing-sphere candidates tried for one look (each an IK query)."""
+    allowed; ``max_checks``: viewing-sphere candidates whose reachability is asked for one look
+    (each an IK query; the clearance check before it is cheap and not counted)."""
 
     gap_deg: float = 40.0
     low_score: float = 0.3
     per_object: int = 1
     per_scene: int = 6
-    max_checks: int = 160
+    max_checks: int = 60
+    #: a look must see the object at least this much nearer the reference's viewpoint (degrees)
+    min_gain_deg: float = 20.0
     #: two estimates agree when their box centres are this close and their rotations this similar
     agree_m: float = 0.02
     agree_deg: float = 20.0
@@ -126,14 +129,18 @@ def choose_view(session: CellSession, fo: FoundPose, rec, scene_points: np.ndarr
     T_cam2flange = session.T_cam2flange
     T_flange_of_cam = invert_T(T_cam2flange)
 
-    def acceptable(T_cam2base: np.ndarray) -> bool:
-        T_fl = T_cam2base @ T_flange_of_cam
-        if not camera_clearance_ok(T_cam2base, scene_points, extra_points=[T_fl[:3, 3]]):
-            return False
-        return session.reachable(T_fl)
+    def clear(T_cam2base: np.ndarray) -> bool:
+        return camera_clearance_ok(T_cam2base, scene_points, extra_points=[(T_cam2base @ T_flange_of_cam)[:3, 3]])
 
-    cands = viewing_sphere_poses(fo.T_obj2base, np.asarray(rec.T_obj2cam, float), np.asarray(rec.box_center_m, float))
-    best = nearest_acceptable_view(cands, acceptable, max_checks=policy.max_checks)
+    def reachable(T_cam2base: np.ndarray) -> bool:
+        return session.reachable(T_cam2base @ T_flange_of_cam)
+
+    # only views nearer the reference's viewpoint than the one the object was seen from are worth the move
+    gap_now = fo.gap_deg if fo.gap_deg is not None else 180.0
+    cands = [c for c in viewing_sphere_poses(fo.T_obj2base, np.asarray(rec.T_obj2cam, float),
+                                             np.asarray(rec.box_center_m, float))
+             if c.off_deg <= gap_now - policy.min_gain_deg]
+    best = nearest_acceptable_view(cands, reachable, max_checks=policy.max_checks, prefilter=clear)
     if best is None:
         return None
     return best, best.T_cam2base @ T_flange_of_cam
@@ -182,7 +189,7 @@ def look_again(session: CellSession, first_report: FindReport, name: str, refere
     chosen = choose_view(session, fo, rec, scene_points_base(first_report), policy)
     if chosen is None:
         record.kept = "first" if fo.accepted else "none"
-        record.reason = "no reachable, clear view on the viewing sphere"
+        record.reason = "no reachable, clear view nearer the reference's viewpoint"
         return record, None
     view, T_flange = chosen
     record.off_deg, record.roll_deg = view.off_deg, view.roll_deg

@@ -46,6 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--extra-views", default=None,
                    help="real cell: JSON file with a list of flange poses (4x4, m) for a second look when the find "
                         "view leaves an object unpicked")
+    p.add_argument("--look-again", choices=("on", "off"), default="on",
+                   help="look again the way an object was taught before grasping a doubtful pose (default on)")
     p.add_argument("--confirm", action="store_true", help="allow every motion without asking (sim trials need it)")
     p.set_defaults(func=run)
 
@@ -125,7 +127,8 @@ def run_real(args: argparse.Namespace) -> int:
                                bin_drop=bin_drop, find_view=find_view, extra_views=extra_views)
     try:
         report = run_grasp_all(session, refs, planner="paper" if args.planner == "both" else args.planner,
-                               estimator=args.estimator, progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))
+                               estimator=args.estimator, look_policy=look_policy_from(args),
+                               progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))
     except KeyboardInterrupt:
         session.stop("Ctrl-C")
         raise
@@ -169,7 +172,16 @@ def onboard_pool(session, scene, pool: list[str], out_dir: Path, progress=None) 
     return refs, ref2model, log
 
 
-def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, estimator, vertices: dict) -> dict:
+def look_policy_from(args: argparse.Namespace):
+    """``--look-again on|off`` as the flow's :class:`~sinref_app.app.look_again.LookAgainPolicy`
+    (None: never look again)."""
+    from sinref_app.app.look_again import LookAgainPolicy
+
+    return LookAgainPolicy() if getattr(args, "look_again", "on") == "on" else None
+
+
+def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, estimator, vertices: dict,
+              look_policy="default") -> dict:
     """One trial scene with one planner; returns its scored record (ground truth from the cell's
     control channel; the flow never sees it)."""
     from sinref_app.app.grasp_all import run_grasp_all
@@ -203,7 +215,8 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
             seen.setdefault(o.name, []).append(d)
 
     t = time.perf_counter()
-    report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find)
+    kw = {} if look_policy == "default" else {"look_policy": look_policy}  # "default": the flow's own policy
+    report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find, **kw)
     seconds = time.perf_counter() - t
     present = set(scene.object_names())
     others_in_bin = any(scene.in_bin(o.name) for o in trial.objects if o.role != "target" and o.name in present)
@@ -279,10 +292,11 @@ def run_sim_trials(args: argparse.Namespace) -> int:
     scene = scene_for(session.requested_urls)
     assert scene is not None
     est = _estimator(args.estimator)
+    look = look_policy_from(args)
     records: list[dict] = []
     t0 = time.perf_counter()
     out: dict = {"command": " ".join(sys.argv), "seed": args.seed, "placement": args.placement, "scale": args.scale,
-                 "estimator": args.estimator, "stand_ins": list(session.stand_ins),
+                 "estimator": args.estimator, "look_again": args.look_again, "stand_ins": list(session.stand_ins),
                  "device_urls": dict(session.urls), "requested_urls": dict(session.requested_urls)}
     interrupted = False
     try:
@@ -305,7 +319,7 @@ def run_sim_trials(args: argparse.Namespace) -> int:
         for i in range(args.trials):
             for planner in planners:
                 trial = scene.setup_trial(i, args.seed, args.placement, avail)
-                rec = run_trial(session, scene, trial, refs, ref2model, planner, est, vertices)
+                rec = run_trial(session, scene, trial, refs, ref2model, planner, est, vertices, look_policy=look)
                 records.append(rec)
                 if args.json:  # after every trial: a killed run keeps what it did
                     _write(args.json, out, records, planners, t0, partial=True)

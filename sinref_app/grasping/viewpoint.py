@@ -29,12 +29,14 @@ import numpy as np
 
 from sinref_app.geometry.transforms import invert_T, make_T, rotvec_to_R
 
-#: rings of the viewing sphere searched around the exact matching pose (degrees from it)
-SPHERE_RINGS_DEG: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0)
+#: rings of the viewing sphere searched around the exact matching pose (degrees from it): the
+#: whole sphere, nearest first (a reference taught from a side that now faces the table is seen
+#: best from the nearest side the arm can look from)
+SPHERE_RINGS_DEG: tuple[float, ...] = tuple(float(a) for a in range(0, 181, 10))
 #: directions sampled per ring (the first ring, 0 degrees, is the exact direction only)
 SPHERE_PER_RING = 8
 #: rolls of the camera about its optical axis tried at every direction (degrees; smallest first)
-SPHERE_ROLLS_DEG: tuple[float, ...] = (0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0, 180.0)
+SPHERE_ROLLS_DEG: tuple[float, ...] = (0.0, 45.0, -45.0, 90.0, -90.0, 180.0)
 
 
 def _centre_cam(T_obj2cam: np.ndarray, box_center_obj) -> np.ndarray:
@@ -119,12 +121,18 @@ def viewing_sphere_poses(T_obj2base, T_obj2cam_ref, box_center_obj=(0.0, 0.0, 0.
 
 
 def nearest_acceptable_view(candidates: Iterable[SphereView], acceptable: Callable[[np.ndarray], bool],
-                            max_checks: int | None = None) -> SphereView | None:
-    """The first candidate (they come nearest first) whose ``T_cam2base`` is ``acceptable`` (the
-    caller's reachability and clearance check); None when none is, or after ``max_checks`` tries."""
-    for i, c in enumerate(candidates):
-        if max_checks is not None and i >= max_checks:
+                            max_checks: int | None = None, *, prefilter: Callable[[np.ndarray], bool] | None = None
+                            ) -> SphereView | None:
+    """The first candidate (they come nearest first) whose ``T_cam2base`` passes ``prefilter`` (a
+    cheap check, e.g. clearance; not counted) and is ``acceptable`` (the caller's costly check, e.g.
+    the arm's IK); None when none is, or after ``max_checks`` costly checks."""
+    checks = 0
+    for c in candidates:
+        if prefilter is not None and not prefilter(c.T_cam2base):
+            continue
+        if max_checks is not None and checks >= max_checks:
             break
+        checks += 1
         if acceptable(c.T_cam2base):
             return c
     return None
