@@ -73,6 +73,7 @@ class AnnotatorWidget(QWidget):
         self.out = None if out is None else Path(out)
         self.object_dir = None if object_dir is None else Path(object_dir)
         self.registration = None  # AddViewResult in add-view mode
+        self.border_warning: str | None = None  # set when the object touches the image border
         self.last_update_s = 0.0
         self.last_preview_s = 0.0
         self.preview_box = None  # the box the preview last showed
@@ -175,7 +176,24 @@ class AnnotatorWidget(QWidget):
         self.set_session(session)
         self.show_status(f"reopened the unfinished annotation ({session.presses} key presses)" if resumed else
                          "proposed box: check it in both views, nudge with the keys, then Save")
+        self.warn_if_cut_off()
         return True
+
+    def warn_if_cut_off(self) -> str | None:
+        """Warn (status line, ``border_warning``) when the object touches the image border: part of
+        it is out of view, so the proposed box is likely too small; returns the warning or None."""
+        from sinref_app.annotation.framing import check_session
+
+        self.border_warning = None
+        if self.session is None:
+            return None
+        c = check_session(self.session)
+        if not c.ok:
+            self.border_warning = (f"WARNING: {c.reason}: part of the object may be out of view and the box too "
+                                   "small; check its size, or take the frame from farther away")
+            self.status.setText(self.border_warning)
+            self.status.setStyleSheet("QLabel { color: #b06000; font-weight: bold; }")
+        return self.border_warning
 
     def show_status(self, text: str, error: bool = False) -> None:
         self.status.setText(text)

@@ -1,11 +1,13 @@
 """Objects section: the project's onboarded objects with thumbnails; teach/annotate, import, rename,
 delete, re-annotate.
 
-"Teach on board" runs :func:`sinref_app.app.teach.teach_object` on a worker (the object on the
-board, the camera over it through the safety layer, one frame, the annotator's proposal confirmed
-by the operator; on ``sim://`` the object is staged by the simulated cell). "Annotate frame" opens
-the annotator widget (``sinref_app.ui.annotator_widget``) on a captured frame when it is installed.
-"Import record" copies a reference record folder made elsewhere (validated).
+"Teach on board" brings the object on the board into a view that shows it whole (on ``sim://`` the
+simulated cell stages it) and opens the annotator widget (``sinref_app.ui.annotator_widget``) for
+the person at the window, as "Annotate frame" does. Nobody else presses the keys: the simulated
+operator, which reads the simulator's truth, annotates only where a harness asks for it
+(``simulated_operator = True``, the app benchmark and the docs' screenshots) or passes its own
+``teach_operator``; it is then named in the log as a stand-in. "Import record" copies a reference
+record folder made elsewhere (validated).
 """
 
 from __future__ import annotations
@@ -38,9 +40,12 @@ class ObjectsSection(QWidget):
         self.ctl = ctl
         self.ask_name = self._ask_name_dialog
         self.pick_folder = self._pick_folder_dialog
-        #: the operator function handed to the teach flow (None: accept the annotator's proposal as
-        #: is; tests and the demo pass the simulated operator)
+        #: the operator function handed to the teach flow (None: a person annotates in the widget;
+        #: a harness may pass its own)
         self.teach_operator = None
+        #: harnesses only: on a simulated cell, let the truth-driven simulated operator annotate
+        #: (logged as a stand-in); the window never does this on its own
+        self.simulated_operator = False
         self.annotator_dialog = None
         self.annotator = None
         #: the annotator's 3-D preview (False in tests: the Open3D renderer takes a second to start)
@@ -163,15 +168,21 @@ class ObjectsSection(QWidget):
             raise SinrefError(f"an object named {name!r} exists already; use Re-annotate")
         staging = _staging(session)
         operator = self.teach_operator
-        if operator is None and staging is not None:
-            # nobody at the keyboard on a simulated cell: its simulated operator presses the keys,
-            # and the log says so (the record's stand-ins list it too)
+        if operator is None and self.simulated_operator and staging is not None:
             from sinref_app.annotation.sim_operator import SceneOperator
 
             operator = SceneOperator(staging, name)
         if operator is None:
-            raise SinrefError("Teach on board needs an operator at the annotator: use Annotate frame")
-        by = " by the simulated operator" if getattr(operator, "stand_in", "") else ""
+            # a person annotates: the same view, then the annotator widget (never a silent stand-in)
+            if not annotator_available():
+                raise SinrefError("Teach on board needs the annotator widget, which this build lacks; use Import record")
+            self.ctl.info(f"teach {name}: the annotator opens for you once the object is in view")
+            self._annotate(name, replace)
+            return
+        stand_in = getattr(operator, "stand_in", "")
+        by = f" by a STAND-IN ({stand_in}), no person annotated" if stand_in else ""
+        if stand_in:
+            self.ctl.warn(f"teach {name}: STAND-IN annotator: {stand_in}")
 
         def job(state):
             import tempfile
@@ -185,7 +196,10 @@ class ObjectsSection(QWidget):
                 self.ctl.warn(f"teach {name}: {getattr(result, 'reason', 'no record')}")
                 return
             proj.add_object(result.record, replace=replace)
-            self.ctl.info(f"taught {name}{by} ({result.presses} key presses)")
+            for note in getattr(result, "notes", []):
+                self.ctl.warn(note)
+            self.ctl.info(f"taught {name}{by} ({result.presses} simulated key presses)" if by else
+                          f"taught {name} ({result.presses} key presses)")
             self.refresh()
 
         self.ctl.run_job(f"teach {name}", job, on_done=done)

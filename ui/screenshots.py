@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     grab("calibration")
     session = win.ctl.session
     objs = win.sections["objects"]
+    objs.simulated_operator = True  # no person at these screenshots: the stand-in annotates (logged so)
     win.show_section("objects")
     from sinref_app.drivers.registry import scene_for
 

@@ -127,6 +127,7 @@ def run(url: str, stops: int, planner: str) -> dict:
     out["connect_s"] = time.perf_counter() - t0
     session = win.ctl.session
     objs = win.sections["objects"]
+    objs.simulated_operator = True  # a benchmark has no person at the annotator: the named stand-in
     from sinref_app.drivers.registry import scene_for
 
     scene = scene_for(session.requested_urls)

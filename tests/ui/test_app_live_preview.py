@@ -16,9 +16,11 @@ def test_teach_then_live_find_continuous_and_plan_preview(qtbot, make_window, co
 
     name = scene_for(session.requested_urls).object_names()[0]
     objects.ask_name = lambda title, default: default
+    objects.simulated_operator = True  # the harness's stand-in annotates (a person would, in the widget)
     qtbot.keyClick(win, Qt.Key.Key_T, Qt.KeyboardModifier.ControlModifier)  # Teach on board
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=60_000)
     assert objects.names() == [name], win.log_lines[-4:]
+    assert any(level == "warn" and "STAND-IN" in t for level, t in win.log_lines)  # named, not silent
 
     live = win.sections["live"]
     win.show_section("live")
