@@ -16,15 +16,34 @@ NO_POSE = (230, 40, 40)
 GRASP = (0, 220, 255)
 
 
-def _label(img: np.ndarray, text: str, xy, color) -> None:
+#: label background (RGB): dark and opaque, so a green label stays readable on the green table
+LABEL_BG = (20, 20, 20)
+LABEL_PAD_PX = 3
+
+
+def label_box(img_shape, text: str, xy, scale: float) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)`` pixel rectangle of a label whose text starts near ``xy`` (its baseline
+    left end), moved so the whole rectangle stays inside the image (as far as the image is wide)."""
     import cv2
 
-    x, y = int(xy[0]), int(xy[1])
-    x = min(max(x, 2), img.shape[1] - 8 * len(text))
-    y = min(max(y, 14), img.shape[0] - 4)
+    (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    h, w = img_shape[:2]
+    bw, bh = tw + 2 * LABEL_PAD_PX, th + base + 2 * LABEL_PAD_PX
+    x0 = int(min(max(int(xy[0]) - LABEL_PAD_PX, 0), max(0, w - bw)))
+    y0 = int(min(max(int(xy[1]) - th - LABEL_PAD_PX, 0), max(0, h - bh)))
+    return x0, y0, min(w, x0 + bw), min(h, y0 + bh)
+
+
+def _label(img: np.ndarray, text: str, xy, color) -> None:
+    """Coloured text on a dark box, kept inside the image (it used to run off the right edge)."""
+    import cv2
+
     scale = 0.4 if img.shape[1] <= 400 else 0.5
-    cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA)
+    x0, y0, x1, y1 = label_box(img.shape, text, xy, scale)
+    cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), LABEL_BG, -1)
+    (_tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    cv2.putText(img, text, (x0 + LABEL_PAD_PX, y0 + LABEL_PAD_PX + th), cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1,
+                cv2.LINE_AA)
 
 
 def draw_find_report(report, references: dict, labels: bool = True) -> np.ndarray:
