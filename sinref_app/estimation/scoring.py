@@ -314,10 +314,12 @@ def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_ob
     (support near zero for every pose, the plain ratio then ranks by noise).
     """
     R = Ts[:, :3, :3]
-    P = np.einsum("nij,mj->nmi", R, ref_points_obj) + Ts[:, None, :3, 3]  # (n, M, 3)
+    Rt = R.transpose(0, 2, 1)
+    # batched matmul, not einsum: numpy's einsum has no BLAS path for these and was ~10x slower
+    P = ref_points_obj @ Rt + Ts[:, None, :3, 3]  # (n, M, 3)
     z = P[..., 2]
     front_of_cam = z > 1e-6
-    facing = front_of_cam & (np.einsum("nij,mj,nmi->nm", R, ref_normals_obj, P) < 0.1 * np.linalg.norm(P, axis=-1))
+    facing = front_of_cam & (np.sum((ref_normals_obj @ Rt) * P, axis=-1) < 0.1 * np.linalg.norm(P, axis=-1))
     K = query.intrinsics
     zs = np.where(front_of_cam, z, 1.0)
     u = np.round(K.fx * P[..., 0] / zs + K.cx).astype(np.int64)
@@ -365,7 +367,7 @@ def hull_violations_batch(Ts: np.ndarray, query_points_cam: np.ndarray, hull: Re
     surface by more than ``tau``, or outside the reference silhouette where nothing occludes it.
     Points projecting outside the reference image or onto pixels without depth are neutral."""
     R, t = Ts[:, :3, :3], Ts[:, :3, 3]
-    X = np.einsum("nji,nmj->nmi", R, query_points_cam[None] - t[:, None])  # (n, m, 3) object frame
+    X = (query_points_cam[None] - t[:, None]) @ R  # (n, m, 3) object frame (R^T (q - t), batched matmul)
     out_box = np.any(np.abs(X - hull.box_center) > hull.box_half + tau, axis=-1)
     Rr, tr = hull.T_obj2cam[:3, :3], hull.T_obj2cam[:3, 3]
     Y = X @ Rr.T + tr  # reference camera frame

@@ -210,8 +210,8 @@ def box_resting_hypotheses(
             others += [[j for j in range(3) if j != axis]] * n_yaw
     Rs, others = np.stack(Rs), np.array(others)  # (m, 3, 3), (m, 2)
     B = np.take_along_axis(Rs, others[:, None, :], axis=2)  # (m, 3, 2) in-plane box axes, camera frame
-    S = np.einsum("pi,mij->mjp", Q, B)  # (m, 2, N) point coordinates along them
-    lo, med, hi = np.percentile(S, [edge_percentile, 50.0, 100.0 - edge_percentile], axis=2)
+    S = Q @ B  # (m, N, 2) point coordinates along them (batched matmul: einsum has no BLAS path here)
+    lo, med, hi = np.percentile(S, [edge_percentile, 50.0, 100.0 - edge_percentile], axis=1)
     c_o, h_o = c[others], h[others]  # (m, 2)
     # camera (coordinate 0) on the + side of the points: the +b face is the visible one
     along = np.where(med < 0, hi - c_o - h_o, lo - c_o + h_o)

@@ -176,7 +176,7 @@ def batched_kabsch(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """(B, 4, 4) rigid transforms mapping (B, k, 3) ``X`` onto ``Y`` (unweighted, det +1)."""
     cx = X.mean(axis=1, keepdims=True)
     cy = Y.mean(axis=1, keepdims=True)
-    H = np.einsum("bki,bkj->bij", X - cx, Y - cy)
+    H = (X - cx).transpose(0, 2, 1) @ (Y - cy)
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(np.einsum("bji,bkj->bik", Vt, U)))  # det(V U^T)
     D = np.tile(np.eye(3), (len(X), 1, 1))
@@ -219,7 +219,7 @@ def ransac_rigid(
     if not ok.any():
         return None, np.zeros(n, dtype=bool)
     Ts = batched_kabsch(Xs[ok], Ys[ok])
-    res = np.linalg.norm(np.einsum("bij,nj->bni", Ts[:, :3, :3], X) + Ts[:, None, :3, 3] - Y[None], axis=2)
+    res = np.linalg.norm(X @ Ts[:, :3, :3].transpose(0, 2, 1) + Ts[:, None, :3, 3] - Y[None], axis=2)
     counts = (res < inlier_dist).sum(axis=1)
     best = int(np.argmax(counts))
     inl = res[best] < inlier_dist

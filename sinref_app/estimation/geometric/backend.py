@@ -47,6 +47,11 @@ def _no_keypoints() -> Keypoints3D:
     return Keypoints3D(np.zeros((0, 3)), np.zeros((0, 128), np.float32))
 
 
+def _add_time(q: QueryState, key: str, seconds: float) -> None:
+    """Accumulate ``seconds`` into the stage timing ``key`` of ``q`` (the stage profile)."""
+    q.timings[key] = q.timings.get(key, 0.0) + seconds
+
+
 class GeometricBackend:
     """:class:`sinref_app.estimation.loop.AlignmentBackend` built on FPFH, SIFT, RANSAC and ICP."""
 
@@ -95,15 +100,20 @@ class GeometricBackend:
         cfg, ref_state = self.config, self._ref_state
         if ref_state is None or query_cam.depth_m is None or query_cam.rgb is None or query_cam.intrinsics is None:
             raise ValueError("prepare_reference must run first and the query view needs rgb, depth and intrinsics")
+        t0 = time.perf_counter()
         cloud = prepare_cloud(query_cam.points, query_cam.colors, ref_state.voxel, np.zeros(3), cfg.color_feature_weight)
+        t1 = time.perf_counter()
         kps = (detect_keypoints_3d(query_cam.rgb, query_cam.depth_m, query_cam.mask, query_cam.intrinsics)
                if cfg.use_keypoints else _no_keypoints())
+        t2 = time.perf_counter()
         plane = None
         if cfg.use_support_plane:
             plane = fit_support_plane(query_cam.depth_m, query_cam.mask, query_cam.intrinsics, ref_state.d)
         image = make_query_image(query_cam.depth_m, query_cam.mask, query_cam.rgb, query_cam.intrinsics)
         rgb_blur = blurred_rgb01(query_cam.rgb, query_cam.mask) if cfg.use_appearance else None
-        return QueryState(cloud=cloud, keypoints=kps, image=image, plane=plane, tree=cKDTree(cloud.points), rgb_blur=rgb_blur)
+        q = QueryState(cloud=cloud, keypoints=kps, image=image, plane=plane, tree=cKDTree(cloud.points), rgb_blur=rgb_blur)
+        q.timings.update({"query_cloud": t1 - t0, "query_keypoints": t2 - t1, "query_image": time.perf_counter() - t2})
+        return q
 
     # -- score ----------------------------------------------------------------------------
     def score(self, ref: ReferenceState, q: QueryState, T: np.ndarray) -> PoseScore:
@@ -137,7 +147,7 @@ class GeometricBackend:
         P_ref, P_q = keypoint_matches(ref, q)
         k = np.zeros(len(Ts), np.int64)
         if len(P_ref):
-            posed = np.einsum("nij,mj->nmi", Ts[:, :3, :3], P_ref) + Ts[:, None, :3, 3]
+            posed = P_ref @ Ts[:, :3, :3].transpose(0, 2, 1) + Ts[:, None, :3, 3]
             k = np.count_nonzero(np.linalg.norm(posed - P_q[None], axis=2) < 2 * ref.voxel, axis=1)
         w = cfg.keypoint_score_weight
         return (1.0 + w * trust * np.minimum(k, cfg.keypoint_score_full) / cfg.keypoint_score_full) / (1.0 + w), k
@@ -150,7 +160,9 @@ class GeometricBackend:
         twin, ``box*-icp``)."""
         out: list[Candidate] = []
         kept = np.zeros((len(seeds) * 2, 4, 4))  # the poses in ``out``, for the vectorised duplicate check
+        t0 = time.perf_counter()
         refined = icp_batch(self.config, ref, q, np.stack([s.T_obj2cam for s in seeds]), iterations, fine) if seeds else []
+        t1 = time.perf_counter()
         for seed, T_icp in zip(seeds, refined):
             poses = [(seed, T_icp)]
             if seed.kept_unrefined:
@@ -164,6 +176,8 @@ class GeometricBackend:
                 kept[len(out)] = T
                 out.append(Candidate(seed=pose_seed, rank=s.rank, T_obj2cam=T, score=s))
         out.sort(key=lambda c: -c.rank)
+        _add_time(q, "icp", t1 - t0)
+        _add_time(q, "scoring", time.perf_counter() - t1)
         return out
 
     def global_alignment(self, ref: ReferenceState, q: QueryState) -> tuple[np.ndarray, PoseScore]:
@@ -176,13 +190,17 @@ class GeometricBackend:
         t1 = time.perf_counter()
         if cfg.use_keypoints:
             seeds += seeding.sift_seed(cfg, ref, q, rng)
+        t_sift = time.perf_counter()
         seeds += seeding.rest_seeds(cfg, ref, q)
         seeds += seeding.box_pose_seeds(cfg, ref, q)
+        t_box = time.perf_counter()
         if cfg.n_grid > 0:
             if self._grid is None:
                 self._grid = super_fibonacci_rotations(cfg.n_grid)
             seeds += seeding.grid_seeds(cfg, ref, q, self._grid)
         t2 = time.perf_counter()
+        q.timings.update({"seeds_fpfh": t1 - t0, "seeds_sift": t_sift - t1, "seeds_rest_box": t_box - t_sift,
+                          "seeds_grid": t2 - t_box})
         short = max(4, cfg.icp_max_iteration // 3)
         if cfg.max_seeds and len(seeds) > cfg.max_seeds:
             # rank the unrefined seeds with the cheap vectorised score and refine only the best
@@ -192,6 +210,7 @@ class GeometricBackend:
             keep = set(np.argsort(-pre, kind="stable")[: cfg.max_seeds].tolist())
             keep |= {i for i, seed in enumerate(seeds) if seeding.spared_by_pre_score(cfg, seed)}
             seeds = [seeds[i] for i in sorted(keep, key=lambda i: -pre[i])]
+        q.timings["pre_score"] = time.perf_counter() - t2
         scored = self._refine_and_score(ref, q, seeds, short)
         # round 2: the best few, plus their 180-degree turns and small rotations about the
         # annotated box's centre
@@ -207,6 +226,8 @@ class GeometricBackend:
         q.candidates = sorted(final + refined + scored, key=lambda c: -c.rank)
         q.timings.update({"ransac_fpfh": t1 - t0, "seeds_other": t2 - t1, "refine_and_score": t3 - t2,
                           "n_seeds": float(len(seeds) + len(seeds2))})
+        # what the rounds spend outside ICP and scoring (candidate bookkeeping, turn seeds)
+        q.timings["rounds_other"] = t3 - t2 - q.timings.get("pre_score", 0.0) - q.timings["icp"] - q.timings["scoring"]
         return q.candidates[0].T_obj2cam, q.candidates[0].score
 
     # -- loop interface -------------------------------------------------------------------

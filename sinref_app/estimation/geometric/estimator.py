@@ -87,7 +87,9 @@ class GeometricEstimator:
             T, final = q_state.best, best
         else:
             T = result.T_obj2cam
+            t_score = time.perf_counter()
             final = backend.score(backend.prepare_reference(ref_view), q_state, T)
+            timings["final_score_s"] = time.perf_counter() - t_score
             if best is not None and (best.score > final.score + REFINE_KEEP_MARGIN or best.rank > final.rank + REFINE_KEEP_MARGIN):
                 # the WSVD refinement made the fit (or, for a pose nothing contradicts, its rank)
                 # worse: too little overlap; keep the global alignment's (ICP-refined) hypothesis

@@ -53,8 +53,10 @@ def icp_batch(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Ts: np.n
         # coarse-to-fine correspondence distance: 3 voxels, then 1.5 (then 1 for the final polish)
         dist = (3.0 if it < n_it // 2 else (1.0 if fine and it >= 3 * n_it // 4 else 1.5)) * ref.voxel
         R, t = Ts[running, :3, :3], Ts[running, :3, 3]
-        P = np.einsum("bij,nj->bni", R, Pr) + t[:, None]  # (b, N, 3) posed reference, camera frame
-        facing = np.einsum("bni,bni->bn", np.einsum("bij,nj->bni", R, Nr), P) < 0.2 * np.linalg.norm(P, axis=2)
+        Rt = R.transpose(0, 2, 1)
+        # batched matmul rather than einsum (no BLAS path there; ~10x slower for these shapes)
+        P = Pr @ Rt + t[:, None]  # (b, N, 3) posed reference, camera frame
+        facing = np.sum((Nr @ Rt) * P, axis=2) < 0.2 * np.linalg.norm(P, axis=2)
         grp, idx = np.nonzero(facing)
         dd, nn = tree.query(P[grp, idx], k=1, distance_upper_bound=dist)
         ok = np.isfinite(dd)
@@ -71,7 +73,7 @@ def icp_batch(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Ts: np.n
         if plane:
             anchors = None
             if len(kp_ref):  # texture matches the current pose agrees with hold it where geometry slides
-                posed = np.einsum("bij,kj->bki", R, kp_ref) + t[:, None]
+                posed = kp_ref @ R.transpose(0, 2, 1) + t[:, None]
                 da = np.linalg.norm(posed - kp_q[None], axis=2)
                 ga, ka = np.nonzero(da < dist)
                 if len(ga):
@@ -100,8 +102,8 @@ def grid_translation_icp(ref: ReferenceState, q: QueryState, Rs: np.ndarray, Pr:
     (one normal direction) well conditioned.
     """
     t = q.cloud.points.mean(axis=0)[None] - Rs @ ref.centroid_obj  # (n, 3)
-    RP = np.einsum("nij,mj->nmi", Rs, Pr)
-    RN = np.einsum("nij,mj->nmi", Rs, Nr)
+    RP = Pr @ Rs.transpose(0, 2, 1)  # (n, m, 3)
+    RN = Nr @ Rs.transpose(0, 2, 1)
     for _ in range(GRID_ICP_STEPS):
         P = RP + t[:, None]
         dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
@@ -112,7 +114,7 @@ def grid_translation_icp(ref: ReferenceState, q: QueryState, Rs: np.ndarray, Pr:
         r = np.einsum("nmi,nmi->nm", nq, delta)
         # point-to-plane plus a little point-to-point (keeps flat views well conditioned)
         cnt = ok.sum(axis=1)[:, None, None]
-        A = np.einsum("nmi,nmj->nij", nq, nq) + (GRID_P2P_WEIGHT * cnt + 1e-9) * np.eye(3)
-        b = np.einsum("nmi,nm->ni", nq, r) + GRID_P2P_WEIGHT * delta.sum(axis=1)
+        A = nq.transpose(0, 2, 1) @ nq + (GRID_P2P_WEIGHT * cnt + 1e-9) * np.eye(3)
+        b = (nq.transpose(0, 2, 1) @ r[..., None])[..., 0] + GRID_P2P_WEIGHT * delta.sum(axis=1)
         t = t + np.linalg.solve(A, b[..., None])[..., 0]
     return t
