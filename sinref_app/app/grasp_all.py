@@ -34,6 +34,7 @@ import numpy as np
 from sinref_app.app.cell import APPROACH_SPEED, TRAVEL_SPEED, CellSession
 from sinref_app.app.find import FindReport, find_all
 from sinref_app.app.look_again import LookAgainPolicy, LookBudget, LookRecord, look_again, why_look_again
+from sinref_app.app.look_around import CycleFusion, unexplained_parts, view_of_part
 from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError, UnreachableError
 from sinref_app.geometry.transforms import make_T
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
@@ -82,6 +83,8 @@ class GraspAllReport:
     stand_ins: list[str] = field(default_factory=list)
     #: every look again (:class:`~sinref_app.app.look_again.LookRecord`), in order
     looks: list = field(default_factory=list)
+    #: looks at a fused part no view explained (:mod:`sinref_app.app.look_around`)
+    looks_around: int = 0
 
     @property
     def placed(self) -> int:
@@ -97,7 +100,7 @@ class GraspAllReport:
         return {"planner": self.planner, "placed": self.placed, "of": len(self.objects), "stopped": self.stopped,
                 "stop_reason": self.stop_reason, "finds": self.finds, "tally": self.tally(),
                 "objects": [o.__dict__ for o in self.objects], "timings_s": self.timings_s, "stand_ins": self.stand_ins,
-                "looks": [r.to_json() for r in self.looks]}
+                "looks": [r.to_json() for r in self.looks], "looks_around": self.looks_around}
 
 
 def gripper_model(session: CellSession | None) -> GripperModel:
@@ -122,17 +125,21 @@ def _points_base(report: FindReport, mask: np.ndarray | None, stride: int = 2) -
 
 
 def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "paper",
-                session: CellSession | None = None) -> list[GraspPlan]:
+                session: CellSession | None = None, scene_points: np.ndarray | None = None) -> list[GraspPlan]:
     """A plan for every accepted pose, in the paper's order (nearest estimated centre first).
 
     ``session`` (optional) supplies the gripper's geometry and, for the pose planner, the arm's
-    reachability; without it reachability is not checked."""
+    reachability; without it reachability is not checked. ``scene_points`` (base frame, m): what
+    the pose planner's collision checks use (the fused views of the cycle); default the find
+    frame's own depth points."""
     if planner not in PLANNERS:
         raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     g = gripper_model(session)
     cam = find_report.T_cam2base[:3, 3]
     todo = [o for o in find_report.accepted if o.name in references]
-    scene = _points_base(find_report, None, stride=3) if planner == "pose" else None
+    scene = None
+    if planner == "pose":
+        scene = scene_points if scene_points is not None else _points_base(find_report, None, stride=3)
     reach = None
     if session is not None:
         reach = (lambda T_tcp: session.reachable(flange_target(T_tcp, session.T_tcp2flange)))
@@ -330,13 +337,16 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                   min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[float, str], None] | None = None,
                   cancel: threading.Event | None = None, max_attempts: int = 2,
                   on_find: Callable[[FindReport], None] | None = None, max_views: int | None = None,
-                  look_policy: LookAgainPolicy | None = LookAgainPolicy()) -> GraspAllReport:
+                  look_policy: LookAgainPolicy | None = LookAgainPolicy(), fuse_views: bool = True,
+                  looks_around: int = 2) -> GraspAllReport:
     """Pick every referenced object into the bin (see module docstring). ``on_find(find_report)``
     is called after every find (the window's live view; the benchmark's scoring). ``max_attempts``:
     picks per object (a retry follows "not caught", "dropped" and "collision"); ``max_views``: how
     many of the views (the find view, then the session's ``extra_views``) a find may look from
     (default all; 1 = the find view only); ``look_policy``: when to look again the way an object
-    was taught (:mod:`sinref_app.app.look_again`; None: never)."""
+    was taught (:mod:`sinref_app.app.look_again`; None: never); ``fuse_views``: fuse the views
+    of a pick cycle for the planner and for ``looks_around`` looks per cycle at what no view
+    explained while objects are not found (:mod:`sinref_app.app.look_around`)."""
     if planner not in PLANNERS:
         raise SafetyViolation(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     if not references:
@@ -363,7 +373,16 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
     view = 0  # where the next find looks from: the find view, or another side after a failed pick
     budget = LookBudget(look_policy) if look_policy is not None else None
 
+    cycle = CycleFusion() if fuse_views else None
+    cycle_reports: list[FindReport] = []
+
+    def scene_points():
+        return cycle.planner_points() if cycle is not None else None
+
     def note_find(fr_: FindReport) -> None:
+        cycle_reports.append(fr_)
+        if cycle is not None:
+            cycle.add(fr_)
         report.finds += 1
         if on_find is not None:
             on_find(fr_)
@@ -408,7 +427,7 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
             fo2 = fr2.get(name)
             out_ = outcomes[name]
             out_.score = fo2.score
-            p2s = plan_grasps(fr2, {name: todo_[name]}, planner=planner, session=session)
+            p2s = plan_grasps(fr2, {name: todo_[name]}, planner=planner, session=session, scene_points=scene_points())
             if not p2s:
                 continue
             p2 = p2s[0]
@@ -418,10 +437,52 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                 out_.outcome, out_.reason = ("unreachable" if "reachable" in p2.reason else "no grasp"), p2.reason
             rec_.reason = f"the second estimate has no grasp: {p2.reason}"
         return plan_, fr_
+    def take_plan(fr_: FindReport, todo_: dict):
+        """Plan every accepted pose of a find; the first feasible plan (None if none)."""
+        for o in fr_.objects:  # what the latest frame says about every object still to do
+            out_ = outcomes[o.name]
+            out_.score = o.score
+            if not o.found:
+                out_.outcome, out_.reason = "not found", o.reason
+            elif not o.accepted:
+                out_.outcome, out_.reason = "rejected", o.reason
+        plans = plan_grasps(fr_, todo_, planner=planner, session=session, scene_points=scene_points())
+        for p in plans:  # kept, not final: another view or a changed scene may allow a grasp
+            if not p.ok:
+                outcomes[p.name].outcome, outcomes[p.name].reason = (
+                    "unreachable" if "reachable" in p.reason else "no grasp"), p.reason
+        return next((p for p in plans if p.ok), None)
+
+    def look_around(fr_: FindReport, todo_: dict):
+        """While objects are not found: look at a fused part no view of this cycle explained."""
+        if cycle is None:
+            return None, fr_
+        for _ in range(looks_around):
+            if cancelled() or not any(outcomes[k].outcome == "not found" for k in todo_):
+                break
+            parts = unexplained_parts(cycle, cycle_reports, todo_)
+            if not parts:
+                break
+            T_fl = view_of_part(session, cycle, parts[0], fr_.intrinsics)
+            if T_fl is None:
+                continue
+            say(len(done) / n, "look around: a part no view explained")
+            report.looks_around += 1
+            fr_ = find_all(session, todo_, estimator=est, min_score=min_score, cancel=cancel, T_view=T_fl)
+            note_find(fr_)
+            plan_ = take_plan(fr_, todo_)
+            plan_, fr_ = look_before_grasping(fr_, plan_, todo_)
+            if plan_ is not None:
+                return plan_, fr_
+        return None, fr_
+
     try:
         while len(done) < n:
             if cancelled():
                 break
+            if cycle is not None:
+                cycle.reset()  # a new pick cycle: the scene may have changed
+            cycle_reports.clear()
             # re-estimate only what is still to pick (each pose costs about half a second)
             todo = {k: v for k, v in references.items() if k not in done}
             plan, fr, ended = None, None, False
@@ -440,19 +501,7 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                     ended = True
                     break
                 note_find(fr)
-                for o in fr.objects:  # what the latest frame says about every object still to do
-                    out = outcomes[o.name]
-                    out.score = o.score
-                    if not o.found:
-                        out.outcome, out.reason = "not found", o.reason
-                    elif not o.accepted:
-                        out.outcome, out.reason = "rejected", o.reason
-                plans = plan_grasps(fr, todo, planner=planner, session=session)
-                for p in plans:  # kept, not final: another view or a changed scene may allow a grasp
-                    if not p.ok:
-                        outcomes[p.name].outcome, outcomes[p.name].reason = (
-                            "unreachable" if "reachable" in p.reason else "no grasp"), p.reason
-                plan = next((p for p in plans if p.ok), None)
+                plan = take_plan(fr, todo)
                 try:
                     plan, fr = look_before_grasping(fr, plan, todo)
                 except SinrefError as e:  # STOP during the look, or a fault left to the operator
@@ -462,6 +511,13 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
                     break
                 if plan is not None or cancelled():
                     break
+            if not ended and plan is None and not cancelled():
+                try:
+                    plan, fr = look_around(fr, todo)
+                except SinrefError as e:
+                    if not cancelled():
+                        report.stop_reason = f"look around failed: {e}"
+                    ended = True
             if ended or plan is None or cancelled():
                 break  # nothing left that can be picked from any view
             out = outcomes[plan.name]

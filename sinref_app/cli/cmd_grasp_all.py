@@ -240,7 +240,7 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
     return {"trial": trial.index, "planner": planner, "placement": trial.placement, "success": all(o["in_bin"] for o in objs),
             "objects": objs, "distractors": [o.name for o in trial.objects if o.role == "distractor"],
             "finds": report.finds, "seconds": round(seconds, 2), "stopped": report.stopped,
-            "looks": [r.to_json() for r in report.looks]}
+            "looks": [r.to_json() for r in report.looks], "looks_around": report.looks_around}
 
 
 def _brief(d: dict) -> dict:
