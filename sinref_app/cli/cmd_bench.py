@@ -65,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 #: benchmarks that live in their own module (``sinref_app.cli.<name>`` defining ``register_bench(bsub)``)
-EXTRA_BENCH_MODULES = ("bench_annotate", "bench_perception", "bench_app", "bench_speed")
+EXTRA_BENCH_MODULES = ("bench_annotate", "bench_perception", "bench_app", "bench_speed", "bench_grasp_gap")
 
 
 def _environment() -> dict:
