@@ -189,19 +189,22 @@ def frame_whole_object(session: CellSession, board, staging: TeachStaging | None
 
 def prepare_teach_view(session: CellSession, name: str,
                        progress: Callable[[float, str], None] | None = None,
-                       staging: TeachStaging | None = None) -> tuple:
+                       staging: TeachStaging | None = None, *, yaw: float = 0.0,
+                       on_framed: Callable[[FramedView], None] | None = None) -> tuple:
     """The object on the board in the camera's view; returns ``(frame, staged, T_back)`` for
     :func:`finish_teach_view` (``staged`` = ``(staging, token)`` or None).
 
     With a ``staging`` the object is stood on the board and the camera goes over the board through
-    the safety layer (the teach views); without one the operator has placed object and camera, and
+    the safety layer (the teach views) and :func:`frame_whole_object` picks the view that shows the
+    whole object (``on_framed(view)`` hears how: a benchmark's hook); ``yaw`` (rad) turns the staged
+    object about the vertical; without a staging the operator has placed object and camera, and
     the frame is taken as is."""
     say = progress or (lambda f, m: None)
     T_back = session.T_flange2base()
     staged = None
     if staging is not None:
         say(0.2, f"{name}: onto the board")
-        staged = (staging, staging.stage_on_board(name))
+        staged = (staging, staging.stage_on_board(name, yaw) if yaw else staging.stage_on_board(name))
         try:
             say(0.4, f"{name}: camera over the board")
             move_to_first_reachable(session, teach_views(staging))
@@ -212,6 +215,8 @@ def prepare_teach_view(session: CellSession, name: str,
             raise
         for note in framed.notes:
             log.warning("%s", note)
+        if on_framed is not None:
+            on_framed(framed)
         say(0.9, "captured")
         return framed.frame, staged, T_back
     say(0.8, "capture")

@@ -232,6 +232,99 @@ def run_benchmark(objects: list[str], seeds: list[int], *, queries: int = 2, sca
     return runs
 
 
+@dataclass
+class TeachFlowRun:
+    """One object through the app's own teach flow (``--teach-flow``): ``looks`` views the camera
+    took, the proposal's ``size_mm`` and its border contact (``border_px`` object pixels on the
+    image border, ``corners_out`` box corners outside the image), the simulated operator's
+    ``presses`` and whether it reached the tolerance (``within``)."""
+
+    name: str
+    seed: int
+    ok: bool = True
+    reason: str = ""
+    looks: int = 0
+    size_mm: list = field(default_factory=list)
+    border_px: int = 0
+    corners_out: int = 0
+    presses: int = 0
+    within: bool = False
+    seconds: float = 0.0
+
+
+def run_teach_flow(objects: list[str], seeds: list[int], *, scale: float = 1.0,
+                   progress: Callable | None = None) -> list[TeachFlowRun]:
+    """Every object x seed through :func:`sinref_app.app.teach.prepare_teach_view`, the path the
+    window's "Teach on board" / "Annotate frame" take: the simulated cell (its own process, reached
+    through the drivers) stands the object on the board turned by a seeded yaw, the wrist camera
+    goes to the teach view (looking again while the object is cut off), the annotator proposes, the
+    simulated operator presses. One cell per seed with all the objects."""
+    from sinref_app.annotation.framing import check_session
+    from sinref_app.annotation.session import AnnotationSession
+    from sinref_app.annotation.sim_operator import operator_for_scene
+    from sinref_app.app.cell import CellSession
+    from sinref_app.app.teach import _default_board, finish_teach_view, prepare_teach_view
+    from sinref_app.drivers.registry import scene_for
+    from sinref_app.drivers.sim.process import close_cell_process
+    from sinref_app.errors import SinrefError
+
+    board = _default_board()
+    runs: list[TeachFlowRun] = []
+    bar = None
+    for seed in seeds:
+        url = f"sim://bench-teach-flow?objects={','.join(objects)}&seed={seed}&scale={scale}"
+        session = CellSession.open(url, url, url, assume_yes=True, auto_recover=True)
+        try:
+            scene = scene_for(session.requested_urls)
+            names = scene.object_names()
+            if bar is None and progress is not None:
+                bar = progress(total=len(names) * len(seeds))
+            for k, name in enumerate(names):
+                run = TeachFlowRun(name, seed)
+                framed: list = []
+                t0 = time.perf_counter()
+                try:
+                    yaw = float(_rng(seed, k).uniform(-np.pi, np.pi))
+                    frame, staged, T_back = prepare_teach_view(session, name, staging=scene, yaw=yaw,
+                                                               on_framed=framed.append)
+                    try:
+                        s = AnnotationSession.start(frame.rgb, frame.depth_m, frame.intrinsics, board, name=name)
+                        c = check_session(s)
+                        run.looks = framed[0].looks if framed else 1
+                        run.size_mm = [round(v * 1000) for v in s.proposal.box.size_m]
+                        run.border_px, run.corners_out = c.border_px, c.corners_out
+                        op = operator_for_scene(scene, name)  # the truth of the object as staged
+                        run.presses = op(s)
+                        run.within = op.box_error(s.box).within()
+                    finally:
+                        finish_teach_view(session, staged, T_back)
+                except SinrefError as e:
+                    run.ok, run.reason = False, str(e)
+                    if session.robot.fault is not None:
+                        session.recover_fault()
+                run.seconds = time.perf_counter() - t0
+                runs.append(run)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(f"{name} presses={run.presses}")
+        finally:
+            session.close()
+            close_cell_process(url)
+    return runs
+
+
+def summarise_teach_flow(runs: list[TeachFlowRun]) -> dict:
+    """Median and max presses, how many proposals touched the border, how many runs failed."""
+    ok = [r for r in runs if r.ok]
+    presses = sorted(r.presses for r in ok)
+    return {"runs": len(runs), "failed": len(runs) - len(ok),
+            "presses_median": float(np.median(presses)) if presses else None,
+            "presses_max": max(presses) if presses else None,
+            "on_border": sum(1 for r in ok if r.border_px or r.corners_out),
+            "looked_again": sum(1 for r in ok if r.looks > 1),
+            "within_tolerance": sum(1 for r in ok if r.within)}
+
+
 def summarise(runs: list[ObjectRun]) -> dict:
     """Medians / maxima over the runs, recall at 0.1 d (annotator vs ground-truth references)."""
     ok = [r for r in runs if r.ok]

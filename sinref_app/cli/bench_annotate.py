@@ -17,6 +17,9 @@ def register_bench(bsub: argparse._SubParsersAction) -> None:
     p.add_argument("--widget", action="store_true",
                    help="send the presses as key events to the annotator widget (offscreen Qt): press time = key to"
                         " updated image view, preview time = its 3-D preview")
+    p.add_argument("--teach-flow", action="store_true",
+                   help="measure through the app's own teach flow (the window's teach view on the sim cell, looking"
+                        " again while the object is cut off): presses, views, border contact; no pose recall")
     p.add_argument("--json", default=None, help="write the summary and the runs to this JSON file")
     p.set_defaults(func=run)
 
@@ -36,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     except ValueError as e:
         raise InputError(f"--seeds must be comma-separated integers: {e}") from e
+    if args.teach_flow:
+        return _teach_flow(args, seeds)
     runs = run_benchmark([t for t in args.objects.split(",") if t], seeds, queries=args.queries, scale=args.scale,
                          estimator_name=args.estimator, preview=args.preview, widget=args.widget,
                          progress=lambda total: tqdm(total=total, desc="annotate", unit="object"))
@@ -50,6 +55,32 @@ def run(args: argparse.Namespace) -> int:
         print(f"{r.name:24s} {r.seed:4d} {r.presses:7d}  {pe['pos_mm']:5.1f} {pe['size_mm']:5.1f} {pe['yaw_deg']:5.1f}"
               f"  {'ok ' if r.within else 'NO '} {1000 * r.proposal_s:7.1f} ms {pm:7.1f} ms   {fmt(r.add_annot)} | {fmt(r.add_gt)}")
     summary = summarise(runs)
+    print_json(summary)
+    if args.json:
+        from sinref_app.io.atomic import atomic_write_json
+
+        atomic_write_json(args.json, {"summary": summary, "runs": [asdict(r) for r in runs]})
+    return 0
+
+
+def _teach_flow(args: argparse.Namespace, seeds: list[int]) -> int:
+    from dataclasses import asdict
+
+    from tqdm import tqdm
+
+    from sinref_app.bench.annotate import run_teach_flow, summarise_teach_flow
+    from sinref_app.cli.common import print_json
+
+    runs = run_teach_flow([t for t in args.objects.split(",") if t], seeds, scale=args.scale,
+                          progress=lambda total: tqdm(total=total, desc="teach flow", unit="object"))
+    print(f"{'object':24s} seed looks presses  proposal size (mm)   border px / corners out  within")
+    for r in runs:
+        if not r.ok:
+            print(f"{r.name:24s} {r.seed:4d}  FAILED: {r.reason}")
+            continue
+        print(f"{r.name:24s} {r.seed:4d} {r.looks:5d} {r.presses:7d}  {str(r.size_mm):20s} {r.border_px:6d} / "
+              f"{r.corners_out:d}            {'ok' if r.within else 'NO'}")
+    summary = summarise_teach_flow(runs)
     print_json(summary)
     if args.json:
         from sinref_app.io.atomic import atomic_write_json
