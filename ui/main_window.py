@@ -208,6 +208,7 @@ class MainWindow(QMainWindow):
 
     def _job_started(self, name: str) -> None:
         self._set_job_text(f"{name} - starting ...")
+        self.job_bar.setRange(0, 1000)
         self.job_bar.setValue(0)
         self.cancel_btn.setEnabled(True)
 
@@ -215,11 +216,18 @@ class MainWindow(QMainWindow):
         # the runner's fraction is forward-only already (MonotoneProgress); max() keeps the bar so
         # even if a report of another job slipped in
         view = self.ctl.runner.view
-        self.job_bar.setValue(max(self.job_bar.value(), int(round(view.fraction * 1000))))
+        if view.fraction <= 0.0 and view.message:
+            # working, nothing to measure yet (grasp all's first find reports 0): a busy bar, not an
+            # empty one that looks stuck
+            self.job_bar.setRange(0, 0)
+        else:
+            self.job_bar.setRange(0, 1000)
+            self.job_bar.setValue(max(self.job_bar.value(), int(round(view.fraction * 1000))))
         self._set_job_text(view.text(self.ctl.runner.name or ""))
 
     def _job_finished(self, name: str) -> None:
         view = self.ctl.runner.view
+        self.job_bar.setRange(0, 1000)
         self.job_bar.setValue(int(round(view.fraction * 1000)))
         # a job that failed or was stopped keeps its bar where it ended (it did not finish)
         self._set_job_text(f"idle (last: {name}, {view.fraction * 100:.0f} %)")

@@ -67,13 +67,15 @@ def _fake_grasp_all(monkeypatch):
 
     import sinref_app.app.grasp_all as ga
     from sinref_app.app.find import FindReport, FoundPose
+    from sinref_app.geometry.camera import CameraIntrinsics
 
     outcomes = {"a": ["not caught", "placed"], "b": ["placed"]}
 
     def find_all(session, todo, *a, **kw):  # every object found with a confident pose
         objs = [FoundPose(n, found=True, score=0.99, T_obj2cam=np.eye(4), T_obj2base=np.eye(4), accepted=True)
                 for n in todo]
-        return FindReport(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4)), None, np.eye(4), np.eye(4), objs)
+        K = CameraIntrinsics(fx=4.0, fy=4.0, cx=1.5, cy=1.5, width=4, height=4)
+        return FindReport(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4)), K, np.eye(4), np.eye(4), objs)
 
     def plan_grasps(fr, todo, *a, **kw):
         return [NS(ok=True, name=n, reason="", to_json=lambda: {}) for n in sorted(todo)]
@@ -101,7 +103,9 @@ def test_the_job_bar_is_monotone_over_a_whole_grasp_all(qtbot, make_window, monk
 
         return ga.run_grasp_all(session, {"a": None, "b": None}, estimator=object(), progress=progress)
 
-    win.ctl.runner.progress.connect(lambda f, m: (bar.append(win.job_bar.value()), labels.append(win.job_label.text())))
+    busy = []
+    win.ctl.runner.progress.connect(lambda f, m: (bar.append(win.job_bar.value()), labels.append(win.job_label.text()),
+                                                  busy.append(win.job_bar.maximum() == 0)))
     got, failed = [], []
     win.ctl.run_job("grasp all", job, on_done=got.append, on_error=failed.append)
     qtbot.waitUntil(lambda: bool(got or failed), timeout=10_000)
@@ -109,7 +113,8 @@ def test_the_job_bar_is_monotone_over_a_whole_grasp_all(qtbot, make_window, monk
     assert got[0].placed == 2
     assert any(b < a for a, b in zip(raw, raw[1:])), raw  # the flow's own reports do go back ...
     assert bar == sorted(bar) and len(bar) == len(raw), (raw, bar)  # ... the window's bar never does
-    assert win.job_bar.value() == 1000
+    assert win.job_bar.value() == 1000 and win.job_bar.maximum() == 1000
+    assert busy[0] and not busy[-1]  # the first find (at 0) shows a busy bar, not an empty one
     assert any("stage" in t and "pick a" in t for t in labels)
     assert any("left" in t for t in labels)  # an estimate of what remains
     grasp = win.sections["grasp"]
