@@ -13,6 +13,8 @@ def test_escape_during_a_move_stops_the_arm_and_the_app_stays_usable(qtbot, make
     cal = win.sections["calibration"]
     win.show_section("calibration")
     start = session.T_flange2base()[:3, 3].copy()
+    asked = []
+    win.ctl.asker = lambda title, text: asked.append(text) or True
     cal.camera_over_board()  # a ~0.4 m move, confirmed through the (patched) dialog
     # STOP once the arm is on its way (moving and 5 mm from where it started)
     qtbot.waitUntil(lambda: session.robot.status().moving
@@ -20,6 +22,10 @@ def test_escape_during_a_move_stops_the_arm_and_the_app_stays_usable(qtbot, make
     qtbot.keyClick(win, Qt.Key.Key_Escape)
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=30_000)
     assert win.ctl.stop_times, "Esc did not reach STOP"
+    # the confirmation was in operator terms: what for, the target TCP in mm / deg, length, speed
+    assert asked and "What for: put the wrist camera over the calibration board" in asked[0], asked
+    assert "Target TCP: x " in asked[0] and " mm; roll " in asked[0] and "Length: " in asked[0]
+    assert "Speed: " in asked[0]
     assert session.stopped.is_set() and session.robot.fault
     assert not session.robot.status().moving
     halted = session.T_flange2base()[:3, 3].copy()
