@@ -127,3 +127,24 @@ def test_the_confirmation_dialog_has_stop_and_stop_answers_no(qtbot, make_window
     assert answer is False and win.ctl.session.stopped.is_set()
     assert win.banner.state.state == "stopped"
     win.ctl.session = None
+
+
+def test_qt_standard_dialogs_get_a_stop_button_that_stops(qtbot, make_window):
+    from PySide6.QtWidgets import QFileDialog, QInputDialog
+
+    win = make_window()
+    seen = {}
+
+    def probe(kind):
+        dlg = QApplication.activeModalWidget()
+        b = dlg.findChild(QPushButton, "dialog_stop")
+        n = len(win.ctl.stop_times)
+        b.click()
+        seen[kind] = (b.isVisible(), len(win.ctl.stop_times) - n, dlg.isVisible())
+        dlg.reject()
+
+    QTimer.singleShot(50, lambda: probe("input"))
+    QInputDialog.getText(win, "Teach an object", "Object name:")
+    QTimer.singleShot(50, lambda: probe("file"))
+    QFileDialog.getExistingDirectory(win, "Open", "", QFileDialog.Option.DontUseNativeDialog)
+    assert seen == {"input": (True, 1, True), "file": (True, 1, True)}  # visible, one STOP, dialog still open
