@@ -7,6 +7,9 @@ One folder per object::
     <name>/rgb.png       (H, W, 3) colour image of the reference view
     <name>/depth.png     uint16 depth, ``depth_m = raw * depth_scale_m`` (record.json)
     <name>/mask.png      object mask (255 = object)
+    <name>/precomputed.npz  optional: what an estimator derives from the reference view alone
+                         (downsampled clouds, normals, features, keypoints, ...), one group of
+                         arrays per estimator configuration key (record.json ``precomputed``)
 
 ``T_obj2cam`` maps object-frame points into the reference camera frame; the object frame's
 origin is the centre of the annotated box (``box_center_m`` = 0, the annotator's convention; records
@@ -14,12 +17,23 @@ made from BOP ground truth keep the model frame and store the box centre there) 
 its full side lengths along the object's x, y, z axes. Every file is written atomically (temp + fsync + rename) and record.json
 last, so a folder with a valid record.json is always complete; an existing record is copied to a
 timestamped ``.bak`` folder before it is replaced.
+
+``precomputed`` is a cache, not part of the annotation: this layer stores and reads the arrays
+without knowing what they mean (the estimation layer does, e.g.
+:mod:`sinref_app.estimation.geometric.precompute`), each group carries the
+:meth:`ReferenceRecord.content_fingerprint` of the views it was computed from, and a record without
+it (every record written before it existed) or with an unreadable file loads with an empty cache,
+which the estimator fills on first use.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
+import io
 import os
+import re
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +51,9 @@ FORMAT_VERSION = 1
 #: depth is stored with 0.1 mm per unit: 0-6.5 m range at sub-millimetre resolution
 DEPTH_SCALE_M = 1e-4
 MIN_REFERENCE_POINTS = 50
+#: file of the precomputed estimator data inside a record folder
+PRECOMPUTED_FILE = "precomputed.npz"
+_KEY_RE = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 
 
 @dataclass
@@ -56,6 +73,22 @@ class ReferenceRecord:
     created: str = field(default_factory=lambda: _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
     format_version: int = FORMAT_VERSION
     notes: str = ""
+    #: estimator key -> {array name -> array}: data derived from this view alone (see module docstring)
+    precomputed: dict[str, dict[str, np.ndarray]] = field(default_factory=dict, repr=False, compare=False)
+
+    def content_fingerprint(self) -> str:
+        """A hex digest of what derived data depends on: the images (depth at the stored 0.1 mm
+        resolution, so a record and its saved-and-loaded copy agree), intrinsics, pose (rounded to
+        1e-9) and box. Precomputed data whose fingerprint differs was made from another view."""
+        h = hashlib.sha1()
+        raw = np.clip(np.round(np.nan_to_num(np.asarray(self.depth_m, float)) / DEPTH_SCALE_M), 0, 65535).astype(np.uint16)
+        for a in (np.asarray(self.rgb, np.uint8), raw, np.packbits(np.asarray(self.mask) > 0),
+                  np.round(np.asarray(self.T_obj2cam, float), 9), np.round(np.asarray(self.box_size_m, float), 9),
+                  np.round(np.asarray(self.box_center_m, float), 9)):
+            h.update(str(a.shape).encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        h.update(repr(sorted(self.intrinsics.to_dict().items())).encode())
+        return h.hexdigest()
 
     def validate(self) -> None:
         """Raise a typed :class:`sinref_app.errors.InputError` if the record cannot be used."""
@@ -151,6 +184,7 @@ def _write_record_files(record: ReferenceRecord, folder: Path, extra: Callable[[
     raw = np.clip(np.round(np.nan_to_num(record.depth_m) / DEPTH_SCALE_M), 0, 65535).astype(np.uint16)
     atomic_write_image(folder / "depth.png", raw)
     atomic_write_image(folder / "mask.png", (np.asarray(record.mask) > 0).astype(np.uint8) * 255)
+    keys = _write_precomputed(record.precomputed, folder / PRECOMPUTED_FILE)
     meta = {
         "format_version": record.format_version,
         "name": record.name,
@@ -166,7 +200,44 @@ def _write_record_files(record: ReferenceRecord, folder: Path, extra: Callable[[
         "units": "metres; T_obj2cam maps object-frame points into the reference camera frame",
         "notes": record.notes,
     }
+    if keys:
+        meta["precomputed"] = {"file": PRECOMPUTED_FILE, "keys": keys}
     atomic_write_json(folder / "record.json", meta)  # last: marks the record complete
+
+
+def _write_precomputed(groups: dict[str, dict[str, np.ndarray]], path: Path) -> list[str]:
+    """Write the precomputed groups as one .npz (entries ``<key>/<name>``); returns the keys written."""
+    from sinref_app.io.atomic import atomic_write_bytes
+
+    arrays = {}
+    for key, group in sorted(groups.items()):
+        if not _KEY_RE.match(key):
+            raise ValueError(f"precomputed key must be lower-case letters, digits, '-' or '_', got {key!r}")
+        for name, a in group.items():
+            arrays[f"{key}/{name}"] = np.asarray(a)
+    if not arrays:
+        return []
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+    return sorted(groups)
+
+
+def _read_precomputed(folder: Path, meta: dict) -> dict[str, dict[str, np.ndarray]]:
+    """The precomputed groups named in record.json; empty for a record without them (written
+    before they existed) or whose file cannot be read: it is a cache, recomputed on first use."""
+    info = meta.get("precomputed")
+    if not isinstance(info, dict) or not isinstance(info.get("file"), str) or "/" in info["file"]:
+        return {}
+    groups: dict[str, dict[str, np.ndarray]] = {}
+    try:
+        with np.load(folder / info["file"], allow_pickle=False) as z:
+            for entry in z.files:
+                key, _, name = entry.partition("/")
+                groups.setdefault(key, {})[name] = z[entry]
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return {}
+    return {k: g for k, g in groups.items() if k in set(info.get("keys") or [])}
 
 
 def recover_reference(folder: str | os.PathLike) -> bool:
@@ -230,6 +301,7 @@ def load_reference(folder: str | os.PathLike) -> ReferenceRecord:
             created=str(meta.get("created", "")),
             format_version=int(version),
             notes=str(meta.get("notes", "")),
+            precomputed=_read_precomputed(folder, meta),
         )
     except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as e:
         raise CorruptFileError(f"{folder / 'record.json'} is malformed: {e}") from e

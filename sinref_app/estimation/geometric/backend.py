@@ -17,6 +17,7 @@ import numpy as np
 from sinref_app.estimation import scoring
 from sinref_app.estimation.appearance import blurred_rgb01, check_appearance, reference_texture
 from sinref_app.estimation.features import prepare_cloud
+from sinref_app.estimation.geometric import precompute
 from sinref_app.estimation.geometric import seeds as seeding
 from sinref_app.estimation.geometric.config import GeometricConfig
 from sinref_app.estimation.geometric.icp import icp_batch
@@ -63,9 +64,39 @@ class GeometricBackend:
 
     # -- reference ------------------------------------------------------------------------
     def prepare_reference(self, reference_obj: CloudView) -> ReferenceState:
-        """Downsample, features and keypoints of the focalised reference (cached: once per reference)."""
+        """Downsample, features and keypoints of the focalised reference (cached: once per reference).
+
+        Taken from the record's precomputed data when it holds this configuration's, computed from
+        the view (``reference_obj``: the focalised reference cloud, object frame, metres) and kept
+        in the record otherwise (:mod:`.precompute`); the same state either way."""
         if self._ref_state is not None:
             return self._ref_state
+        cfg, ref = self.config, self.reference
+        hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, grow_mask(ref.mask, scoring.HULL_SILHOUETTE_MARGIN), ref.intrinsics,
+                             np.asarray(ref.box_center_m, float), np.asarray(ref.box_size_m, float) / 2)
+        fields = None
+        group = precompute.stored_group(ref, cfg)
+        if group is not None:
+            try:
+                fields = precompute.unpack(group)
+            except (KeyError, ValueError, TypeError):
+                fields = None  # a malformed cache: computed again below
+        if fields is None:
+            fields = self._compute_reference_fields(reference_obj)
+        cloud = fields["cloud"]
+        state = ReferenceState(
+            cloud=cloud, keypoints=fields["keypoints"], d=fields["d"], voxel=fields["voxel"], R_ref=ref.T_obj2cam[:3, :3].copy(),
+            centroid_obj=cloud.points.mean(axis=0), flips=seeding.reference_flips(cfg, cloud.points, hull.box_center),
+            hull=hull if cfg.use_hull else None, box_center=hull.box_center, box_half=hull.box_half,
+            up_obj=fields["up_obj"], origin_height=fields["origin_height"], texture=fields["texture"],
+        )
+        if group is None:  # kept in the record: the next save stores it, the next backend reuses it
+            ref.precomputed[precompute.config_key(cfg)] = precompute.reference_arrays(state, ref.content_fingerprint())
+        self._ref_state = state
+        return state
+
+    def _compute_reference_fields(self, reference_obj: CloudView) -> dict:
+        """The reference side from the view: cloud + features, keypoints, support plane, texture."""
         cfg, ref = self.config, self.reference
         d = ref.diameter_m
         voxel = d / cfg.voxels_per_diameter
@@ -75,22 +106,15 @@ class GeometricBackend:
         kps = (detect_keypoints_3d(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, T_cam2obj,
                                    affine_views=ASIFT_VIEWS if cfg.use_affine_views else ())
                if cfg.use_keypoints else _no_keypoints())
-        hull = ReferenceHull(ref.T_obj2cam, ref.depth_m, grow_mask(ref.mask, scoring.HULL_SILHOUETTE_MARGIN), ref.intrinsics,
-                             np.asarray(ref.box_center_m, float), np.asarray(ref.box_size_m, float) / 2)
-        state = ReferenceState(
-            cloud=cloud, keypoints=kps, d=d, voxel=voxel, R_ref=ref.T_obj2cam[:3, :3].copy(),
-            centroid_obj=cloud.points.mean(axis=0), flips=seeding.reference_flips(cfg, cloud.points, hull.box_center),
-            hull=hull if cfg.use_hull else None, box_center=hull.box_center, box_half=hull.box_half,
-        )
+        fields = {"cloud": cloud, "keypoints": kps, "d": d, "voxel": voxel, "up_obj": None, "origin_height": 0.0, "texture": None}
         if cfg.use_support_plane:
             plane = fit_support_plane(ref.depth_m, ref.mask, ref.intrinsics, d)
             if plane is not None:
-                state.up_obj = ref.T_obj2cam[:3, :3].T @ plane.normal
-                state.origin_height = float(plane.height(ref.T_obj2cam[:3, 3]))
+                fields["up_obj"] = ref.T_obj2cam[:3, :3].T @ plane.normal
+                fields["origin_height"] = float(plane.height(ref.T_obj2cam[:3, 3]))
         if cfg.use_appearance:
-            state.texture = reference_texture(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, ref.T_obj2cam)
-        self._ref_state = state
-        return state
+            fields["texture"] = reference_texture(ref.rgb, ref.depth_m, ref.mask, ref.intrinsics, ref.T_obj2cam)
+        return fields
 
     # -- query ----------------------------------------------------------------------------
     def prepare_query(self, query_cam: CloudView) -> QueryState:

@@ -48,6 +48,14 @@ class GeometricEstimator:
             self._cache.popitem(last=False)
         return backend, view
 
+    def prepare_reference(self, reference: ReferenceRecord) -> None:
+        """Prepare ``reference``'s side now (features, keypoints, downsampled cloud, normals, ...):
+        read from the record's precomputed data, or computed and put there, so that
+        :func:`sinref_app.io.reference.save_reference` stores it with the record (call it at
+        onboarding, before saving; a record without it is prepared on its first query instead)."""
+        backend, view = self._backend(reference)
+        backend.prepare_reference(view)
+
     def query_view(self, rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, mask: np.ndarray) -> CloudView:
         """The query as the loop sees it: the eroded mask's points (camera frame, metres, NaN depth
         read as missing) with their colours, plus the images the scorer checks against."""

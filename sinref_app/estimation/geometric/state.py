@@ -40,6 +40,7 @@ class ReferenceState:
     up_obj: np.ndarray | None = None  # reference support-plane normal in the object frame
     origin_height: float = 0.0  # object origin above the reference support plane, metres
     texture: ReferenceTexture | None = None  # reference pixels for the dense appearance check
+    feature_tree: object = None  # scipy cKDTree over cloud.features, built on first use (not stored)
 
     @property
     def sub_index(self) -> np.ndarray:
@@ -87,7 +88,9 @@ def feature_pairs(ref: ReferenceState, q: QueryState) -> tuple[np.ndarray, np.nd
 
         fr, fq = ref.cloud.features, q.cloud.features
         _, r2q = cKDTree(fq).query(fr, k=1)
-        _, q2r = cKDTree(fr).query(fq, k=1)
+        if ref.feature_tree is None:  # the reference side of the matching: once per reference, not per query
+            ref.feature_tree = cKDTree(fr)
+        _, q2r = ref.feature_tree.query(fq, k=1)
         fwd = np.stack([np.arange(len(fr)), r2q], axis=1)
         bwd = np.stack([q2r, np.arange(len(fq))], axis=1)
         mutual = fwd[q2r[r2q] == np.arange(len(fr))]
