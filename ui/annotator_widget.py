@@ -179,6 +179,19 @@ class AnnotatorWidget(QWidget):
         self.warn_if_cut_off()
         return True
 
+    def open_prepared(self, session, resumed: bool = False, error: str | None = None) -> bool:
+        """Show an annotation started elsewhere (the window starts it on a worker: the board pose and
+        the proposal take ~0.4 s, too long for the GUI thread); ``error``: why it could not start
+        (shown like :meth:`open_frame`'s, False returned)."""
+        if error is not None or session is None:
+            self.show_status(f"cannot annotate this frame: {error or 'no annotation'}", error=True)
+            return False
+        self.set_session(session)
+        self.show_status(f"reopened the unfinished annotation ({session.presses} key presses)" if resumed else
+                         "proposed box: check it in both views, nudge with the keys, then Save")
+        self.warn_if_cut_off()
+        return True
+
     def warn_if_cut_off(self) -> str | None:
         """Warn (status line, ``border_warning``) when the object touches the image border: part of
         it is out of view, so the proposed box is likely too small; returns the warning or None."""

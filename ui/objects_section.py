@@ -225,7 +225,7 @@ class ObjectsSection(QWidget):
         check_object_name(name)
         if name in proj.object_names() and not replace:
             raise SinrefError(f"an object named {name!r} exists already; use Re-annotate")
-        self.ctl.run_job(f"view {name}", prepare_annotation_view, session, name,
+        self.ctl.run_job(f"view {name}", prepare_annotation_view, session, name, out=proj.references_dir / name,
                          on_done=lambda out: self._open_annotator(name, out, replace))
 
     @staticmethod
@@ -242,7 +242,7 @@ class ObjectsSection(QWidget):
         from sinref_app.calibration.boards import load_board
         from sinref_app.ui.annotator_widget import AnnotatorWidget
 
-        frame, token, T_back = prepared
+        frame, token, T_back, started = prepared
         proj = self._project()
         dlg = QDialog(self)
         dlg.setWindowTitle(f"Annotate {name}")
@@ -267,7 +267,11 @@ class ObjectsSection(QWidget):
         widget.discarded.connect(lambda: finish(False))
         widget.error.connect(self.ctl.error)
         dlg.rejected.connect(lambda: finish(False) if self.annotator_dialog is dlg else None)
-        ok = widget.open_frame(frame.rgb, frame.depth_m, frame.intrinsics, load_board(DEFAULT_BOARD), name=name)
+        if started is not None:  # started on the worker (board pose, proposal, autosave)
+            session, resumed, err = started
+            ok = widget.open_prepared(session, resumed, err)
+        else:
+            ok = widget.open_frame(frame.rgb, frame.depth_m, frame.intrinsics, load_board(DEFAULT_BOARD), name=name)
         dlg.show()
         widget.setFocus()
         if not ok:
@@ -335,11 +339,28 @@ def _staging(session):
     return scene_for(session.requested_urls)
 
 
-def prepare_annotation_view(state, session, name: str):
-    """Worker: the app's teach view (:func:`sinref_app.app.teach.prepare_teach_view`)."""
+def prepare_annotation_view(state, session, name: str, out: Path | None = None):
+    """Worker: the app's teach view (:func:`sinref_app.app.teach.prepare_teach_view`) and, with
+    ``out``, the annotation started on its frame (board pose, proposal, autosave: off the GUI
+    thread). Returns ``(frame, staged, T_back, started)``; ``started`` is ``(session, resumed,
+    error)`` (``error``: why it could not start, the object stays staged until the dialog closes)
+    or None without ``out``."""
+    from sinref_app.app.calibration_flow import DEFAULT_BOARD
     from sinref_app.app.teach import prepare_teach_view
+    from sinref_app.calibration.boards import load_board
 
-    return prepare_teach_view(session, name, state.progress, staging=_staging(session))
+    frame, staged, T_back = prepare_teach_view(session, name, state.progress, staging=_staging(session))
+    if out is None:
+        return frame, staged, T_back, None
+    from sinref_app.annotation.store import open_session
+
+    state.progress(0.95, f"{name}: proposing the box")
+    try:
+        s, resumed = open_session(frame.rgb, frame.depth_m, frame.intrinsics, load_board(DEFAULT_BOARD), name=name,
+                                  out=out)
+    except SinrefError as e:
+        return frame, staged, T_back, (None, False, str(e))
+    return frame, staged, T_back, (s, resumed, None)
 
 
 def restore_after_annotation(state, session, staged, T_back) -> None:
