@@ -116,6 +116,7 @@ def find_objects(
     signatures: SignatureCache | None = None,
     identify_by_fit: bool = True,
     fit_config: FitConfig | None = None,
+    keypoint_candidates: bool = True,
 ) -> FindResult:
     """Find each referenced object in the frame (see module docstring).
 
@@ -130,6 +131,9 @@ def find_objects(
     proposals identified as some onboarded object (and their open rivals) are posed, and a mask
     may be the reference-guided one (split or grown from its proposal). False: look only.
     ``timings["poses"]`` holds every estimator call, ``timings["identify"]`` the rest.
+    ``keypoint_candidates``: add a candidate around each reference's keypoint matches
+    (:mod:`sinref_app.perception.keypoint_regions`: a textured part in clutter that depth and
+    colour do not cut out).
     """
 
     cancel = cancel or (lambda: False)
@@ -142,6 +146,11 @@ def find_objects(
     pcfg = proposal_config_for(references, proposal_config)
     report("proposals", 0.0)
     proposals = propose_instances(rgb, depth_m, intrinsics, config=pcfg)
+    if keypoint_candidates and names:
+        from sinref_app.perception.keypoint_regions import keypoint_regions
+
+        proposals = proposals + keypoint_regions([references[n] for n in names], [cache.get(references[n]) for n in names],
+                                                 rgb, depth_m, intrinsics, proposals)
     timings["proposals"] = time.perf_counter() - t0
     if cancel():
         return _cancelled(names, proposals, timings, t0)

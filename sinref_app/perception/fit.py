@@ -16,10 +16,14 @@ From these, :func:`score_fit` gives
 
 - ``explained``: the share of the proposal's depth pixels that lie within a few pixels of a
   supported posed point (the mask the posed reference explains),
+- ``inside``: the share of the supported points that land inside the proposal (a proposal that
+  holds only a piece of the object leaves the rest of the posed reference on the surface outside),
 - ``consistent``: supported / (supported + free space),
 - ``colour``: the chromaticity agreement of the supported points with the query pixels under them
   (a printed face posed the wrong way round, a look-alike of another colour),
-- ``value`` = explained * consistent * (0.5 + 0.5 colour), in [0, 1];
+- ``value`` = explained * inside * consistent * (0.5 + 0.5 colour), in [0, 1]: explained and inside
+  together, so that neither a piece (easy to explain entirely) nor a merge (holds all of the
+  posed reference) fits as well as the object's own region;
 
 and the **reference-guided mask** (:func:`guided_mask`): the supported points' silhouette, closed,
 cut by the depth (only pixels whose depth continues the posed surface), which splits a proposal
@@ -41,16 +45,17 @@ MAX_REF_POINTS = 4000  # posed reference points per fit (subsampled deterministi
 @dataclass(frozen=True)
 class Fit:
     """How well a posed reference explains a proposal (see module docstring); all shares in [0, 1].
-    ``support``: bool (H, W) pixels of the supported posed points (before closing)."""
+    ``support``: bool (H, W) the pixels a supported posed point lands on (not dilated)."""
 
     explained: float
+    inside: float
     consistent: float
     colour: float
     value: float
     support: np.ndarray | None = None
 
 
-_NO_FIT = Fit(0.0, 0.0, 0.0, 0.0, None)
+_NO_FIT = Fit(0.0, 0.0, 0.0, 0.0, 0.0, None)
 
 
 class RefPoints:
@@ -118,7 +123,7 @@ def score_fit(ref: ReferenceRecord, T_obj2cam: np.ndarray | None, rgb: np.ndarra
     n_on, n_free = int(on.sum()), int(free.sum())
     consistent = n_on / max(1, n_on + n_free)
     if n_on == 0:
-        return Fit(0.0, consistent, 0.0, 0.0, np.zeros((H, W), bool))
+        return Fit(0.0, 0.0, consistent, 0.0, 0.0, np.zeros((H, W), bool))
     support = np.zeros((H, W), np.uint8)
     support[v[on], u[on]] = 1
     # splat radius: the points' spacing in pixels (sqrt of the silhouette's box area per point)
@@ -127,15 +132,18 @@ def score_fit(ref: ReferenceRecord, T_obj2cam: np.ndarray | None, rgb: np.ndarra
     covered = cv2.dilate(support, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
     m = np.asarray(mask, bool) & (depth > 0)
     explained = float((m & covered).sum() / max(1, m.sum()))
+    # inside, with the proposal dilated by the splat radius (mixed pixels at its border)
+    m_in = cv2.dilate(np.asarray(mask, np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+    inside = float(m_in[v[on], u[on]].mean())
     q = _chromaticity(np.asarray(rgb)[v[on], u[on]])
     dc = np.linalg.norm(q - chrom[idx[on]], axis=1)
     colour = float(np.mean(np.exp(-0.5 * (dc / colour_sigma) ** 2)))
-    value = explained * consistent * (0.5 + 0.5 * colour)
-    return Fit(explained, consistent, colour, value, covered)
+    value = explained * inside * consistent * (0.5 + 0.5 * colour)
+    return Fit(explained, inside, consistent, colour, value, support > 0)
 
 
 def guided_mask(fit: Fit, mask: np.ndarray, depth_m: np.ndarray, proposals_union: np.ndarray | None = None,
-                grow_px: int = 6) -> np.ndarray | None:
+                grow_px: int = 3) -> np.ndarray | None:
     """The reference-guided mask: the posed reference's supported silhouette (``fit.support``,
     already cut by the depth: only posed points on the measured surface), closed, together with
     the proposal pixels within ``grow_px`` of it (the parts of the object the single reference
@@ -148,6 +156,7 @@ def guided_mask(fit: Fit, mask: np.ndarray, depth_m: np.ndarray, proposals_union
 
     if fit.support is None or not np.any(fit.support):
         return None
+    # close the gaps between the posed points' pixels (a sparser reference, a nearer query)
     sil = cv2.morphologyEx(fit.support.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((7, 7), np.uint8)) > 0
     sil &= np.asarray(depth_m) > 0
     if proposals_union is not None:

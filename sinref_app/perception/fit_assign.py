@@ -37,10 +37,13 @@ from sinref_app.perception.proposals import InstanceProposal, mask_iou
 class FitConfig:
     """Which pairs are posed and how the fit enters the assignment (shares in [0, 1])."""
 
+    # chosen on 16 bench-preset frames no benchmark target is in (scenes 30-47, beyond the first 8
+    # queries per object), every reference onboarded: look alone 68.8 % identified with 25 false
+    # finds; these values 70.8 % with 13 (max_extra_poses 4 / weight 0.6: 66.7 % with 17; 2: 62.5 %)
     open_ratio: float = 0.5  # a rival at least this share of the assigned pair's similarity is open
-    max_extra_poses: int = 4  # rival poses per frame beyond the assigned pairs
+    max_extra_poses: int = 6  # rival poses per frame beyond the assigned pairs
     rounds: int = 3  # assignment rounds (each poses the newly assigned pairs)
-    weight: float = 0.6  # the fit's share (exponent) in the combined score
+    weight: float = 0.4  # the fit's share (exponent) in the combined score
     prior_value: float = 0.3  # the fit a pair that was not posed counts with
     min_value: float = 0.08  # a posed pair explained less than this is not the object
     refine_below: float = 0.6  # a final pair explaining less of its proposal tries the guided mask
