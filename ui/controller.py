@@ -162,8 +162,6 @@ class AppController(QObject):
         if self.session is not None:
             return
         s = self.settings
-        from sinref_app.app.cell import CellSession
-
         handeye = tcp = None
         if self.project is not None:
             he, tc = self.project.calibration_path("hand_eye"), self.project.calibration_path("tcp")
@@ -172,6 +170,9 @@ class AppController(QObject):
 
         def job(state: TaskState):
             state.progress(0.1, "opening devices")
+            # imported here, on the worker: the first import of the cell stack takes ~0.9 s, which
+            # froze the window when Connect was pressed
+            from sinref_app.app.cell import CellSession
             from sinref_app.drivers.registry import cell_has_provider
 
             # a cell whose provider knows its limits (the simulated cell) uses them; else the settings'

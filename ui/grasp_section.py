@@ -121,12 +121,12 @@ class GraspSection(QWidget):
         except SinrefError as e:
             self.ctl.error(str(e))
             return
-        from sinref_app.app.find import find_all
-        from sinref_app.app.grasp_all import plan_grasps
-
         planner = self.planner.currentText()
 
         def job(state):
+            from sinref_app.app.find import find_all  # on the worker: a first import takes a second
+            from sinref_app.app.grasp_all import plan_grasps
+
             refs = project.load_references()
             rep = find_all(session, refs, progress=lambda f, m: state.progress(0.9 * f, m), cancel=state.cancel)
             state.progress(0.95, "planning grasps")
@@ -164,14 +164,14 @@ class GraspSection(QWidget):
                                            "without asking again; STOP (Esc) halts it at any time."):
             self.ctl.info("grasp all: declined by the operator")
             return
-        from sinref_app.app.grasp_all import run_grasp_all
-
         self.messages.clear()
         self.progress_list.clear()
         self.result_table.setRowCount(0)
         self.tally.setText("running ...")
 
         def job(state):
+            from sinref_app.app.grasp_all import run_grasp_all  # on the worker (a first import is slow)
+
             refs = project.load_references()
             return run_grasp_all(session, refs, planner=planner, progress=state.progress, cancel=state.cancel)
 

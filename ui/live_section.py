@@ -71,8 +71,6 @@ class LiveSection(QWidget):
             self.continuous.setChecked(False)
 
     def _find(self, move: bool) -> None:
-        from sinref_app.app.find import find_all
-
         session = self.ctl.require_session()
         if self.ctl.project is None:
             raise SinrefError("open a project with onboarded objects first (Ctrl+O)")
@@ -82,6 +80,8 @@ class LiveSection(QWidget):
         est = self.estimator.currentText()
 
         def job(state):  # records loaded and the overlay drawn here, off the GUI thread
+            from sinref_app.app.find import find_all  # on the worker: a first import takes a second
+
             refs = project.load_references()
             report = find_all(session, refs, estimator=est, progress=state.progress, cancel=state.cancel,
                               move_to_view=move)

@@ -153,7 +153,6 @@ class ObjectsSection(QWidget):
 
     def _teach(self, name: str | None, replace: bool) -> None:
         from sinref_app.app.project import check_object_name
-        from sinref_app.app.teach import teach_object
 
         proj = self._project()
         session = self.ctl.require_session()
@@ -186,6 +185,8 @@ class ObjectsSection(QWidget):
 
         def job(state):
             import tempfile
+
+            from sinref_app.app.teach import teach_object  # on the worker (it imports the cell stack)
 
             out = Path(tempfile.mkdtemp(prefix="teach_", dir=proj.folder))
             return teach_object(session, name, operator=operator, out_dir=out, progress=state.progress,
