@@ -216,3 +216,62 @@ def check_appearance(T_obj2cam: np.ndarray, texture: ReferenceTexture, query_blu
         return AppearanceCheck(0.0, n, share, False)
     ncc, spread = _facet_ncc(texture.colors[seen], query_blur[vc[seen], uc[seen]].astype(np.float64), texture.facet[seen])
     return AppearanceCheck(ncc, n, share, share >= MIN_SHARE and spread >= MIN_TEXTURE)
+
+
+def check_appearance_batch(Ts: np.ndarray, texture: ReferenceTexture, query_blur: np.ndarray, query_depth_m: np.ndarray,
+                           query_mask: np.ndarray, intrinsics: CameraIntrinsics, tau: float) -> list[AppearanceCheck]:
+    """:func:`check_appearance` of each (n, 4, 4) pose ``Ts`` (T_obj2cam, metres) at once.
+
+    The reference pixels are sorted by facet, so every pose's per-facet sums are one
+    ``np.add.reduceat`` over the pixels with the unseen ones zeroed (adding zeros changes no sum):
+    the same checks as one call per pose, without a Python call per candidate (tested)."""
+    Ts = np.asarray(Ts, dtype=np.float64).reshape(-1, 4, 4)
+    n_T, n_ref = len(Ts), len(texture.points_obj)
+    if n_ref == 0:
+        return [AppearanceCheck(0.0, 0, 0.0, False) for _ in range(n_T)]
+    P = texture.points_obj @ Ts[:, :3, :3].transpose(0, 2, 1) + Ts[:, None, :3, 3]  # (n, M, 3) camera frame
+    z = P[..., 2]
+    ahead = z > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uf = intrinsics.fx * P[..., 0] / z + intrinsics.cx
+        vf = intrinsics.fy * P[..., 1] / z + intrinsics.cy
+    ahead &= np.isfinite(uf) & np.isfinite(vf)  # as points_seen_in_frame: NaN behind the camera
+    u = np.round(np.where(ahead, uf, -1.0)).astype(np.int64)
+    v = np.round(np.where(ahead, vf, -1.0)).astype(np.int64)
+    W, H = intrinsics.width, intrinsics.height
+    inside = ahead & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    uc, vc = np.clip(u, 0, W - 1), np.clip(v, 0, H - 1)
+    z_obs = query_depth_m[vc, uc]
+    seen = inside & (np.asarray(query_mask)[vc, uc] > 0) & (z_obs > 0) & (np.abs(z_obs - z) < tau)
+    n_seen = np.count_nonzero(seen, axis=1)
+    facet = texture.facet
+    starts = np.flatnonzero(np.r_[True, np.diff(facet) != 0])
+    a = texture.colors  # (M, 3)
+    b = np.where(seen[..., None], query_blur[vc, uc].astype(np.float64), 0.0)  # (n, M, 3)
+    s = seen[..., None].astype(np.float64)
+    a_s = a[None] * s
+    sums = np.add.reduceat(np.concatenate([a_s, b, a_s * a_s, b * b, a_s * b], axis=2), starts, axis=1)  # (n, F, 15)
+    counts = np.add.reduceat(seen.astype(np.int64), starts, axis=1)  # (n, F)
+    out = []
+    for k in range(n_T):
+        nk = int(n_seen[k])
+        share = nk / n_ref
+        if nk < MIN_PIXELS:
+            out.append(AppearanceCheck(0.0, nk, share, False))
+            continue
+        big = counts[k] >= MIN_FACET_PIXELS
+        if counts[k][big].sum() < MIN_PIXELS:
+            ncc, spread = 0.0, 0.0
+        else:
+            cnt = counts[k][big]
+            n = cnt[:, None].astype(float)
+            sk = sums[k][big]
+            Sa, Sb, Saa, Sbb, Sab = (sk[:, 3 * j:3 * j + 3] for j in range(5))
+            var_a = np.maximum(Saa - Sa * Sa / n, 0.0)
+            var_b = np.maximum(Sbb - Sb * Sb / n, 0.0)
+            cov = Sab - Sa * Sb / n
+            per_facet = (cov / (np.sqrt(var_a * var_b) + 1e-9)).mean(axis=1)
+            w = cnt / cnt.sum()
+            ncc, spread = float(per_facet @ w), float(np.sqrt(var_a / n).mean(axis=1) @ w)
+        out.append(AppearanceCheck(ncc, nk, share, share >= MIN_SHARE and spread >= MIN_TEXTURE))
+    return out

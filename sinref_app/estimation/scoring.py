@@ -257,6 +257,77 @@ def score_pose(
                      view_prior=view_prior(expected, len(P)), appearance_ncc=app_ncc, appearance_pixels=app_pixels)
 
 
+def score_pose_batch(
+    Ts: np.ndarray,
+    ref_points_obj: np.ndarray,
+    ref_normals_obj: np.ndarray | None,
+    ref_colors: np.ndarray,
+    query: QueryImage,
+    tau: float,
+    color_sigma: float = 0.06,
+    hull: "ReferenceHull | None" = None,
+    query_points_cam: np.ndarray | None = None,
+    appearances: "list[AppearanceCheck | None] | None" = None,
+) -> list[PoseScore]:
+    """:func:`score_pose` of each (n, 4, 4) pose ``Ts`` (T_obj2cam, metres) at once, with its
+    ``appearances[k]`` (or None): one projection of the (n, M) posed reference points and one
+    hull check for all, instead of a Python call per candidate; the same scores up to float rounding
+    of the per-pose means (tested against :func:`score_pose`)."""
+    Ts = np.asarray(Ts, dtype=np.float64).reshape(-1, 4, 4)
+    n_T, M = len(Ts), len(ref_points_obj)
+    Rt = Ts[:, :3, :3].transpose(0, 2, 1)
+    P = ref_points_obj @ Rt + Ts[:, None, :3, 3]  # (n, M, 3) camera frame
+    z = P[..., 2]
+    front_of_cam = z > 1e-6
+    facing = front_of_cam.copy()
+    if ref_normals_obj is not None:
+        facing &= np.sum((ref_normals_obj @ Rt) * P, axis=-1) < 0.1 * np.linalg.norm(P, axis=-1)
+    K = query.intrinsics
+    zs = np.where(front_of_cam, z, 1.0)
+    u = np.round(K.fx * P[..., 0] / zs + K.cx).astype(np.int64)
+    v = np.round(K.fy * P[..., 1] / zs + K.cy).astype(np.int64)
+    inside = front_of_cam & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    expected = np.count_nonzero(facing, axis=1)
+    uc, vc = np.clip(u, 0, K.width - 1), np.clip(v, 0, K.height - 1)
+    z_obs = query.depth_m[vc, uc]
+    in_mask = query.mask[vc, uc] & inside
+    has_depth = (z_obs > 0) & inside
+    occluded = has_depth & (z_obs < z - tau)
+    agree = has_depth & (np.abs(z - z_obs) < tau)
+    support_sel = facing & in_mask & agree
+    front = facing & has_depth & (z < z_obs - tau)
+    off_silhouette = inside & ~query.silhouette[vc, uc] & ~occluded
+    violations = np.count_nonzero(front | off_silhouette, axis=1) + np.count_nonzero(~front_of_cam, axis=1)
+    support = np.count_nonzero(support_sel, axis=1)
+    # colour agreement and depth residual of the supported points (chromaticity is per point)
+    c_ref = chromaticity(ref_colors)
+    c_q = chromaticity(query.rgb01[vc, uc].reshape(-1, 3)).reshape(n_T, M, 3)
+    d2 = np.sum((c_ref[None, :, :2] - c_q[..., :2]) ** 2, axis=-1) + 0.25 * (c_ref[None, :, 2] - c_q[..., 2]) ** 2
+    e_col = np.where(support_sel, np.exp(-d2 / (2 * color_sigma**2)), 0.0)
+    e_res = np.where(support_sel, np.abs(z - z_obs), 0.0)
+    hull_v = np.zeros(n_T, np.int64)
+    n_q = 0
+    if hull is not None and query_points_cam is not None and len(query_points_cam):
+        hull_v = hull_violations_batch(Ts, query_points_cam, hull, tau)
+        n_q = len(query_points_cam)
+    out = []
+    for k in range(n_T):
+        sup = int(support[k])
+        color = float(e_col[k].sum() / sup) if sup > 0 else 0.0
+        residual = float(e_res[k].sum() / sup / tau) if sup else 1.0
+        app = appearances[k] if appearances is not None else None
+        color_term, app_factor, app_ncc, app_pixels = color_factor(color), 1.0, 0.0, 0
+        if app is not None:
+            color_term = color_factor(max(color, app.agreement))
+            app_factor, app_ncc, app_pixels = app.factor, app.ncc, app.pixels
+        hv = int(hull_v[k])
+        score = float(_combine(sup, int(violations[k]), hv * M / max(n_q, 1)) * color_term
+                      * (1.0 - RESIDUAL_WEIGHT * min(residual, 1.0)) * app_factor)
+        out.append(PoseScore(score, sup, int(violations[k]), int(expected[k]), color, residual, M, hv, n_q,
+                             view_prior=view_prior(int(expected[k]), M), appearance_ncc=app_ncc, appearance_pixels=app_pixels))
+    return out
+
+
 # Violations weigh more than a support: a wrong pose that glues the reference's surface onto a
 # different query surface explains many points but also puts surface where the camera sees free
 # space (or query surface where the reference saw free space). Weights chosen on tuning sets

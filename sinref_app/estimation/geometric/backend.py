@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from sinref_app.estimation import scoring
-from sinref_app.estimation.appearance import blurred_rgb01, check_appearance, reference_texture
+from sinref_app.estimation.appearance import blurred_rgb01, check_appearance_batch, reference_texture
 from sinref_app.estimation.features import prepare_cloud
 from sinref_app.estimation.geometric import precompute
 from sinref_app.estimation.geometric import seeds as seeding
@@ -26,7 +26,7 @@ from sinref_app.estimation.geometric.state import QueryState, ReferenceState, ke
 from sinref_app.estimation.keypoints import ASIFT_VIEWS, Keypoints3D, detect_keypoints_3d
 from sinref_app.estimation.loop import CloudView, Correspondences
 from sinref_app.estimation.scoring import (
-    PoseScore, ReferenceHull, chromaticity, grow_mask, make_query_image, score_pose, score_poses_batch,
+    PoseScore, ReferenceHull, chromaticity, grow_mask, make_query_image, score_pose_batch, score_poses_batch,
 )
 from sinref_app.estimation.support_plane import fit_support_plane
 from sinref_app.geometry.registration import tukey_weights, weighted_procrustes
@@ -151,22 +151,32 @@ class GeometricBackend:
         Matched texture is the one cue that tells a box's front from its back print and a can's
         label angle; a pose that lands many independent matches within 2 voxels is rarely wrong.
         """
+        return self.score_batch(ref, q, np.asarray(T, dtype=np.float64)[None])[0]
+
+    def score_batch(self, ref: ReferenceState, q: QueryState, Ts: np.ndarray) -> list[PoseScore]:
+        """:meth:`score` of each (n, 4, 4) pose ``Ts`` at once (vectorised over the poses: one
+        projection of the reference points, texture pixels and query points for all of them)."""
         cfg = self.config
         tau = 1.5 * ref.voxel
-        app = None
+        Ts = np.asarray(Ts, dtype=np.float64).reshape(-1, 4, 4)
+        if not len(Ts):
+            return []
+        apps = None
         if ref.texture is not None and q.rgb_blur is not None:
-            app = check_appearance(T, ref.texture, q.rgb_blur, q.image.depth_m, q.image.mask, q.image.intrinsics, tau)
-        s = score_pose(T, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=tau,
-                       color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points, appearance=app)
+            apps = check_appearance_batch(Ts, ref.texture, q.rgb_blur, q.image.depth_m, q.image.mask, q.image.intrinsics, tau)
+        scores = score_pose_batch(Ts, ref.cloud.points, ref.cloud.normals, ref.cloud.colors, q.image, tau=tau,
+                                  color_sigma=cfg.score_color_sigma, hull=ref.hull, query_points_cam=q.cloud.points,
+                                  appearances=apps)
         if cfg.keypoint_score_weight <= 0 or not cfg.use_keypoints:
-            return s
-        factor, k = self._keypoint_factor(ref, q, T[None], scoring.texture_trust(s.color))
-        return dataclasses.replace(s, score=s.score * float(factor[0]), keypoint_inliers=int(k[0]))
+            return scores
+        trust = np.array([scoring.texture_trust(s.color) for s in scores])
+        factor, k = self._keypoint_factor(ref, q, Ts, trust)
+        return [dataclasses.replace(s, score=s.score * float(f), keypoint_inliers=int(n)) for s, f, n in zip(scores, factor, k)]
 
     def _keypoint_factor(self, ref: ReferenceState, q: QueryState, Ts: np.ndarray,
-                         trust: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+                         trust: float | np.ndarray = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """((n,) score factors ``(1 + w f) / (1 + w)``, (n,) agreeing match counts) for (n, 4, 4) poses;
-        ``trust`` in [0, 1] scales ``f`` (:func:`sinref_app.estimation.scoring.texture_trust`)."""
+        ``trust`` in [0, 1] (one, or one per pose) scales ``f`` (:func:`sinref_app.estimation.scoring.texture_trust`)."""
         cfg = self.config
         P_ref, P_q = keypoint_matches(ref, q)
         k = np.zeros(len(Ts), np.int64)
@@ -182,8 +192,8 @@ class GeometricBackend:
         """ICP each seed, drop duplicates, score; best ``PoseScore.rank`` first. Box resting seeds
         (:attr:`Seed.kept_unrefined`) are scored both as they are and after ICP (their ``refined``
         twin, ``box*-icp``)."""
-        out: list[Candidate] = []
-        kept = np.zeros((len(seeds) * 2, 4, 4))  # the poses in ``out``, for the vectorised duplicate check
+        kept_seeds: list[Seed] = []
+        kept = np.zeros((len(seeds) * 2, 4, 4))  # the poses kept, for the vectorised duplicate check
         t0 = time.perf_counter()
         refined = icp_batch(self.config, ref, q, np.stack([s.T_obj2cam for s in seeds]), iterations, fine) if seeds else []
         t1 = time.perf_counter()
@@ -194,11 +204,15 @@ class GeometricBackend:
                 # has little to pull on and drags it off (docs/geometric-tuning.md)
                 poses = [(seed, seed.T_obj2cam), (dataclasses.replace(seed, refined=True), T_icp)]
             for pose_seed, T in poses:
-                if _near_any(T, kept[: len(out)], 3.0, 0.5 * ref.voxel):
+                # the duplicate check looks at poses only, so it runs first and the kept poses are
+                # scored together in one vectorised call
+                if _near_any(T, kept[: len(kept_seeds)], 3.0, 0.5 * ref.voxel):
                     continue
-                s = self.score(ref, q, T)
-                kept[len(out)] = T
-                out.append(Candidate(seed=pose_seed, rank=s.rank, T_obj2cam=T, score=s))
+                kept[len(kept_seeds)] = T
+                kept_seeds.append(pose_seed)
+        Ts = kept[: len(kept_seeds)].copy()
+        out = [Candidate(seed=sd, rank=s.rank, T_obj2cam=T, score=s)
+               for sd, T, s in zip(kept_seeds, Ts, self.score_batch(ref, q, Ts))]
         out.sort(key=lambda c: -c.rank)
         _add_time(q, "icp", t1 - t0)
         _add_time(q, "scoring", time.perf_counter() - t1)
