@@ -61,12 +61,13 @@ def loss_category(best_iou: float, identified_iou: float) -> str:
 def bench_frames(dataset: BopDataset, references: dict[int, ReferenceRecord], frames: list[tuple[int, int]],
                  split: str = "test", min_visib: float = 0.1, progress: bool = True,
                  cancelled: Callable[[], bool] = lambda: False, estimator=None,
-                 target_keys: set[tuple[int, int, int]] | None = None, identify_by_fit: bool = True) -> dict:
+                 target_keys: set[tuple[int, int, int]] | None = None, find_kw: dict | None = None) -> dict:
     """Perception scores and times over ``frames`` (see module docstring).
 
     ``estimator``: also pose what the find identified (``results``: the poses of the targets in
     ``target_keys`` as :class:`PoseResult`, their ``time_s`` the find's pose time per posed
-    object); ``identify_by_fit`` is passed to :func:`find_objects`. ``objects`` lists one record
+    object); ``find_kw``: keyword arguments for :func:`find_objects` (``identify_by_fit``,
+    ``keypoint_candidates``). ``objects`` lists one record
     per visible onboarded object (scene_id, im_id, gt_index, obj_id, best_iou, identified_iou, loss).
     """
     from tqdm import tqdm
@@ -86,16 +87,15 @@ def bench_frames(dataset: BopDataset, references: dict[int, ReferenceRecord], fr
             scene = dataset.scene(sid, split)
             rgb, depth, K = scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics
             t0 = time.perf_counter()
-            res = find_objects(named, rgb, depth, K, estimator, identify_by_fit=identify_by_fit)
+            res = find_objects(named, rgb, depth, K, estimator, **(find_kw or {}))
             frame_times.append(time.perf_counter() - t0)
             t_prop.append(res.timings["proposals"])
             t_ident.append(res.timings["identify"])
             t_pose.append(res.timings.get("poses", 0.0))
             n_props.append(len(res.proposals))
             found = res.by_name()
-            posed = [o for o in res.objects if o.estimate is not None]
-            n_posed.append(len(posed))
-            per_pose = res.timings.get("poses", 0.0) / max(1, len(posed))
+            n_posed.append(res.n_poses)  # every estimator call, the open pairs' included
+            per_pose = res.timings.get("poses", 0.0) / max(1, res.n_poses)
             # scoring only from here on
             infos = scene.gt_info(im)
             present = set()
@@ -204,7 +204,7 @@ def loss_table(objects: list[dict], gt_pass: dict, auto_pass: dict) -> dict:
 
 def time_by_reference_count(dataset: BopDataset, references: dict[int, ReferenceRecord], frames: list[tuple[int, int]],
                             estimator, counts: tuple[int, ...] = (1, 3, 8), split: str = "test",
-                            min_visib: float = 0.1, identify_by_fit: bool = True) -> dict:
+                            min_visib: float = 0.1, find_kw: dict | None = None) -> dict:
     """Seconds per frame of :func:`find_objects` with 1, 3, 8 ... onboarded objects on the same frames.
 
     For each frame the onboarded set of size n is the frame's visible objects first (so each
@@ -226,8 +226,8 @@ def time_by_reference_count(dataset: BopDataset, references: dict[int, Reference
         rgb, depth, K = scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics
         for n in counts:
             named = {str(o): references[o] for o in order[:n]}
-            res = find_objects(named, rgb, depth, K, estimator, identify_by_fit=identify_by_fit)
-            rows[n].append({**res.timings, "n_posed": sum(o.estimate is not None for o in res.objects)})
+            res = find_objects(named, rgb, depth, K, estimator, **(find_kw or {}))
+            rows[n].append({**res.timings, "n_posed": res.n_poses})
     for n, rs in rows.items():
         if not rs:
             continue
@@ -278,7 +278,7 @@ def bench_real_frame(folder: str | Path, min_visib: float = 0.1, alternatives_ma
 
 
 def bench_real_find(folder: str | Path, dataset: BopDataset, references: dict[int, ReferenceRecord], estimator,
-                    min_visib: float = 0.1, identify_by_fit: bool = True) -> dict:
+                    min_visib: float = 0.1, find_kw: dict | None = None) -> dict:
     """The whole find on a real BOP scene folder (the LM-O frame) with the given references (the
     bench preset's rendered LineMOD references: a real query against references rendered from the
     same meshes, the single-reference protocol across the sim-to-real gap), scored per object:
@@ -299,7 +299,7 @@ def bench_real_find(folder: str | Path, dataset: BopDataset, references: dict[in
     times = []
     for im in scene.image_ids():
         rgb, depth, K = scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics
-        res = find_objects(named, rgb, depth, K, estimator, identify_by_fit=identify_by_fit)
+        res = find_objects(named, rgb, depth, K, estimator, **(find_kw or {}))
         times.append(res.timings)
         out["frames"] += 1
         found = res.by_name()

@@ -39,6 +39,7 @@ def register_bench(bsub) -> None:
     p.add_argument("--anchor-script", default=None, help="path of baseline_kp.py (default: shared/bench/baseline_kp.py)")
     p.add_argument("--identify", choices=("fit", "look"), default="fit",
                    help="fit: settle open pairs by posing them (default); look: colour, size and keypoints only")
+    p.add_argument("--no-keypoint-candidates", action="store_true", help="no candidates around the references' keypoint matches")
     p.add_argument("--scale-frames", type=int, default=3, help="frames to time find_objects on with 1, 3 and 8 onboarded objects")
     p.add_argument("--out", default="bench_perception", help="folder for the report JSON and results CSVs")
     p.set_defaults(func=run)
@@ -63,8 +64,9 @@ def run(args: argparse.Namespace) -> int:
     references = build_references(dataset, refs, args.split)
     targets = limit_per_object_targets(list(iter_targets(dataset, args.split, set(references), refs, args.min_visib)), args.limit)
     keys = [(s.scene_id, im, gi) for s, im, gi, _ in targets]
-    fit = args.identify == "fit"
-    report: dict = {"dataset": str(dataset.root), "limit": args.limit, "targets": len(keys), "identify": args.identify}
+    fit = {"identify_by_fit": args.identify == "fit", "keypoint_candidates": not args.no_keypoint_candidates}
+    report: dict = {"dataset": str(dataset.root), "limit": args.limit, "targets": len(keys), "identify": args.identify,
+                    "keypoint_candidates": fit["keypoint_candidates"]}
 
     print(f"perception over {len(frames_of(keys))} frames ({len(keys)} targets, {len(references)} onboarded objects, "
           f"identification by {args.identify})", file=sys.stderr)
@@ -80,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         rows["gt"]["predict_stats"] = stats
         gt_results = results
     perc = bench_frames(dataset, references, frames_of(keys), args.split, args.min_visib, estimator=estimator,
-                        target_keys=set(keys), identify_by_fit=fit)
+                        target_keys=set(keys), find_kw=fit)
     auto_results = perc.pop("results", None)
     report["perception"] = perc
     print("\n== perception (no ground truth used; scored against mask_visib) ==")
@@ -188,7 +190,7 @@ def _print_per_object(per: dict) -> None:
         print(f"{oid:>5} {v['targets']:>3} {v['identification']:>7.1f} {v['gt']:>6.1f} {v['auto']:>6.1f}  {ls}")
 
 
-def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: dict, fit: bool = True) -> dict:
+def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: dict, fit: dict) -> dict:
     """find_objects with poses on up to ``--find-frames`` frames showing exactly three onboarded
     objects: its total time against the median time of one pose (GT-mask run, same targets)."""
     from sinref_app.perception.find import find_objects
@@ -204,15 +206,21 @@ def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: di
             picked.append((sid, im))
         if len(picked) >= args.find_frames:
             break
-    totals, stages, n_poses = [], [], []
+    totals, stages, n_poses, singles = [], [], [], []
     for sid, im in picked:
         scene = dataset.scene(sid, args.split)
-        res = find_objects(named, scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics, estimator,
-                           identify_by_fit=fit)
+        rgb, depth, K = scene.load_rgb(im), scene.load_depth_m(im), scene.camera(im).intrinsics
+        res = find_objects(named, rgb, depth, K, estimator, **fit)
         totals.append(res.timings["total"])
         stages.append(res.timings)
-        n_poses.append(sum(o.estimate is not None for o in res.objects))
-    one = gt_report["mean"]["median_time_s"]
+        n_poses.append(res.n_poses)
+        # one standalone pose in the same minute (the load of a shared machine moves between runs):
+        # the frame's first onboarded object on its GT mask
+        gi, inst = next((k, g) for k, g in enumerate(scene.gt(im)) if g.obj_id in references)
+        t0 = time.perf_counter()
+        estimator.estimate(references[inst.obj_id], rgb, depth, K, scene.load_mask_visib(im, gi) > 0)
+        singles.append(time.perf_counter() - t0)
+    one = float(np.median(singles)) if singles else float("nan")
     if not totals:
         return {}
     med = float(np.median(totals))
@@ -221,8 +229,8 @@ def _find_frame_timing(dataset, references, keys, estimator, args, gt_report: di
     inside = float(np.median([t["poses"] / n for t, n in zip(stages, n_poses) if n > 0])) if any(n_poses) else float("nan")
     print(f"\n== find on {len(totals)} three-object frames ==\nproposals + identification + poses: median {med:.3f} s "
           f"(proposals {share['proposals']:.3f}, identification {share['identify']:.3f}, poses {share['poses']:.3f}; "
-          f"{np.mean(n_poses):.1f} poses per frame) = {med / inside:.2f}x one pose timed in the same calls ({inside:.3f} s), "
-          f"{med / one:.2f}x the GT run's median pose ({one:.3f} s); target <= 3x")
+          f"{np.mean(n_poses):.1f} poses per frame) = {med / one:.2f}x one standalone pose timed beside it ({one:.3f} s; "
+          f"target <= 3x); one pose inside the find {inside:.3f} s")
     return {"frames": len(totals), "median_total_s": med, "median_stage_s": share, "poses_per_frame": float(np.mean(n_poses)),
             "one_pose_s": one, "ratio": med / one, "one_pose_in_find_s": inside, "ratio_in_find": med / inside}
 
