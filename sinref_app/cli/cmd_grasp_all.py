@@ -48,6 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "view leaves an object unpicked")
     p.add_argument("--look-again", choices=("on", "off"), default="on",
                    help="look again the way an object was taught before grasping a doubtful pose (default on)")
+    p.add_argument("--fuse-views", choices=("on", "off"), default="on",
+                   help="fuse the views of a pick cycle for the planner and look at what no view explained (default on)")
     p.add_argument("--confirm", action="store_true", help="allow every motion without asking (sim trials need it)")
     p.set_defaults(func=run)
 
@@ -128,6 +130,7 @@ def run_real(args: argparse.Namespace) -> int:
     try:
         report = run_grasp_all(session, refs, planner="paper" if args.planner == "both" else args.planner,
                                estimator=args.estimator, look_policy=look_policy_from(args),
+                               fuse_views=args.fuse_views == "on",
                                progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))
     except KeyboardInterrupt:
         session.stop("Ctrl-C")
@@ -181,7 +184,7 @@ def look_policy_from(args: argparse.Namespace):
 
 
 def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, estimator, vertices: dict,
-              look_policy="default") -> dict:
+              look_policy="default", fuse_views: bool = True) -> dict:
     """One trial scene with one planner; returns its scored record (ground truth from the cell's
     control channel; the flow never sees it)."""
     from sinref_app.app.grasp_all import run_grasp_all
@@ -216,6 +219,7 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
 
     t = time.perf_counter()
     kw = {} if look_policy == "default" else {"look_policy": look_policy}  # "default": the flow's own policy
+    kw["fuse_views"] = fuse_views
     report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find, **kw)
     seconds = time.perf_counter() - t
     present = set(scene.object_names())
@@ -296,7 +300,8 @@ def run_sim_trials(args: argparse.Namespace) -> int:
     records: list[dict] = []
     t0 = time.perf_counter()
     out: dict = {"command": " ".join(sys.argv), "seed": args.seed, "placement": args.placement, "scale": args.scale,
-                 "estimator": args.estimator, "look_again": args.look_again, "stand_ins": list(session.stand_ins),
+                 "estimator": args.estimator, "look_again": args.look_again, "fuse_views": args.fuse_views,
+                 "stand_ins": list(session.stand_ins),
                  "device_urls": dict(session.urls), "requested_urls": dict(session.requested_urls)}
     interrupted = False
     try:
@@ -319,7 +324,8 @@ def run_sim_trials(args: argparse.Namespace) -> int:
         for i in range(args.trials):
             for planner in planners:
                 trial = scene.setup_trial(i, args.seed, args.placement, avail)
-                rec = run_trial(session, scene, trial, refs, ref2model, planner, est, vertices, look_policy=look)
+                rec = run_trial(session, scene, trial, refs, ref2model, planner, est, vertices, look_policy=look,
+                                fuse_views=args.fuse_views == "on")
                 records.append(rec)
                 if args.json:  # after every trial: a killed run keeps what it did
                     _write(args.json, out, records, planners, t0, partial=True)
