@@ -84,7 +84,7 @@ def test_identification_by_fit_tells_two_look_alikes_apart(scene):
 
     refs, q, intr, truth = scene
     assert truth["box"].sum() > 200 and truth["cylinder"].sum() > 200
-    est = make_estimator("geometric")
+    est = _Counting(make_estimator("geometric"))
     res = find_objects(refs, q.rgb, q.depth_m, intr, est, identify_by_fit=True)
     found = res.by_name()
     for name in ("box", "cylinder"):
@@ -99,5 +99,22 @@ def test_identification_by_fit_tells_two_look_alikes_apart(scene):
     assert abs(s_box - s_cyl) < 0.25 * max(s_box, s_cyl), (s_box, s_cyl)
     # the two objects never share a pixel
     assert not np.any(found["box"].mask & found["cylinder"].mask)
-    # every pose the find reports comes from identification's fits or its own calls (no double posing)
-    assert res.n_poses >= 2
+    # the found objects' poses are poses identification made (never posed twice), and only the
+    # open pairs were posed: at most the two found plus the rivals of the budget
+    from sinref_app.perception.fit_assign import FitConfig
+
+    assert len(est.made) == res.n_poses <= 2 + FitConfig().max_extra_poses + 2
+    for name in ("box", "cylinder"):
+        assert any(found[name].estimate is e for e in est.made)
+
+
+class _Counting:
+    """The estimator, keeping every estimate it made."""
+
+    def __init__(self, inner):
+        self.inner, self.name, self.made = inner, inner.name, []
+
+    def estimate(self, *args):
+        e = self.inner.estimate(*args)
+        self.made.append(e)
+        return e
