@@ -37,7 +37,7 @@ from sinref_app.app.look_again import LookAgainPolicy, LookBudget, LookRecord, l
 from sinref_app.app.look_around import CycleFusion, unexplained_parts, view_of_part
 from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError, UnreachableError
 from sinref_app.geometry.transforms import make_T
-from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
+from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target, grip_width_check
 from sinref_app.grasping.planners import GraspPlan, GripperModel, order_by_depth, plan_paper, plan_pose, support_height
 
 PLANNERS = ("paper", "pose")
@@ -66,6 +66,7 @@ class PickOutcome:
     #: the gripper's opening after the last close (mm) and the width the plan expected (mm)
     grip_mm: float | None = None
     expected_mm: float | None = None
+    grip_check: str = ""  # :func:`~sinref_app.grasping.chain.grip_width_check` of the last close
 
     @property
     def placed(self) -> bool:
@@ -266,7 +267,10 @@ def _pick_steps(session: CellSession, plan: GraspPlan, step: list, info: dict) -
     st = _settled_status(session)
     info["grip_mm"] = None if st.position_mm is None else round(float(st.position_mm), 1)
     info["expected_mm"] = round(float(plan.width_m) * 1000.0, 1)
-    if st.state is GripState.ARRIVED and (st.position_mm or 0.0) <= HELD_MIN_OPENING_MM:
+    # recorded, not acted on beyond an empty close: in the trials parts caught across another side
+    # than planned (a turned pose) or narrower than their box (round, tapered) were carried fine
+    info["grip_check"] = grip_width_check(st.position_mm, info["expected_mm"])
+    if st.state is GripState.ARRIVED and info["grip_check"] == "empty":
         # closed on nothing: back out along the approach instead of lifting an empty hand
         grip.open()
         step[0] = "back out"
@@ -533,6 +537,7 @@ def run_grasp_all(session: CellSession, references: dict, *, planner: str = "pap
             except SinrefError as e:
                 outcome, reason = _classify(e), str(e)
             out.grip_mm, out.expected_mm = grip_info.get("grip_mm"), grip_info.get("expected_mm")
+            out.grip_check = grip_info.get("grip_check", "")
             out.outcome, out.reason = outcome, reason
             out.history.append([outcome, reason])
             if outcome == "stopped" or cancelled():

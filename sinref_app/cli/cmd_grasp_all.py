@@ -240,7 +240,7 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
                      "adds_mm": None if info.get("adds") is None else round(info["adds"] * 1000, 1),
                      "rot_adds_mm": None if info.get("rot_adds") is None else round(info["rot_adds"] * 1000, 1),
                      "view": o.view, "history": o.history, "looks": o.looks, "grip_mm": o.grip_mm,
-                     "expected_mm": o.expected_mm, "finds": [_brief(x) for x in seen.get(o.name, [])]})
+                     "expected_mm": o.expected_mm, "grip_check": o.grip_check, "finds": [_brief(x) for x in seen.get(o.name, [])]})
     return {"trial": trial.index, "planner": planner, "placement": trial.placement, "success": all(o["in_bin"] for o in objs),
             "objects": objs, "distractors": [o.name for o in trial.objects if o.role == "distractor"],
             "finds": report.finds, "seconds": round(seconds, 2), "stopped": report.stopped,

@@ -63,4 +63,32 @@ def confidence_gate(score: float, min_score: float = DEFAULT_MIN_SCORE, *, ident
     return GateResult(True)
 
 
-__all__ = ["DEFAULT_MIN_SCORE", "GateResult", "confidence_gate", "flange_target", "obj2base", "obj2tool"]
+
+
+#: the gripper's opening after a close may differ from the annotated box side by this much (mm)
+#: before it is flagged: the annotated box reads short by up to ~6 mm, the pads sit ~2 mm inside
+#: the reported opening, and round or tapered parts are narrower than their box at the grasp
+GRIP_WIDTH_TOL_MM = 12.0
+#: an opening at or below this (mm) is a close on nothing
+GRIP_EMPTY_MM = 3.0
+
+
+def grip_width_check(opening_mm: float | None, expected_mm: float, tol_mm: float = GRIP_WIDTH_TOL_MM) -> str:
+    """Compare the gripper's reported opening after a close with the width the plan expected (the
+    annotated box side across the fingers): "empty" (closed on nothing), "narrower" (caught on an
+    edge, a smaller part, or a round part off its widest line), "wider" (a bigger part than planned:
+    the wrong one, or a pose turned so another side is between the fingers), "ok", or "unknown"
+    when the gripper reports no opening."""
+    if opening_mm is None or not np.isfinite(opening_mm):
+        return "unknown"
+    if opening_mm <= GRIP_EMPTY_MM:
+        return "empty"
+    if opening_mm < expected_mm - tol_mm:
+        return "narrower"
+    if opening_mm > expected_mm + tol_mm:
+        return "wider"
+    return "ok"
+
+
+__all__ = ["DEFAULT_MIN_SCORE", "GRIP_EMPTY_MM", "GRIP_WIDTH_TOL_MM", "GateResult", "confidence_gate", "flange_target",
+           "grip_width_check", "obj2base", "obj2tool"]

@@ -141,3 +141,48 @@ def test_an_object_the_find_view_misses_is_picked_from_a_second_view(taught):
     assert (1, True) in seen
     assert out.outcome == "placed" and out.view == 1, report.to_json()
     assert _scene(session).in_bin(name)
+
+
+def test_looking_again_sees_the_object_as_its_reference_did(taught):
+    """After a find, the camera moves to the pose that sees the part as its reference's camera did
+    (or the nearest reachable one on the viewing sphere) and the new estimate's viewpoint gap is
+    that view's distance from the exact one: the frame really shows the taught side."""
+    from sinref_app.app.find import LOOK_AGAIN_VIEW, find_all
+    from sinref_app.app.look_again import LookAgainPolicy, look_again
+
+    session, refs, _ = taught
+    name = next(iter(refs))
+    first = find_all(session, refs)
+    fo = first.get(name)
+    assert fo.accepted and fo.gap_deg is not None
+    pol = LookAgainPolicy(min_gain_deg=0.0)
+    record, second = look_again(session, first, name, refs, estimator="geometric", min_score=0.05, policy=pol,
+                                why="test")
+    assert second is not None, record.reason
+    assert second.view == LOOK_AGAIN_VIEW
+    fo2 = second.get(name)
+    assert fo2.accepted, fo2.reason
+    assert fo2.gap_deg <= record.off_deg + 15.0  # the view chosen is the one the camera had
+    assert record.kept in ("second", "first")
+    assert record.apart_mm is not None and record.apart_mm < 30.0  # both views agree where the part is
+
+
+def test_a_close_on_nothing_backs_out_without_lifting(taught):
+    """The part is gone after planning: the fingers close on nothing, the flow reports "not
+    caught" and backs out along the approach to the pre-grasp pose instead of lifting."""
+    from sinref_app.app.find import find_all
+    from sinref_app.app.grasp_all import execute_pick, plan_grasps
+    from sinref_app.grasping.chain import flange_target
+
+    session, refs, _ = taught
+    fr = find_all(session, refs)
+    plan = plan_grasps(fr, refs, planner="pose", session=session)[0]
+    assert plan.ok, plan.reason
+    _scene(session).clear_objects()
+    info: dict = {}
+    outcome, reason = execute_pick(session, plan, info)
+    assert outcome == "not caught" and "closed on nothing" in reason
+    assert info["grip_mm"] is not None and info["grip_mm"] < 3.0
+    assert info["expected_mm"] == pytest.approx(plan.width_m * 1000, abs=0.1)
+    pre = flange_target(plan.T_pre, session.T_tcp2flange)
+    assert np.linalg.norm(session.T_flange2base()[:3, 3] - pre[:3, 3]) < 0.005  # backed out, not lifted

@@ -63,3 +63,14 @@ def test_confidence_gate():
     assert not confidence_gate(float("nan"), 0.2).accepted
     assert not confidence_gate(0.9, 0.2, identity_score=0.1, min_identity=0.3).accepted
     assert confidence_gate(0.9, 0.2, identity_score=0.5, min_identity=0.3).accepted
+
+
+def test_grip_width_check_flags_an_empty_close_and_a_part_of_the_wrong_width():
+    from sinref_app.grasping.chain import grip_width_check
+
+    assert grip_width_check(0.4, 44.0) == "empty"
+    assert grip_width_check(45.5, 44.0) == "ok"  # the sugar box's 44 mm side caught
+    assert grip_width_check(27.0, 52.0) == "narrower"  # jenga caught across its 28 mm side, 52 planned
+    assert grip_width_check(66.0, 44.0) == "wider"  # a can between the fingers where the box was planned
+    assert grip_width_check(None, 44.0) == "unknown"
+    assert grip_width_check(float("nan"), 44.0) == "unknown"
