@@ -250,8 +250,10 @@ def check_appearance_batch(Ts: np.ndarray, texture: ReferenceTexture, query_blur
     b = np.where(seen[..., None], query_blur[vc, uc].astype(np.float64), 0.0)  # (n, M, 3)
     s = seen[..., None].astype(np.float64)
     a_s = a[None] * s
-    sums = np.add.reduceat(np.concatenate([a_s, b, a_s * a_s, b * b, a_s * b], axis=2), starts, axis=1)  # (n, F, 15)
-    counts = np.add.reduceat(seen.astype(np.int64), starts, axis=1)  # (n, F)
+    # per-facet sums as one product with the (F, M) facet indicator (BLAS) rather than reduceat
+    onehot_t = (facet[None, :] == facet[starts][:, None]).astype(np.float64)  # (F, M)
+    sums = onehot_t @ np.concatenate([a_s, b, a_s * a_s, b * b, a_s * b], axis=2)  # (n, F, 15)
+    counts = np.rint(s[..., 0] @ onehot_t.T).astype(np.int64)  # (n, F)
     out = []
     for k in range(n_T):
         nk = int(n_seen[k])

@@ -257,6 +257,14 @@ def score_pose(
                      view_prior=view_prior(expected, len(P)), appearance_ncc=app_ncc, appearance_pixels=app_pixels)
 
 
+def facing_dots(Ts: np.ndarray, points_obj: np.ndarray, normals_obj: np.ndarray) -> np.ndarray:
+    """(n, M) ``(R n_i) . (R p_i + t)`` for (n, 4, 4) poses ``Ts`` (T_obj2cam) and (M, 3) object-frame
+    points and normals: the view-ray test of the scores, as ``n_i . p_i + n_i . (R^T t)`` (one
+    (n, 3) x (3, M) product instead of posing the normals)."""
+    Rtt = np.einsum("nji,nj->ni", Ts[:, :3, :3], Ts[:, :3, 3])  # (n, 3) R^T t
+    return np.einsum("ij,ij->i", normals_obj, points_obj)[None] + Rtt @ np.asarray(normals_obj).T
+
+
 def score_pose_batch(
     Ts: np.ndarray,
     ref_points_obj: np.ndarray,
@@ -281,7 +289,7 @@ def score_pose_batch(
     front_of_cam = z > 1e-6
     facing = front_of_cam.copy()
     if ref_normals_obj is not None:
-        facing &= np.sum((ref_normals_obj @ Rt) * P, axis=-1) < 0.1 * np.linalg.norm(P, axis=-1)
+        facing &= facing_dots(Ts, ref_points_obj, ref_normals_obj) < 0.1 * np.linalg.norm(P, axis=-1)
     K = query.intrinsics
     zs = np.where(front_of_cam, z, 1.0)
     u = np.round(K.fx * P[..., 0] / zs + K.cx).astype(np.int64)
@@ -390,7 +398,7 @@ def score_poses_batch(Ts: np.ndarray, ref_points_obj: np.ndarray, ref_normals_ob
     P = ref_points_obj @ Rt + Ts[:, None, :3, 3]  # (n, M, 3)
     z = P[..., 2]
     front_of_cam = z > 1e-6
-    facing = front_of_cam & (np.sum((ref_normals_obj @ Rt) * P, axis=-1) < 0.1 * np.linalg.norm(P, axis=-1))
+    facing = front_of_cam & (facing_dots(Ts, ref_points_obj, ref_normals_obj) < 0.1 * np.linalg.norm(P, axis=-1))
     K = query.intrinsics
     zs = np.where(front_of_cam, z, 1.0)
     u = np.round(K.fx * P[..., 0] / zs + K.cx).astype(np.int64)
@@ -439,7 +447,10 @@ def hull_violations_batch(Ts: np.ndarray, query_points_cam: np.ndarray, hull: Re
     Points projecting outside the reference image or onto pixels without depth are neutral."""
     R, t = Ts[:, :3, :3], Ts[:, :3, 3]
     X = (query_points_cam[None] - t[:, None]) @ R  # (n, m, 3) object frame (R^T (q - t), batched matmul)
-    out_box = np.any(np.abs(X - hull.box_center) > hull.box_half + tau, axis=-1)
+    lim = hull.box_half + tau
+    # axis by axis on (n, m) views: a reduction over a last axis of 3 is slow in numpy
+    out_box = ((np.abs(X[..., 0] - hull.box_center[0]) > lim[0]) | (np.abs(X[..., 1] - hull.box_center[1]) > lim[1])
+               | (np.abs(X[..., 2] - hull.box_center[2]) > lim[2]))
     Rr, tr = hull.T_obj2cam[:3, :3], hull.T_obj2cam[:3, 3]
     Y = X @ Rr.T + tr  # reference camera frame
     z = Y[..., 2]

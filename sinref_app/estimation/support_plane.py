@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sinref_app.geometry.camera import CameraIntrinsics
-from sinref_app.geometry.transforms import make_T, rotvec_to_R
+from sinref_app.geometry.transforms import make_T, rotvec_to_R, rotvecs_to_R
 
 
 @dataclass(frozen=True)
@@ -198,7 +198,7 @@ def box_resting_hypotheses(
     c = np.asarray(box_center, dtype=np.float64)
     h = np.asarray(box_half, dtype=np.float64)
     Q = np.asarray(query_points, dtype=np.float64)
-    yaws = [rotvec_to_R(n * (2 * np.pi * k / n_yaw)) for k in range(n_yaw)]
+    yaws = list(rotvecs_to_R(np.array([n * (2 * np.pi * k / n_yaw) for k in range(n_yaw)])))  # one batched call
     Rs, heights, others = [], [], []
     for axis in range(3):
         for sign in (1.0, -1.0):

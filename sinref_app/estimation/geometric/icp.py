@@ -11,6 +11,7 @@ import numpy as np
 
 from sinref_app.estimation.geometric.config import GRID_ICP_STEPS, GRID_P2P_WEIGHT, GeometricConfig
 from sinref_app.estimation.geometric.state import QueryState, ReferenceState, keypoint_matches
+from sinref_app.estimation.scoring import facing_dots
 from sinref_app.geometry.registration import point_to_plane_steps, tukey_weights, weighted_procrustes
 
 
@@ -56,7 +57,7 @@ def icp_batch(cfg: GeometricConfig, ref: ReferenceState, q: QueryState, Ts: np.n
         Rt = R.transpose(0, 2, 1)
         # batched matmul rather than einsum (no BLAS path there; ~10x slower for these shapes)
         P = Pr @ Rt + t[:, None]  # (b, N, 3) posed reference, camera frame
-        facing = np.sum((Nr @ Rt) * P, axis=2) < 0.2 * np.linalg.norm(P, axis=2)
+        facing = facing_dots(Ts[running], Pr, Nr) < 0.2 * np.linalg.norm(P, axis=2)
         grp, idx = np.nonzero(facing)
         dd, nn = tree.query(P[grp, idx], k=1, distance_upper_bound=dist)
         ok = np.isfinite(dd)
