@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sinref_app.app.find import FoundPose
-from sinref_app.app.grasp_all import _level
+from sinref_app.app.pick import _level
 from sinref_app.app.look_again import LookAgainPolicy, LookRecord, pick_estimate, why_look_again
 from sinref_app.geometry.transforms import invert_T, make_T, random_rotation, rotvec_to_R
 from sinref_app.grasping.viewpoint import (
