@@ -246,14 +246,20 @@ def check_appearance_batch(Ts: np.ndarray, texture: ReferenceTexture, query_blur
     n_seen = np.count_nonzero(seen, axis=1)
     facet = texture.facet
     starts = np.flatnonzero(np.r_[True, np.diff(facet) != 0])
-    a = texture.colors  # (M, 3)
-    b = np.where(seen[..., None], query_blur[vc, uc].astype(np.float64), 0.0)  # (n, M, 3)
-    s = seen[..., None].astype(np.float64)
-    a_s = a[None] * s
-    # per-facet sums as one product with the (F, M) facet indicator (BLAS) rather than reduceat
-    onehot_t = (facet[None, :] == facet[starts][:, None]).astype(np.float64)  # (F, M)
-    sums = onehot_t @ np.concatenate([a_s, b, a_s * a_s, b * b, a_s * b], axis=2)  # (n, F, 15)
-    counts = np.rint(s[..., 0] @ onehot_t.T).astype(np.int64)  # (n, F)
+    n_f = len(starts)
+    # only the seen pairs: row-major nonzero keeps poses in order and, within a pose, the pixels
+    # in facet order, so (pose, facet) groups are contiguous runs summed by one reduceat
+    kk, ii = np.nonzero(seen)
+    a = texture.colors[ii]
+    b = query_blur[vc[kk, ii], uc[kk, ii]].astype(np.float64)
+    gid = kk * n_f + np.searchsorted(facet[starts], facet[ii])  # (pose, facet) group of each pair
+    sums = np.zeros((n_T * n_f, 15))
+    counts = np.zeros(n_T * n_f, np.int64)
+    if len(gid):
+        first = np.flatnonzero(np.r_[True, np.diff(gid) != 0])
+        sums[gid[first]] = np.add.reduceat(np.concatenate([a, b, a * a, b * b, a * b], axis=1), first, axis=0)
+        counts[gid[first]] = np.diff(np.r_[first, len(gid)])
+    sums, counts = sums.reshape(n_T, n_f, 15), counts.reshape(n_T, n_f)
     out = []
     for k in range(n_T):
         nk = int(n_seen[k])

@@ -107,9 +107,14 @@ def grid_translation_icp(ref: ReferenceState, q: QueryState, Rs: np.ndarray, Pr:
     RN = Nr @ Rs.transpose(0, 2, 1)
     for _ in range(GRID_ICP_STEPS):
         P = RP + t[:, None]
-        dd, nn = q.tree.query(P.reshape(-1, 3), k=1, distance_upper_bound=4 * ref.voxel)
-        ok = np.isfinite(dd).reshape(P.shape[:2]) & (np.einsum("nmi,nmi->nm", RN, P) < 0)
-        nn = np.where(np.isfinite(dd), nn, 0).reshape(P.shape[:2])
+        # only camera-facing points take part, so only they are looked up (the k-d tree query is
+        # most of this function's time); the others get no partner, as before
+        facing = np.einsum("nmi,nmi->nm", RN, P) < 0
+        dd = np.full(P.shape[:2], np.inf)
+        nn = np.zeros(P.shape[:2], np.int64)
+        dd[facing], nn[facing] = q.tree.query(P[facing], k=1, distance_upper_bound=4 * ref.voxel)
+        ok = np.isfinite(dd) & facing
+        nn = np.where(np.isfinite(dd), nn, 0)
         nq = q.cloud.normals[nn] * ok[..., None]  # (n, m, 3), zero where no partner
         delta = (q.cloud.points[nn] - P) * ok[..., None]
         r = np.einsum("nmi,nmi->nm", nq, delta)
