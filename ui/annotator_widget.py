@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtCore import QEvent, Qt, QTimer, Signal
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import (QApplication, QGridLayout, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
                                QVBoxLayout, QWidget)
@@ -85,7 +85,12 @@ class AnnotatorWidget(QWidget):
         self.image_view = ImageView("no frame")
         self.preview_view = ImageView("3-D preview")
         self.preview_view.setMinimumSize(320, 240)
-        self.keys_label = QLabel(bindings_text())
+        # mouse: drag a face, the top, the centre or the rotation handle in the image view
+        self.image_view.installEventFilter(self)
+        self.image_view.setMouseTracking(False)
+        self._drag = None  # (handle, uv0, box0, last box) while the left button is held on the box
+        self.keys_label = QLabel(bindings_text() + "\n\n     Mouse  drag a face / the top / the centre;"
+                                 "\n            the handle beyond +x turns it")
         f = QFont("monospace")
         f.setStyleHint(QFont.StyleHint.Monospace)
         f.setPointSize(8)
@@ -214,6 +219,62 @@ class AnnotatorWidget(QWidget):
         if error:
             self.error.emit(text)
 
+    # -- mouse ------------------------------------------------------------------------------------
+
+    def eventFilter(self, obj, ev) -> bool:  # noqa: N802 (Qt)
+        if obj is not self.image_view or self.session is None or self.registration is not None:
+            return super().eventFilter(obj, ev)
+        t = ev.type()
+        if t == QEvent.Type.MouseButtonPress and ev.button() == Qt.MouseButton.LeftButton:
+            return self._drag_start(ev.position())
+        if t == QEvent.Type.MouseMove and self._drag is not None:
+            self._drag_to(ev.position(), final=False)
+            return True
+        if t == QEvent.Type.MouseButtonRelease and self._drag is not None and ev.button() == Qt.MouseButton.LeftButton:
+            self._drag_to(ev.position(), final=True)
+            return True
+        return super().eventFilter(obj, ev)
+
+    def _drag_start(self, pos) -> bool:
+        from sinref_app.annotation.drag import pick_handle
+
+        uv = self.image_view.to_image(pos.x(), pos.y())
+        if uv is None:
+            return False
+        s = self.session
+        h = pick_handle(s.box, s.observation.T_board2cam, s.intrinsics, uv)
+        if h is None:
+            return False
+        self._drag = (h, uv, s.box, s.box)
+        self.setFocus()  # the keys keep working after a drag
+        return True
+
+    def _drag_to(self, pos, final: bool) -> None:
+        """Follow the mouse (outline only, fast) and, on release, commit the box as one step."""
+        from sinref_app.annotation.drag import drag_box
+
+        h, uv0, box0, last = self._drag
+        uv = self.image_view.to_image(pos.x(), pos.y())
+        s = self.session
+        new = last if uv is None else drag_box(box0, s.observation.T_board2cam, s.intrinsics, h, uv0, uv)
+        if not final:
+            self._drag = (h, uv0, box0, new)
+            from sinref_app.annotation.drag import draw_handles
+
+            img = draw_annotation(s.rgb, s.intrinsics, s.observation.T_board2cam, new, None)
+            self.image_view.set_image(draw_handles(img, new, s.observation.T_board2cam, s.intrinsics))
+            return
+        self._drag = None
+        if new != box0:
+            t = time.perf_counter()
+            try:
+                s.set_box(new, Action("drag"))
+            except SinrefError as e:
+                self.show_status(f"autosave failed: {e}", error=True)
+            self.refresh(t0=t)
+        else:
+            self.refresh()
+
     # -- keys -------------------------------------------------------------------------------------
 
     def keyPressEvent(self, event) -> None:  # noqa: N802 (Qt)
@@ -264,7 +325,10 @@ class AnnotatorWidget(QWidget):
         if self.registration is not None:
             img = self.registration.overlay
         else:
+            from sinref_app.annotation.drag import draw_handles
+
             img = draw_annotation(s.rgb, s.intrinsics, s.observation.T_board2cam, s.box, s.mask())
+            img = draw_handles(img, s.box, s.observation.T_board2cam, s.intrinsics)
         self.image_view.set_image(img)
         b = s.box
         self.box_label.setText(

@@ -58,8 +58,37 @@ class ImageView(QLabel):
             if self.text() != self.placeholder:
                 self.setText(self.placeholder)
             return
-        self.setPixmap(self._pix.scaled(self.size(), Qt.AspectRatioMode.KeepAspectRatio,
+        # the contents rectangle, not the whole label: the padding must not crop the image
+        self.setPixmap(self._pix.scaled(self.contentsRect().size(), Qt.AspectRatioMode.KeepAspectRatio,
                                         Qt.TransformationMode.SmoothTransformation))
+
+    def _shown_rect(self) -> tuple[float, float, float] | None:
+        """(x0, y0, scale) of the shown image in widget pixels (scale: widget px per image px)."""
+        pm = self.pixmap()
+        if self.image is None or pm is None or pm.isNull():
+            return None
+        cr = self.contentsRect()
+        h, w = self.image.shape[:2]
+        scale = pm.width() / w
+        return cr.x() + (cr.width() - pm.width()) / 2.0, cr.y() + (cr.height() - pm.height()) / 2.0, scale
+
+    def to_image(self, x: float, y: float) -> tuple[float, float] | None:
+        """Image pixel (u, v; pixel centres at integers) under widget position (x, y); None off it."""
+        r = self._shown_rect()
+        if r is None:
+            return None
+        x0, y0, s = r
+        u, v = (x - x0) / s - 0.5, (y - y0) / s - 0.5
+        h, w = self.image.shape[:2]
+        return (u, v) if -0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5 else None
+
+    def to_widget(self, u: float, v: float) -> tuple[float, float] | None:
+        """Widget position of image pixel (u, v) (the inverse of :meth:`to_image`)."""
+        r = self._shown_rect()
+        if r is None:
+            return None
+        x0, y0, s = r
+        return x0 + (u + 0.5) * s, y0 + (v + 0.5) * s
 
     def resizeEvent(self, e) -> None:  # noqa: N802 (Qt name)
         super().resizeEvent(e)

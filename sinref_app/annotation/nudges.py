@@ -29,7 +29,9 @@ AXES = "xyz"
 @dataclass(frozen=True)
 class Action:
     """``kind``: "move" (centre along axis), "grow" (side ``sign`` of ``axis`` outwards by a step; a
-    negative ``amount`` sign shrinks it), "yaw" (about z). ``sign`` +1 / -1; ``coarse`` picks the step."""
+    negative ``amount`` sign shrinks it), "yaw" (about z), "drag" (a mouse drag in the image view:
+    :mod:`sinref_app.annotation.drag` computes the box, this only names the step). ``sign`` +1 / -1;
+    ``coarse`` picks the step."""
 
     kind: str
     axis: int = 0
@@ -39,6 +41,8 @@ class Action:
 
     @property
     def name(self) -> str:
+        if self.kind == "drag":  # a mouse drag: the step's box is stored, the action only names it
+            return "mouse drag"
         step = "coarse" if self.coarse else "fine"
         if self.kind == "move":
             return f"move {'+' if self.sign > 0 else '-'}{AXES[self.axis]} ({step})"
