@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from sinref_app.drivers.interfaces import Robot, RobotStatus
-from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, DriverError, SafetyViolation
+from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, DriverError, SafetyViolation, WorkspaceViolation
 from sinref_app.geometry.transforms import apply_T, check_T
 
 log = logging.getLogger(__name__)
@@ -100,7 +100,9 @@ class MotionRequest:
 
     ``target``: T_flange2base (4x4, base frame, metres) for ``"linear"``, joints (rad) for
     ``"joints"``. ``T_target``: the target flange pose in the base frame for either kind (None for a
-    joint move without forward kinematics). ``speed``: m/s (linear) or rad/s (joints).
+    joint move without forward kinematics); ``T_start``: a joint move's start pose by the same
+    forward kinematics (the length compares model with model, not the model with the reported
+    pose, which a stand-in arm model may not match). ``speed``: m/s (linear) or rad/s (joints).
     """
 
     kind: str  # "linear" or "joints"
@@ -109,6 +111,7 @@ class MotionRequest:
     speed: float
     accel: float
     T_target: NDArray[np.float64] | None = None
+    T_start: NDArray[np.float64] | None = None
 
     @property
     def T_goal(self) -> NDArray[np.float64] | None:
@@ -122,7 +125,7 @@ class MotionRequest:
         T1 = self.T_goal
         if T1 is None:
             return None, None
-        T0 = np.asarray(self.current.T_flange2base, float)
+        T0 = np.asarray(self.T_start if self.T_start is not None else self.current.T_flange2base, float)
         return float(np.linalg.norm(T1[:3, 3] - T0[:3, 3])), _rotation_rad(T0[:3, :3], T1[:3, :3])
 
     def max_joint_change_rad(self) -> float | None:
@@ -279,14 +282,14 @@ class SafeRobot:
         outside = ~ws.contains(points)
         if outside.any():
             p = points[np.argmax(outside)]
-            raise SafetyViolation(
+            raise WorkspaceViolation(
                 f"{what} leaves the workspace at {np.round(p, 4).tolist()} m (allowed {list(ws.lo)} .. {list(ws.hi)})"
             )
         for zone in self.limits.keep_out:
             inside = zone.contains(points)
             if inside.any():
                 p = points[np.argmax(inside)]
-                raise SafetyViolation(f"{what} enters keep-out zone {zone.name or list(zone.lo)} at "
+                raise WorkspaceViolation(f"{what} enters keep-out zone {zone.name or list(zone.lo)} at "
                                       f"{np.round(p, 4).tolist()} m")
 
     def _tool_points(self, T: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -380,13 +383,18 @@ class SafeRobot:
                     timeout_s: float = 60.0) -> None:
         st = self._preconditions()
         q = self.check_joints(joints_rad, speed, accel)
-        T_fk = None
+        T_fk = T_fk0 = None
         if self.forward_kinematics is not None:
             try:
                 T_fk = np.asarray(self.forward_kinematics(q), float)
-            except Exception:  # the target's pose is only for the operator's dialog and the tiny-move rule
+                q0 = np.asarray(st.joints_rad, float).ravel()
+                if q0.shape == q.shape:
+                    T_fk0 = np.asarray(self.forward_kinematics(q0), float)
+            except Exception:  # the poses are only for the operator's dialog and the tiny-move rule
                 log.debug("forward kinematics failed for the confirmation", exc_info=True)
-        req = MotionRequest("joints", q, st, speed, accel, T_fk)
+                T_fk = T_fk0 = None
+        # without the start pose by the same model the length is unknown: not "tiny", asked as before
+        req = MotionRequest("joints", q, st, speed, accel, T_fk if T_fk0 is not None else None, T_fk0)
         self._execute(req, lambda t: self.robot.move_joints(q, speed, accel, wait=wait, timeout_s=t), wait, timeout_s)
 
     def _execute(self, req: MotionRequest, send: Callable[[float], None], wait: bool, timeout_s: float) -> None:
