@@ -178,13 +178,26 @@ class MainWindow(QMainWindow):
         self.ctl.stop("STOP pressed")
         self.banner.refresh()  # at once, not on the next signal
 
-    def choose_project(self) -> None:
-        d = QFileDialog.getExistingDirectory(self, "Open or create a project folder")
-        if d:
-            try:
-                self.ctl.open_project(d)
-            except Exception as e:
-                self.ctl.error(str(e))
+    def choose_project(self, folder: str | None = None) -> None:
+        """Open a project; a folder without one is made a project only after the operator says so
+        (a mis-click must not create and remember an empty project)."""
+        from sinref_app.app.project import is_project
+        from sinref_app.errors import SinrefError
+
+        d = folder or QFileDialog.getExistingDirectory(self, "Open or create a project folder")
+        if not d:
+            return
+        create = False
+        if not is_project(d):
+            if not self.ctl.asker("New project", f"{d} holds no SinRef project.\n\nCreate a new, empty project "
+                                                 "there?"):
+                self.ctl.info(f"no project opened: {d} is not a project")
+                return
+            create = True
+        try:
+            self.ctl.open_project(d, create=create)
+        except SinrefError as e:
+            self.ctl.error(str(e))
 
     # ------------------------------------------------------------------ view updates
     def append_log(self, level: str, text: str) -> None:

@@ -109,3 +109,20 @@ def test_the_screenshot_waits_for_the_devices(qtbot, make_window):
         assert "camera image" in not_idle(win, True)
     finally:
         win.ctl.session = None
+
+
+def test_the_window_asks_before_making_a_folder_a_new_project(qtbot, make_window, tmp_path):
+    win = make_window(project=False)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    asked = []
+    win.ctl.asker = lambda title, text: asked.append(title) or False  # the operator says no
+    win.choose_project(str(empty))
+    assert asked == ["New project"] and win.ctl.project is None and not (empty / "project.json").exists()
+    win.ctl.asker = lambda title, text: True
+    win.choose_project(str(empty))
+    assert win.ctl.project is not None and (empty / "project.json").exists()
+    asked.clear()
+    win.ctl.asker = lambda title, text: asked.append(title) or True
+    win.choose_project(str(empty))  # an existing project opens without a question
+    assert asked == []
