@@ -1,7 +1,10 @@
 """The annotator widget (PySide6, thin): shows an :class:`~sinref_app.annotation.session.AnnotationSession`
-and forwards keys to it.
+and forwards keys and mouse drags to it.
 
-- left: the RGB image with the mask tinted, the projected box and the object axes;
+- left: the RGB image with the mask tinted, the projected box, the object axes and the drag
+  handles (:mod:`sinref_app.annotation.drag`: a side face, the top handle, the centre, the rotation
+  handle beyond +x; one undoable step per drag, the outline follows the mouse, the mask and preview
+  are redone on release); a warning when the object touches the image border;
 - right: the 3-D preview (points near the box + the box, Open3D off-screen, see
   :mod:`sinref_app.ui.preview3d`) above the key-binding table;
 - bottom: status / error line, Save, Discard, Undo, Redo, Reset; in "add view" mode Register and

@@ -6,7 +6,8 @@ running job's stage, its forward-only progress, what remains, Cancel), the secti
 banner (:mod:`sinref_app.ui.banner`) is the persistent state; the status bar only shows transient
 messages.
 
-Keyboard (application-wide): Esc STOP; Ctrl+Shift+A acknowledge; Ctrl+1..5 sections; Ctrl+D
+Keyboard (application-wide): Esc STOP, in every window of the app and in modal dialogs too
+(:mod:`sinref_app.ui.stop_guard`; every dialog also gets a STOP button); Ctrl+Shift+A acknowledge; Ctrl+1..5 sections; Ctrl+D
 connect/disconnect; Ctrl+O open project; Ctrl+B detect board; Ctrl+H hand-eye wizard; Ctrl+T teach;
 Ctrl+N annotate; Ctrl+I import record; F2 rename; Ctrl+F find; Ctrl+P plan preview; Ctrl+G grasp
 all; Ctrl+. cancel the running job; Ctrl+Q quit.
