@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable
 
 from sinref_app.drivers.interfaces import GripperStatus, GripState
-from sinref_app.errors import DeviceFaultError, DeviceTimeoutError
+from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, ObjectDroppedError
 
 GRIP_STATES = {0: GripState.MOVING, 1: GripState.ARRIVED, 2: GripState.OBJECT_CAUGHT, 3: GripState.OBJECT_DROPPED}
 
@@ -53,7 +53,7 @@ def wait_for_grip(read: Callable[[], GripperStatus], target: float, timeout_s: f
     while True:
         st = read()
         if st.state is GripState.OBJECT_DROPPED:
-            raise DeviceFaultError("gripper reports 'object dropped': the part slipped out; check the grasp and the part")
+            raise ObjectDroppedError("gripper reports 'object dropped': the part slipped out; check the grasp and the part")
         if st.state is GripState.OBJECT_CAUGHT:
             return st
         if st.state is GripState.ARRIVED:

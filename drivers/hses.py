@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from sinref_app.drivers import hses_protocol as hp
 from sinref_app.drivers.interfaces import RobotMode, RobotStatus
 from sinref_app.errors import (
+    CollisionError,
     DeviceConnectionError,
     DeviceFaultError,
     DeviceTimeoutError,
@@ -38,6 +39,9 @@ from sinref_app.errors import (
 )
 
 DEFAULT_PORT = 10040
+#: alarm codes that mean the arm was stopped by contact: the YRC1000 / DX200 collision-detection
+#: ("shock sensor") alarm; a cell whose controller numbers it otherwise passes ``collision_alarms=``
+COLLISION_ALARM_CODES: tuple[int, ...] = (4315,)
 
 
 class HsesCommandError(DeviceFaultError):
@@ -297,11 +301,15 @@ class HsesRobot:
             raise DeviceFaultError("robot is held (command HOLD); acknowledge with reset_alarms() before moving")
 
     def _alarm_text(self) -> str:
+        return self._alarms_read()[1]
+
+    def _alarms_read(self) -> tuple[list[dict], str]:
+        """(active alarms, their text for a message); no alarms and a note when unreadable."""
         try:
             al = self.read_alarms()
         except DriverError:
-            return "alarm text unreadable"
-        return "; ".join(f"{a['code']} {a['name']}" for a in al) or "no alarm text"
+            return [], "alarm text unreadable"
+        return al, "; ".join(f"{a['code']} {a['name']}" for a in al) or "no alarm text"
 
     def move_linear(self, T_flange2base: ArrayLike, speed: float, accel: float, *, wait: bool = True,
                     timeout_s: float = 60.0) -> None:
@@ -359,8 +367,10 @@ class HsesRobot:
         while True:
             d1, d2 = self.read_status_words()
             if d2 & (hp.D2_ALARM | hp.D2_ERROR):
-                raise DeviceFaultError(f"robot alarm during the move: {self._alarm_text()}; the controller has stopped"
-                                       " it — inspect the cell, then reset alarms")
+                alarms, text = self._alarms_read()
+                kind = CollisionError if any(a["code"] in COLLISION_ALARM_CODES for a in alarms) else DeviceFaultError
+                raise kind(f"robot alarm during the move: {text}; the controller has stopped"
+                           " it — inspect the cell, then reset alarms")
             if d2 & (hp.D2_HOLD_COMMAND | hp.D2_HOLD_PENDANT | hp.D2_HOLD_EXTERNAL):
                 raise DeviceFaultError("robot was held during the move (HOLD from command, pendant or external input)")
             if not d2 & hp.D2_SERVO:
@@ -372,7 +382,8 @@ class HsesRobot:
                 # the running bit can lag the command by a cycle; only a lasting stop off target is an error
                 stopped_since = stopped_since or time.monotonic()
                 if time.monotonic() - stopped_since > settle_s:
-                    raise DeviceFaultError(f"robot stopped {dp + self.position_tol_m:.4f} m / "
+                    # stopped short with no alarm of its own: something blocked it
+                    raise CollisionError(f"robot stopped {dp + self.position_tol_m:.4f} m / "
                                            f"{np.rad2deg(da + self.angle_tol_rad):.2f} deg away from the target")
             else:
                 stopped_since = None

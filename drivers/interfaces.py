@@ -160,14 +160,15 @@ class Gripper(Protocol):
 def require_object(gripper: Gripper) -> GripperStatus:
     """The status of a gripper that must be holding a part.
 
-    Raises :class:`sinref_app.errors.DeviceFaultError` when the gripper reports "object dropped"
-    or is not holding anything (call it before and during a transfer).
+    Raises :class:`sinref_app.errors.ObjectDroppedError` when the gripper reports "object dropped",
+    :class:`sinref_app.errors.DeviceFaultError` when it is not holding anything (call it before
+    and during a transfer).
     """
-    from sinref_app.errors import DeviceFaultError
+    from sinref_app.errors import DeviceFaultError, ObjectDroppedError
 
     st = gripper.status()
     if st.state is GripState.OBJECT_DROPPED:
-        raise DeviceFaultError("gripper reports 'object dropped': the part slipped out; stop and check the grasp")
+        raise ObjectDroppedError("gripper reports 'object dropped': the part slipped out; stop and check the grasp")
     if st.state is not GripState.OBJECT_CAUGHT:
         raise DeviceFaultError(f"gripper is not holding an object (state {st.state.value}, position {st.position:.3f})")
     return st

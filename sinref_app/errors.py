@@ -30,9 +30,12 @@ Tree::
         ├── DeviceTimeoutError
         ├── ProtocolError
         ├── DeviceFaultError
-        │   └── UnreachableError  the arm cannot reach the target (refused before motion)
+        │   ├── UnreachableError  the arm cannot reach the target (refused before motion)
+        │   ├── CollisionError    the arm was stopped short by contact
+        │   └── ObjectDroppedError  the gripper lost the part it held
         ├── MissingExtraError  optional package not installed (names the extra)
         └── SafetyViolation    motion refused or stopped by the safety layer
+            └── WorkspaceViolation  the target leaves the workspace or enters a keep-out zone
 """
 
 from __future__ import annotations
@@ -140,9 +143,23 @@ class UnreachableError(DeviceFaultError):
     controller refused the move before anything moved."""
 
 
+class CollisionError(DeviceFaultError):
+    """The arm was stopped short of its target by contact (the controller's collision / shock
+    detection alarm, or a stop off target with no other cause)."""
+
+
+class ObjectDroppedError(DeviceFaultError):
+    """The gripper reports that the part it held slipped out ("object dropped")."""
+
+
 class MissingExtraError(DriverError):
     """An optional package is missing; the message names the extra to install."""
 
 
 class SafetyViolation(DriverError):
     """A motion was refused or stopped by the safety layer; the message gives the reason."""
+
+
+class WorkspaceViolation(SafetyViolation):
+    """A motion refused because its target leaves the workspace box or enters a keep-out zone."""
+

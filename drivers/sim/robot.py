@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sinref_app.drivers.interfaces import RobotMode, RobotStatus
 from sinref_app.drivers.sim.cell import ARM_JOINTS, DT, FLANGE_LINK, SimCell
-from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, UnreachableError
+from sinref_app.errors import CollisionError, DeviceFaultError, DeviceTimeoutError, SafetyViolation, UnreachableError
 from sinref_app.geometry.transforms import R_to_quat_xyzw, check_T, make_T, rotation_angle
 from sinref_app.sim.scene import T_from_pose
 
@@ -90,7 +90,7 @@ class SimRobot:
         self._ik = _IkTwin()
         self._servo = True
         self._moving = False
-        self._alarms: list[str] = []
+        self._alarms: list[BaseException] = []  # the errors that stopped the arm, newest last
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
@@ -105,7 +105,7 @@ class SimRobot:
 
     def status(self) -> RobotStatus:
         return RobotStatus(self.T_flange2base(), self.joints(), RobotMode.REMOTE, self._servo, self._moving,
-                           tuple(self._alarms), {"sim_time_s": self.cell.sim_time,
+                           tuple(str(a) for a in self._alarms), {"sim_time_s": self.cell.sim_time,
                                                  "stand_in": "Franka Panda (pybullet_data) for MOTOMAN-MH12",
                                                  "reach_m": self.cell.effective_reach_m})
 
@@ -184,7 +184,7 @@ class SimRobot:
                 self._execute(path, duration, T_goal, timeout_s)
             except BaseException as e:  # reported through status().alarms
                 self._error = e
-                self._alarms.append(str(e))
+                self._alarms.append(e)
             finally:
                 self._moving = False
 
@@ -235,7 +235,7 @@ class SimRobot:
             return
         if cell.sim_time - t_start >= timeout_s:
             raise DeviceTimeoutError(f"motion did not finish within {timeout_s:.1f} s (simulated)")
-        raise DeviceFaultError(f"arm stopped {err * 1000:.1f} mm from its target (blocked by a collision?)")
+        raise CollisionError(f"arm stopped {err * 1000:.1f} mm from its target (blocked by a collision?)")
 
     def wait(self, timeout_s: float = 60.0) -> None:
         """Wait for a ``wait=False`` motion to end; re-raises its error."""

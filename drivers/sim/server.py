@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import secrets
 import signal
 import socket
@@ -46,7 +47,7 @@ import numpy as np
 from sinref_app.drivers import hses_protocol as hp
 from sinref_app.drivers.emulators.dh_modbus_emulator import DhModbusEmulator
 from sinref_app.drivers.sim.camera import DEPTH_UNIT_M
-from sinref_app.errors import SinrefError, UnreachableError
+from sinref_app.errors import CollisionError, DeviceTimeoutError, SinrefError, UnreachableError
 
 #: simulated encoder pulses per radian on every axis of the stand-in arm
 PULSES_PER_RAD = 1e5
@@ -56,8 +57,10 @@ LINEAR_ACCEL = 1.0  # m/s^2 (HSES moves carry no acceleration: the controller's 
 JOINT_ACCEL = 1.5  # rad/s^2
 #: physics steps after the fingers open (a released part falls into the bin)
 RELEASE_SETTLE_STEPS = 120
-#: alarm codes the simulated controller raises (its own numbering, listed by the alarm read)
-ALARM_BLOCKED = 4100
+#: alarm codes the simulated controller raises, listed by the alarm read: a collision uses the
+#: YRC controllers' collision-detection code (the HSES driver maps it to CollisionError); the
+#: others are the simulator's own numbering
+ALARM_BLOCKED = 4315
 ALARM_TIMEOUT = 4110
 ALARM_FAULT = 4199
 
@@ -130,9 +133,10 @@ class SimHsesServer:
 
     def _alarms(self) -> list[tuple[int, str]]:
         out = []
-        for text in list(self.robot._alarms):
-            code = ALARM_BLOCKED if "blocked" in text else ALARM_TIMEOUT if "did not finish" in text else ALARM_FAULT
-            out.append((code, _alarm_name(text)))
+        for err in list(self.robot._alarms):
+            code = (ALARM_BLOCKED if isinstance(err, CollisionError) else ALARM_TIMEOUT if isinstance(err, DeviceTimeoutError)
+                    else ALARM_FAULT)
+            out.append((code, _alarm_name(code, str(err))))
         return out
 
     def _status_words(self) -> tuple[int, int]:
@@ -231,19 +235,17 @@ class SimHsesServer:
             except UnreachableError:  # no IK path, beyond the reach, outside the joint limits
                 return self._err(req, hp.ADDED_OUT_OF_RANGE)
             except SinrefError as e:
-                self.robot._alarms.append(str(e))
+                self.robot._alarms.append(e)
                 return self._err(req, hp.ADDED_ALARM)
             return self._reply(req)
 
 
-def _alarm_name(text: str) -> str:
-    """A 32-byte alarm name that keeps what the flows read (``blocked``, the distance)."""
-    if "blocked" in text:
-        import re
-
+def _alarm_name(code: int, text: str) -> str:
+    """A 32-byte alarm name: for a collision the distance it stopped short by."""
+    if code == ALARM_BLOCKED:
         m = re.search(r"([\d.]+) mm", text)
         return f"blocked: {m.group(1)} mm off target" if m else "blocked by a collision"
-    if "did not finish" in text:
+    if code == ALARM_TIMEOUT:
         return "motion did not finish"
     return text[:32]
 

@@ -18,7 +18,15 @@ import numpy as np
 
 from sinref_app.app.cell import APPROACH_SPEED, TRAVEL_SPEED, CellSession
 from sinref_app.drivers.interfaces import GripState
-from sinref_app.errors import DeviceFaultError, DeviceTimeoutError, SafetyViolation, SinrefError, UnreachableError
+from sinref_app.errors import (
+    CollisionError,
+    DeviceTimeoutError,
+    ObjectDroppedError,
+    SafetyViolation,
+    SinrefError,
+    UnreachableError,
+    WorkspaceViolation,
+)
 from sinref_app.geometry.transforms import make_T, rotvec_to_R
 from sinref_app.grasping.chain import flange_target, grip_width_check
 from sinref_app.grasping.planners import INWARD, GraspPlan, tcp_pose
@@ -29,25 +37,19 @@ CARRY_JOINT_SPEED = 0.3  # rad/s while holding a part (slower than empty moves: 
 
 
 def classify_error(e: BaseException) -> str:
-    """The outcome a failed pick's error stands for."""
-    msg = str(e)
+    """The outcome a failed pick's error stands for, by its type: "unreachable" (refused before
+    motion, or outside the safety layer's workspace), "collision" (stopped short by contact, or a
+    motion that never finished), "dropped", "stopped" (STOP or a safety refusal), else "error"."""
     if isinstance(e, UnreachableError):
         return "unreachable"
+    if isinstance(e, WorkspaceViolation):
+        return "unreachable"
     if isinstance(e, SafetyViolation):
-        if "stopped by the operator" in msg or "operator stop" in msg:
-            return "stopped"
-        if "leaves the workspace" in msg or "beyond the reach" in msg or "keep-out" in msg:
-            return "unreachable"
         return "stopped"
-    if isinstance(e, DeviceFaultError):
-        if "inverse-kinematics" in msg or "reachable" in msg:
-            return "unreachable"
-        if "blocked" in msg or "stopped" in msg:
-            return "collision"
-        if "dropped" in msg:
-            return "dropped"
-    if isinstance(e, DeviceTimeoutError):
+    if isinstance(e, (CollisionError, DeviceTimeoutError)):
         return "collision"
+    if isinstance(e, ObjectDroppedError):
+        return "dropped"
     return "error"
 
 

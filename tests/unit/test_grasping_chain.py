@@ -74,3 +74,26 @@ def test_grip_width_check_flags_an_empty_close_and_a_part_of_the_wrong_width():
     assert grip_width_check(66.0, 44.0) == "wider"  # a can between the fingers where the box was planned
     assert grip_width_check(None, 44.0) == "unknown"
     assert grip_width_check(float("nan"), 44.0) == "unknown"
+
+
+def test_pick_errors_are_classified_by_type():
+    from sinref_app.app.pick import classify_error
+    from sinref_app.errors import (
+        CollisionError,
+        DeviceFaultError,
+        DeviceTimeoutError,
+        ObjectDroppedError,
+        SafetyViolation,
+        UnreachableError,
+        WorkspaceViolation,
+    )
+
+    # the message text no longer decides: a "blocked" fault is an error unless typed a collision
+    assert classify_error(DeviceFaultError("blocked: 17.9 mm off target")) == "error"
+    assert classify_error(CollisionError("anything")) == "collision"
+    assert classify_error(DeviceTimeoutError("x")) == "collision"
+    assert classify_error(UnreachableError("x")) == "unreachable"
+    assert classify_error(WorkspaceViolation("x")) == "unreachable"
+    assert classify_error(ObjectDroppedError("x")) == "dropped"
+    assert classify_error(SafetyViolation("stopped by the operator: STOP")) == "stopped"
+    assert classify_error(ValueError("x")) == "error"

@@ -290,3 +290,29 @@ def test_hses_late_reply_to_an_earlier_request_is_ignored(hses_emu, hses_robot):
     hses_robot.set_servo(True)
     st = hses_robot.status()
     assert st.servo_on and not st.alarms
+
+
+def test_hses_collision_alarm_is_a_typed_collision(hses_emu, hses_robot):
+    """The controller's collision-detection alarm (4315) during a move raises CollisionError, which
+    the grasp flow classifies by type as a collision (no message text read); another alarm stays
+    a plain fault."""
+    from sinref_app.app.pick import classify_error
+    from sinref_app.errors import CollisionError
+
+    hses_robot.set_servo(True)
+    safe = _safe(hses_robot)
+    T1 = hses_robot.T_flange2base()
+    T1[0, 3] += 0.08
+    hses_emu.alarm_during_next_move(0.4, code=4315, name="COLLISION DETECT (TEST)")
+    with pytest.raises(CollisionError, match="4315") as info:
+        safe.move_linear(T1, 0.1, 0.5, timeout_s=10)
+    assert classify_error(info.value) == "collision"
+    safe.reset_alarms()
+    safe.set_servo(True)
+    T2 = hses_robot.T_flange2base()
+    T2[0, 3] -= 0.05
+    hses_emu.alarm_during_next_move(0.4, code=4107, name="OUT OF RANGE (TEST)")
+    with pytest.raises(DeviceFaultError) as info2:
+        safe.move_linear(T2, 0.1, 0.5, timeout_s=10)
+    assert not isinstance(info2.value, CollisionError)
+    assert classify_error(info2.value) == "error"
