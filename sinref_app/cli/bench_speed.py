@@ -135,10 +135,11 @@ def _estimator_round(estimator, frames: list, references: dict) -> tuple[list, l
 
     results, timings = [], []
     for (scene_id, im_id, obj_id), rgb, depth, K, mask in frames:
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         est = estimator.estimate(references[obj_id], rgb, depth, K, mask)
         dt = time.perf_counter() - t0
-        timings.append(dict(est.timings))
+        # CPU seconds of this process (all its threads): less moved by other jobs than wall time
+        timings.append({**est.timings, "cpu_s": time.process_time() - c0})
         if est.ok:
             results.append(PoseResult(scene_id, im_id, obj_id, float(est.score), np.asarray(est.T_obj2cam), dt))
         else:  # counted in the time per pose: the anchor always answers, so no query is dropped from either
@@ -203,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
                 est_timings += tim
                 est_results = est_results or res
                 row["estimator_median_s"] = float(np.median([x.time_s for x in res]))
+                row["estimator_median_cpu_s"] = float(np.median([t["cpu_s"] for t in tim]))
             else:
                 res, prep = _run_anchor(script, view, out / f"results_anchor_round{r + 1}.csv", args.split)
                 anchor_prep.append(prep)
@@ -242,11 +244,11 @@ def run(args: argparse.Namespace) -> int:
 def _print_report(rep: dict) -> None:
     print(f"\n== speed: {rep['estimator']} against the keypoint anchor, {rep['targets']} targets of {rep['objects']} objects, "
           f"{len(rep['rounds'])} alternating rounds ({rep['dataset']}) ==")
-    print("round  first      estimator s/pose  anchor s/pose  ratio  load avg (1 min) start -> end")
+    print("round  first      estimator s/pose (CPU s)  anchor s/pose  ratio  load avg (1 min) start -> end")
     for r in rep["rounds"]:
         first = "estimator" if r["round"] % 2 == 1 else "anchor"
-        print(f"{r['round']:>5}  {first:<9}  {r['estimator_median_s']:>16.3f}  {r['anchor_median_s']:>13.3f}  "
-              f"{r['ratio']:>5.2f}  {r['load_start']:.2f} -> {r['load_end']:.2f}")
+        print(f"{r['round']:>5}  {first:<9}  {r['estimator_median_s']:>8.3f} ({r['estimator_median_cpu_s']:.3f})  "
+              f"{r['anchor_median_s']:>13.3f}  {r['ratio']:>5.2f}  {r['load_start']:.2f} -> {r['load_end']:.2f}")
     print(f"median time per pose: {rep['estimator']} {rep['estimator_median_s']:.3f} s, anchor {rep['anchor_median_s']:.3f} s; "
           f"ratio {rep['ratio_median']:.2f}x (rounds {rep['ratio_min']:.2f}-{rep['ratio_max']:.2f}x; "
           f"target <= {TARGET_RATIO}x, aim {AIM_RATIO}x)")
