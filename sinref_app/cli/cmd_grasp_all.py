@@ -83,7 +83,12 @@ def _poses(path: str, what: str, *, one: bool = False):
 
 
 def run(args: argparse.Namespace) -> int:
+    from sinref_app.cli.common import check_output_path
+
+    # refused before anything moves: a report that cannot be written would be lost after the run
+    check_output_path(args.json, suffixes=(".json",), what="--json")
     if args.sim:
+        check_output_path(args.out, folder=True, what="--out")
         return run_sim_trials(args)
     return run_real(args)
 

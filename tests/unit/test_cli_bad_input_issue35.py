@@ -420,3 +420,19 @@ def test_synth_workers_die_with_a_killed_parent():
         os.kill(pid, signal.SIGKILL)
         pytest.fail("the worker outlived its killed parent")
 
+
+
+def test_grasp_all_report_path_refused_before_the_cell_opens(a_file, tmp_path, capsys, monkeypatch):
+    """`grasp-all --json` (and the trials' `--out`) that cannot be written is refused before any
+    cell is opened, so a finished run's report is never lost."""
+    import sinref_app.app.cell as cell
+
+    monkeypatch.setattr(cell.CellSession, "open", _NoWork("opening the cell"))
+    assert_one_line_exit_2(["grasp-all", "--sim", "--confirm", "--json", a_file / "r.json"], capsys,
+                           "--json", "is a file, not a folder", max_s=2)
+    assert_one_line_exit_2(["grasp-all", "--sim", "--confirm", "--json", tmp_path / "r.txt"], capsys,
+                           "--json", ".json", max_s=2)
+    assert_one_line_exit_2(["grasp-all", "--sim", "--confirm", "--out", a_file / "refs"], capsys,
+                           "--out", "is a file, not a folder", max_s=2)
+    assert_one_line_exit_2(["grasp-all", "--camera", "sim://", "--json", a_file / "r.json"], capsys,
+                           "--json", max_s=2)
