@@ -51,6 +51,8 @@ def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_windo
     assert grasp.planner.currentText() == "pose"  # the default planner
     asked = []
     win.ctl.asker = lambda title, text: asked.append(title) or True
+    bar = []  # the job bar after each of the flow's own progress reports
+    win.ctl.runner.progress.connect(lambda f, m: bar.append(win.job_bar.value()))
     grasp.grasp_btn.click()
     assert asked == ["Grasp all"]  # the confirmation dialog came first, and only it
     qtbot.waitUntil(lambda: not win.ctl.runner.busy, timeout=180_000)
@@ -60,4 +62,5 @@ def test_connect_annotate_grasp_all_puts_the_object_in_the_bin(qtbot, make_windo
     assert scene.in_bin(name)  # scoring with the simulator's truth
     assert grasp.result_table.rowCount() == 1 and grasp.result_table.item(0, 1).text() == "placed"
     assert grasp.tally.text().startswith("1 of 1 placed")
+    assert bar and bar == sorted(bar) and win.job_bar.value() == 1000  # forward only, over the whole run
     assert any(level == "safety" and "confirmed with the job" in t for level, t in win.log_lines)
