@@ -20,6 +20,13 @@ def available_estimators() -> tuple[str, ...]:
     return CLASSICAL + LEARNED + VERIFIED
 
 
+def check_estimator_name(name: str) -> str:
+    """``name`` if the registry knows it, else :class:`EstimationError` (before any work is done)."""
+    if name not in available_estimators():
+        raise EstimationError(f"unknown estimator {name!r}; choose one of {', '.join(available_estimators())}")
+    return name
+
+
 def make_estimator(name: str = DEFAULT_ESTIMATOR, weights: str | None = None, *,
                    reject_zero_score: bool = False) -> PoseEstimator:
     """Build an estimator by name; ``weights`` is a checkpoint path for the learned ones.

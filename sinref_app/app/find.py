@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sinref_app.app.cell import CellSession
+from sinref_app.app.estimators import DEFAULT_ESTIMATOR
 from sinref_app.geometry.transforms import apply_T
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, confidence_gate, obj2base
 
@@ -90,7 +91,7 @@ def _estimator(name_or_obj):
     return make_estimator(name_or_obj)
 
 
-def find_all(session: CellSession, references: dict, *, estimator="geometric", min_score: float = DEFAULT_MIN_SCORE,
+def find_all(session: CellSession, references: dict, *, estimator=DEFAULT_ESTIMATOR, min_score: float = DEFAULT_MIN_SCORE,
              progress: Callable[[float, str], None] | None = None, cancel: threading.Event | None = None,
              move_to_view: bool = True, view: int = 0, T_view: np.ndarray | None = None) -> FindReport:
     """Find every reference (``{name: ReferenceRecord}``) in one new frame (see module docstring).

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sinref_app.app.cell import CellSession
+from sinref_app.app.estimators import DEFAULT_ESTIMATOR
 from sinref_app.app.find import FindReport, _estimator, find_all
 from sinref_app.app.look_again import LookAgainPolicy, LookBudget, LookRecord, look_again, why_look_again
 from sinref_app.app.look_around import CycleFusion, unexplained_parts, view_of_part
@@ -179,7 +180,7 @@ def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "pa
     return plans
 
 
-def run_grasp_all(session: CellSession, references: dict, *, planner: str = "paper", estimator="geometric",
+def run_grasp_all(session: CellSession, references: dict, *, planner: str = "paper", estimator=DEFAULT_ESTIMATOR,
                   min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[float, str], None] | None = None,
                   cancel: threading.Event | None = None, max_attempts: int = 2,
                   on_find: Callable[[FindReport], None] | None = None, max_views: int | None = None,

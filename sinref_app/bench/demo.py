@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sinref_app.app.estimators import DEFAULT_ESTIMATOR
 from sinref_app.errors import SinrefError
 
 DEFAULT_CELL = "sim://demo?objects=ycb:010,lm:6,ycb:006&board=1"
@@ -51,7 +52,7 @@ class DemoReport:
 
 
 def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, planner: str = "pose",
-             estimator: str = "geometric", confirm: Callable | None = None, assume_yes: bool = False,
+             estimator: str = DEFAULT_ESTIMATOR, confirm: Callable | None = None, assume_yes: bool = False,
              handeye: str | Path | None = None, progress: Callable[[float, str], None] | None = None) -> DemoReport:
     """Run the job (see module docstring) on the cell at ``cell_url``; returns the report (also
     written to ``out/report.json``, the find overlay to ``out/find_overlay.png``)."""

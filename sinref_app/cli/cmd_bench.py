@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sinref_app.cli.common import check_output_path
+from sinref_app.cli.common import add_estimator_option, check_output_path
 from sinref_app.errors import EstimationError
 from sinref_app.estimation.multi_reference import DEFAULT_SECOND_BELOW
 
@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pv.add_argument("--dataset", required=True, help="BOP root, e.g. the output of `sinref synth --preset bench`")
     pv.add_argument("--split", default="test")
     pv.add_argument("--refs", default=None)
-    pv.add_argument("--estimator", default="geometric")
+    add_estimator_option(pv)
     pv.add_argument("--weights", default=None, help="checkpoint for a learned estimator")
     pv.add_argument("--second-below", type=float, default=DEFAULT_SECOND_BELOW,
                     help=f"on demand: consult the second view only when the first pose ranks below this [{DEFAULT_SECOND_BELOW:g}, chosen on seeds 9 and 10]")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sinref_app.cli.common import check_output_path, print_json
+from sinref_app.cli.common import add_estimator_option, check_output_path, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,13 +17,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the re-arrangement between teaching and grasping")
     p.add_argument("--planner", choices=("paper", "pose"), default="pose",
                    help="grasp planner (default pose: it did better in the sim trials; paper = the paper's strategy)")
-    p.add_argument("--estimator", default="geometric")
+    add_estimator_option(p)
     p.add_argument("--handeye", default=None, help="hand-eye calibration file (default: the sim camera mount, a stand-in)")
     p.add_argument("--confirm", action="store_true", help="allow robot motion without asking (required: headless)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from sinref_app.app.estimators import check_estimator_name
     from sinref_app.bench.demo import run_demo
     from sinref_app.errors import SafetyViolation
 
@@ -32,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.confirm:
         raise SafetyViolation("headless robot motion needs --confirm (the safety layer asks before every move)")
     check_output_path(args.out, folder=True, what="--out")
+    check_estimator_name(args.estimator)
     report = run_demo(args.out, args.cell, seed=args.seed, planner=args.planner, estimator=args.estimator,
                       assume_yes=True, handeye=args.handeye,
                       progress=lambda f, m: print(f"[{f:4.0%}] {m}", file=sys.stderr))

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from sinref_app.cli.common import IMAGE_SUFFIXES, check_output_path, load_camera_file, print_json
-from sinref_app.app.estimators import DEFAULT_ESTIMATOR, available_estimators, make_estimator
+from sinref_app.cli.common import IMAGE_SUFFIXES, add_estimator_option, check_output_path, load_camera_file, print_json
+from sinref_app.app.estimators import make_estimator
 from sinref_app.estimation.plausibility import check_depth_unit, check_metric_depth
 from sinref_app.geometry.camera import depth_to_metres
 from sinref_app.io.images import read_depth_raw, read_mask, read_rgb
@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", required=True, help="camera JSON: cam_K + depth_scale (mm/unit), or fx/fy/cx/cy + depth_scale_m")
     p.add_argument("--mask", required=True, help="query object mask (non-zero = object)")
     p.add_argument("--im-id", type=int, default=None, help="entry of a BOP scene_camera.json to use")
-    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, help=f"one of {', '.join(available_estimators())}")
+    add_estimator_option(p)
     p.add_argument("--weights", default=None, help="checkpoint for the learned estimators")
     p.add_argument("--overlay", default=None, help="write the posed reference and box over the query image here (PNG)")
     p.set_defaults(func=run)

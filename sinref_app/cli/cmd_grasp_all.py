@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sinref_app.cli.common import add_estimator_option
 from sinref_app.errors import InputError, SafetyViolation
 
 
@@ -29,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the trial scenes")
     p.add_argument("--placement", choices=("planar", "non-planar"), default="planar")
     p.add_argument("--planner", choices=("paper", "pose", "both"), default="paper")
-    p.add_argument("--estimator", default="geometric")
+    add_estimator_option(p)
     p.add_argument("--scale", type=float, default=1.0, help="sim camera image scale (1.0 = 640x480)")
     p.add_argument("--json", default=None, help="write the full report here")
     p.add_argument("--out", default="grasp_all_out", help="folder for the references taught in the sim trials")
@@ -83,10 +84,12 @@ def _poses(path: str, what: str, *, one: bool = False):
 
 
 def run(args: argparse.Namespace) -> int:
+    from sinref_app.app.estimators import check_estimator_name
     from sinref_app.cli.common import check_output_path
 
     # refused before anything moves: a report that cannot be written would be lost after the run
     check_output_path(args.json, suffixes=(".json",), what="--json")
+    check_estimator_name(args.estimator)
     if args.sim:
         check_output_path(args.out, folder=True, what="--out")
         return run_sim_trials(args)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sinref_app.cli.common import check_output_path, open_dataset_with_refs
+from sinref_app.cli.common import add_estimator_option, check_output_path, open_dataset_with_refs
 from sinref_app.bench.predict import predict_dataset
-from sinref_app.app.estimators import DEFAULT_ESTIMATOR, available_estimators, make_estimator
+from sinref_app.app.estimators import make_estimator
 from sinref_app.io.results_csv import write_results
 
 
@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", required=True, help="BOP dataset root (models/ + split folders)")
     p.add_argument("--split", default="test")
     p.add_argument("--refs", default=None, help="refs.json mapping obj_id -> {scene_id, im_id} (default ROOT/refs.json)")
-    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, help=f"one of {', '.join(available_estimators())}")
+    add_estimator_option(p)
     p.add_argument("--weights", default=None)
     p.add_argument("--masks", default="gt", help="query masks: gt = BOP mask_visib; auto = proposals + identification from the references "
                    "(no ground truth); cnos:FILE = a CNOS-style detection JSON")

@@ -9,6 +9,7 @@ import sys
 from collections.abc import Iterable
 from pathlib import Path
 
+from sinref_app.app.estimators import DEFAULT_ESTIMATOR, available_estimators
 from sinref_app.errors import IntrinsicsError, OutputNotWritableError
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.io.atomic import to_json_text
@@ -129,3 +130,12 @@ def open_dataset_with_refs(root: str | Path, refs_path: str | Path | None):
 
 
 __all__ = ["IMAGE_SUFFIXES", "check_output_path", "load_camera_file", "open_dataset_with_refs", "print_json"]
+
+
+def add_estimator_option(parser, *, help_extra: str = "") -> None:
+    """The one ``--estimator`` option every command shares: its names and its default
+    (:data:`sinref_app.app.estimators.DEFAULT_ESTIMATOR`) come from the estimator registry."""
+    parser.add_argument("--estimator", default=DEFAULT_ESTIMATOR, metavar="NAME",
+                        help=f"pose estimator, one of {', '.join(available_estimators())} (default {DEFAULT_ESTIMATOR})"
+                             + (f"; {help_extra}" if help_extra else ""))
+
