@@ -35,6 +35,7 @@ Tree::
         │   └── ObjectDroppedError  the gripper lost the part it held
         ├── MissingExtraError  optional package not installed (names the extra)
         └── SafetyViolation    motion refused or stopped by the safety layer
+            ├── OperatorStop       STOP was pressed (refused until Acknowledge)
             └── WorkspaceViolation  the target leaves the workspace or enters a keep-out zone
 """
 
@@ -158,6 +159,10 @@ class MissingExtraError(DriverError):
 
 class SafetyViolation(DriverError):
     """A motion was refused or stopped by the safety layer; the message gives the reason."""
+
+
+class OperatorStop(SafetyViolation):
+    """The operator pressed STOP: every motion is refused until Acknowledge."""
 
 
 class WorkspaceViolation(SafetyViolation):

@@ -35,10 +35,12 @@ def asset_for(cell, name: str):
     object list; objects added by hand need their asset passed explicitly)."""
     from sinref_app.sim.objects import load_asset, resolve_objects
 
-    for spec in resolve_objects(list(cell.config.objects)):
+    specs = resolve_objects(list(cell.config.objects))
+    for spec in specs:
         if spec.name == name:
             return load_asset(spec)
-    raise SimulationError(f"no asset named {name!r} among the cell's objects; pass asset=")
+    names = ", ".join(s.name for s in specs) or "none"
+    raise SimulationError(f"no object named {name!r} in the simulated cell; its objects: {names}")
 
 
 #: a standing pose may be at most this many times taller than its footprint's narrow side

@@ -36,7 +36,7 @@ from sinref_app.calibration.store import load_calibration
 from sinref_app.drivers import registry
 from sinref_app.drivers.interfaces import ArmModel, CellFacts, Gripper, RGBDCamera, Robot
 from sinref_app.drivers.safety import SafeRobot, SafetyLimits
-from sinref_app.errors import SafetyViolation, SinrefError
+from sinref_app.errors import OperatorStop, SafetyViolation, SinrefError
 from sinref_app.geometry.transforms import check_T, invert_T
 
 log = logging.getLogger(__name__)
@@ -217,9 +217,10 @@ class CellSession:
 
     # ------------------------------------------------------------------ motion helpers used by the flows
     def check_stopped(self) -> None:
-        """Raise :class:`SafetyViolation` if STOP was pressed (the flows call it between steps)."""
+        """Raise :class:`~sinref_app.errors.OperatorStop` if STOP was pressed (the flows call it
+        between steps)."""
         if self.stopped.is_set():
-            raise SafetyViolation(f"stopped by the operator: {self.stop_reason or 'STOP'}")
+            raise OperatorStop(f"stopped by the operator: {self.stop_reason or 'STOP'}; press Acknowledge when the cell is safe")
 
     def move(self, T_flange2base: np.ndarray, speed: float = TRAVEL_SPEED) -> None:
         """One straight-line flange move through the safety layer (refused after STOP)."""

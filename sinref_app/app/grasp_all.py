@@ -44,7 +44,14 @@ from sinref_app.app.find import FindReport, _estimator, find_all
 from sinref_app.app.look_again import LookAgainPolicy, LookBudget, LookRecord, look_again, why_look_again
 from sinref_app.app.look_around import CycleFusion, unexplained_parts, view_of_part
 from sinref_app.app.pick import classify_error, execute_pick, recover_after_failure
-from sinref_app.errors import SafetyViolation, SinrefError
+from sinref_app.errors import (
+    DeviceFaultError,
+    DeviceTimeoutError,
+    OperatorStop,
+    SafetyViolation,
+    SinrefError,
+    WorkspaceViolation,
+)
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
 from sinref_app.grasping.planners import (
     GraspPlan,
@@ -349,8 +356,10 @@ class _GraspAllRun:
             self.say(self.fraction(), f"find ({len(self.done)}/{len(self.references)} done)" + (f", view {v}" if v else ""))
             try:
                 fr = self.find(todo, view=v)
-            except SinrefError as e:  # cannot get to the view / capture: the run ends here
-                if not (self.cancelled() or isinstance(e, SafetyViolation) and "stopped by the operator" in str(e)):
+            except SinrefError as e:  # cannot get to the view / capture
+                if self.recovered_from(e):
+                    continue  # an unattended run clears the refusal and looks from the next view
+                if not (self.cancelled() or isinstance(e, OperatorStop)):
                     for o in self.report.objects:
                         if o.name not in self.done and o.outcome in ("not tried", "not found", "rejected"):
                             o.outcome, o.reason = "error", f"find failed: {e}"
@@ -364,13 +373,30 @@ class _GraspAllRun:
                 raise _NoPlan from e
             if plan is not None or self.cancelled():
                 return plan, fr
+        if fr is None:  # no view could be reached at all
+            raise _NoPlan
         try:
             return self.look_around(fr, todo)
         except SinrefError as e:
+            if self.recovered_from(e):
+                return None, fr
             if not self.cancelled():
                 self.report.stop_reason = f"look around failed: {e}"
             raise _NoPlan from e
 
+    def recovered_from(self, e: SinrefError) -> bool:
+        """Whether a failed move to a view was cleared so the run can go on: only in an unattended
+        run (``auto_recover``), never after STOP or a cancel, and only for a device's refusal or
+        fault (not for a safety refusal such as a missing confirmation)."""
+        session = self.session
+        if self.cancelled() or isinstance(e, OperatorStop) or not session.auto_recover:
+            return False
+        if not isinstance(e, (DeviceFaultError, WorkspaceViolation, DeviceTimeoutError)) and session.robot.fault is None:
+            return False
+        if isinstance(e, SafetyViolation) and not isinstance(e, WorkspaceViolation) and session.robot.fault is None:
+            return False
+        session.recover_fault()
+        return session.robot.fault is None
     def pick(self, plan, fr: FindReport) -> str:
         """Execute one planned pick and record it; returns the outcome."""
         out = self.outcomes[plan.name]
@@ -423,6 +449,8 @@ class _GraspAllRun:
             # objects never planned keep their last find's outcome ("not found" / "rejected")
         finally:
             report.timings_s["total"] = time.perf_counter() - t0
+        if not self.cancelled() and self.session.auto_recover and self.session.robot.fault is not None:
+            self.session.recover_fault()  # an unattended run leaves no latched refusal to the next one
         if self.cancelled():
             report.stopped = True
             report.stop_reason = self.session.stop_reason or "cancelled"

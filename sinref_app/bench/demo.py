@@ -24,7 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sinref_app.app.estimators import DEFAULT_ESTIMATOR
+from sinref_app.app.job_progress import MonotoneProgress
 from sinref_app.errors import SinrefError
+from sinref_app.ui.overlays import draw_find_report
 
 DEFAULT_CELL = "sim://demo?objects=ycb:010,lm:6,ycb:006&board=1"
 
@@ -63,7 +65,9 @@ def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, pl
     from sinref_app.drivers.registry import scene_for
     from sinref_app.io.atomic import atomic_write_image, atomic_write_json
 
-    say = progress or (lambda f, m: None)
+    # one forward-only bar over teaching and grasp all (the flows restart their own scales)
+    bar = MonotoneProgress()
+    say = (lambda f, m: progress(bar.update(f, m).fraction, m)) if progress is not None else (lambda f, m: None)
     out = Path(out)
     report = DemoReport()
     t0 = time.perf_counter()
@@ -114,17 +118,9 @@ def run_demo(out: str | Path, cell_url: str = DEFAULT_CELL, *, seed: int = 0, pl
 
 
 def _overlay(fr, refs):
-    """The first find frame with each found object's pose drawn (axes and box)."""
-    from sinref_app.estimation.overlay import draw_pose_overlay
-
-    img = fr.rgb.copy()
-    for o in fr.objects:
-        if o.T_obj2cam is None:
-            continue
-        rec = refs[o.name]
-        pts, _ = rec.cloud_obj()
-        img = draw_pose_overlay(img, fr.intrinsics, o.T_obj2cam, pts, rec.box_size_m, rec.box_center_m)
-    return img
+    """The first find frame with each found object's pose (axes and box), name and score, drawn
+    as the window's Grasp section draws it."""
+    return draw_find_report(fr, refs, labels=True)
 
 
 __all__ = ["DEFAULT_CELL", "DemoReport", "run_demo"]

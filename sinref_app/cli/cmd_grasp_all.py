@@ -225,6 +225,8 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
             last[o.name] = d
             seen.setdefault(o.name, []).append(d)
 
+    if session.robot.fault is not None:  # whatever the last trial left latched is cleared first
+        session.recover_fault()
     t = time.perf_counter()
     kw = {} if look_policy == "default" else {"look_policy": look_policy}  # "default": the flow's own policy
     kw["fuse_views"] = fuse_views

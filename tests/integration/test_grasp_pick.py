@@ -186,3 +186,19 @@ def test_a_close_on_nothing_backs_out_without_lifting(taught):
     assert info["expected_mm"] == pytest.approx(plan.width_m * 1000, abs=0.1)
     pre = flange_target(plan.T_pre, session.T_tcp2flange)
     assert np.linalg.norm(session.T_flange2base()[:3, 3] - pre[:3, 3]) < 0.005  # backed out, not lifted
+
+
+def test_an_unattended_run_clears_a_refusal_left_latched_and_picks(taught):
+    """A fault latched before the run (a move the controller refused midway); an
+    unattended run (auto_recover) clears it at its first view instead of ending with every object
+    an error, and leaves nothing latched behind."""
+    from sinref_app.app.grasp_all import run_grasp_all
+
+    session, refs, _ = taught
+    # the state a refused move in the middle of a move leaves (seen in the trials: "UnreachableError
+    # during linear move"): the safety layer's own latch, set as it sets it
+    session.robot._emergency_stop("UnreachableError during linear move: test")
+    assert session.robot.fault is not None
+    report = run_grasp_all(session, refs, planner="pose")
+    assert report.objects[0].outcome == "placed", report.to_json()
+    assert session.robot.fault is None
