@@ -24,6 +24,9 @@ from sinref_app.errors import SimulationError
 from sinref_app.geometry.transforms import invert_T, look_at, make_T
 from sinref_app.metrics.masks import mask_iou  # re-exported for the callers of the trials' scoring
 
+#: other objects this close (m, horizontally) to the board's centre are put aside while one is taught
+BOARD_CLEAR_RADIUS_M = 0.25
+
 #: bin on the table, on the robot's left (+y), away from the board (which lies at y < 0)
 BIN_CENTRE = np.array([0.40, 0.42, 0.0])
 BIN_INNER = (0.22, 0.20)  # inner size x, y (m)
@@ -230,19 +233,31 @@ class SimCellHooks:
         return board_centre_world(self.cell) * [1.0, 1.0, 0.0]
 
     def stage_on_board(self, name: str, yaw: float = 0.0):
-        """Stand the object on the board for teaching (the annotator's staging); returns a token for
-        :meth:`restore` (where it stood before)."""
+        """Stand the object on the board for teaching (the annotator's staging), alone: the cell's
+        other objects on or near the board are put aside first (else the proposal merges a
+        neighbour into the taught box); returns a token for :meth:`restore` (where each stood)."""
         from sinref_app.drivers.sim import staging
+        from sinref_app.sim.scene import PARK_POSITION
 
+        centre = self.board_centre()
+        aside = []
+        for k, other in enumerate(n for n in list(self.cell.objects) if n != name):
+            T_other = self.cell.object_pose(other)
+            if np.linalg.norm(T_other[:2, 3] - centre[:2]) < BOARD_CLEAR_RADIUS_M:
+                aside.append((other, T_other))
+                spot = np.asarray(PARK_POSITION, float) + [0.3 * (k + 1), 0.0, 0.0]  # one spot each
+                staging.restore(self.cell, other, make_T(np.eye(3), spot), settle_steps=0)
         T0 = self.cell.object_pose(name)
         self.staged[name] = staging.place_on_board(self.cell, name, yaw, asset=self.asset(name))
-        return (name, T0)
+        return (name, T0, aside)
 
     def restore(self, token) -> None:
-        """Undo :meth:`stage_on_board`."""
+        """Undo :meth:`stage_on_board`: the taught object, then what was put aside, where they stood."""
         from sinref_app.drivers.sim import staging
 
         staging.restore(self.cell, token[0], token[1])
+        for other, T_other in (token[2] if len(token) > 2 else ()):
+            staging.restore(self.cell, other, T_other)
 
     def clear_objects(self) -> None:
         """Remove every object and prop a trial added (and the cell's own objects)."""

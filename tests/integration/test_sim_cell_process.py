@@ -151,3 +151,26 @@ def test_a_bad_sim_url_is_refused_before_a_process_starts():
 
     with pytest.raises(SimulationError, match="bad option"):
         start_cell_process("sim://x?scale=big")
+
+
+def test_teaching_staging_puts_other_objects_off_the_board_and_back():
+    """An object stood on the board for teaching stands there alone: a neighbour on the board is
+    put aside (its box would merge into the proposal) and back where it stood on restore."""
+    from sinref_app.drivers.sim.process import cell_process, close_cell_process
+
+    url = "sim://aside-test?objects=ycb:003,ycb:009&board=1&scale=0.5&seed=2"
+    scene = cell_process(url).scene
+    try:
+        first, second = scene.object_names()[:2]
+        centre = np.asarray(scene.board_centre(), float)
+        scene.stage_on_board(second)  # the neighbour stands on the board now
+        T_before = np.asarray(scene.object_pose(second), float)
+        assert np.linalg.norm(T_before[:2, 3] - centre[:2]) < 0.1
+        token = scene.stage_on_board(first)
+        assert np.linalg.norm(np.asarray(scene.object_pose(first), float)[:2, 3] - centre[:2]) < 0.1
+        assert np.linalg.norm(np.asarray(scene.object_pose(second), float)[:2, 3] - centre[:2]) > 1.0  # aside
+        scene.restore(token)
+        T_after = np.asarray(scene.object_pose(second), float)
+        assert np.linalg.norm(T_after[:3, 3] - T_before[:3, 3]) < 0.02  # back where it stood
+    finally:
+        close_cell_process(url)
