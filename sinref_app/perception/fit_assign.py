@@ -14,7 +14,8 @@ Each posed pair gets a fit (:func:`sinref_app.perception.fit.score_fit`); the as
 again on ``S ** (1 - w) * value ** w`` (pairs not posed count with ``prior_value``), a posed pair
 whose fit is below ``min_value`` is ruled out (it is not that object: a false find is dropped
 rather than reported), and newly assigned pairs that were not posed are posed in another round.
-A final pair the fitted reference explains poorly gets the reference-guided mask (split or grown,
+With ``refine`` (off by default: it cost identification on the tuning frames), a final pair the
+fitted reference explains poorly gets the reference-guided mask (split or grown,
 :func:`sinref_app.perception.fit.guided_mask`) when that fits better.
 """
 
@@ -39,16 +40,20 @@ class FitConfig:
 
     # chosen on 16 bench-preset frames no benchmark target is in (scenes 30-47, beyond the first 8
     # queries per object), every reference onboarded: look alone 68.8 % identified with 25 false
-    # finds; these values 70.8 % with 13 (max_extra_poses 4 / weight 0.6: 66.7 % with 17; 2: 62.5 %)
+    # finds; 6 rivals, weight 0.4, min_value 0.08 with the guided masks 70.8 % with 13 (4 rivals /
+    # weight 0.6: 66.7 % with 17; 2 rivals: 62.5 %); without the guided masks 75.0 % with 13;
+    # min_value 0.03 77.1 % with 15 (kept)
     open_ratio: float = 0.5  # a rival at least this share of the assigned pair's similarity is open
     max_extra_poses: int = 6  # rival poses per frame beyond the assigned pairs
     rounds: int = 3  # assignment rounds (each poses the newly assigned pairs)
     weight: float = 0.4  # the fit's share (exponent) in the combined score
     prior_value: float = 0.3  # the fit a pair that was not posed counts with
-    min_value: float = 0.08  # a posed pair explained less than this is not the object
+    min_value: float = 0.03  # a posed pair explained less than this is not the object
     refine_below: float = 0.6  # a final pair explaining less of its proposal tries the guided mask
     refine_min_consistent: float = 0.7  # ... when the pose itself agrees with the depth this well
-    refine: bool = True
+    # the reference-guided masks: off, they cost identification on the tuning frames (75.0 -> 70.8 %:
+    # a right candidate recut into a worse mask twice, never a piece made whole there)
+    refine: bool = False
 
 
 @dataclass
