@@ -2,14 +2,21 @@
 
 One run, the same targets for every row:
 
-1. perception over the targets' frames (:func:`sinref_app.bench.perception.bench_frames`):
-   proposal recall (IoU >= 0.5), identification accuracy, mean mask IoU, false finds, time/frame;
-2. pose recall ADD(-S)-0.1d of the estimator with ``--masks gt`` and with ``--masks auto``;
-3. the real LM-O frame (``--real``, default the shared data's ``real/lmo_scene2_im3``): proposal
-   recall and IoU against its masks;
-4. with ``--anchor``, the keypoint + RANSAC + ICP anchor (``shared/bench/baseline_kp.py``) on the
-   same targets, its median time per pose beside the estimator's, and the time of one frame's
-   find (proposals + identification + poses) against one pose.
+1. the estimator on the GT masks (``mask_visib``): the reference row;
+2. the find over the targets' frames with every reference onboarded
+   (:func:`sinref_app.bench.perception.bench_frames`): proposal recall (IoU >= 0.5),
+   identification accuracy, mean mask IoU, false finds, where each visible object is lost (no
+   proposal / wrong identity / poor mask), and the find's own poses (``--identify fit``: the poses
+   identification made; ``look``: the estimator on the identified masks), scored as the auto row;
+   targets without an estimate; the pose recall each loss costs; per object;
+3. ``find_objects`` on three-object frames against one standalone pose timed beside it, and the
+   time per frame with 1, 3 and 8 onboarded objects on the same frames (``--scale-frames``);
+4. the real LM-O frame (``--real``, default the shared data's ``real/lmo_scene2_im3``): proposal
+   recall against its masks, and the whole find with the set's (rendered) references, per object;
+5. with ``--anchor``, the keypoint + RANSAC + ICP anchor (``shared/bench/baseline_kp.py``) on the
+   same targets, its median time per pose beside the estimator's.
+
+``--identify look --no-keypoint-candidates`` is the find before issue 39.
 """
 
 from __future__ import annotations
