@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from sinref_app.calibration.store import load_calibration
 from sinref_app.errors import CorruptFileError, IntrinsicsError, MissingFileError
 from sinref_app.geometry.camera import CameraIntrinsics
 
@@ -83,8 +84,6 @@ def load_camera(path: str | os.PathLike, image_size: tuple[int, int] | None = No
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
             raise CorruptFileError(f"cannot read intrinsics {p}: {e}") from e
         if isinstance(d, dict) and d.get("schema") == "sinref.calibration":
-            from sinref_app.calibration.store import load_calibration
-
             d = load_calibration(p, kind="intrinsics")["result"]["camera"]
         if isinstance(d, dict) and image_size is not None:
             d = {"width": image_size[0], "height": image_size[1], **d}

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from sinref_app.calibration.errors import CalibrationFileError
-from sinref_app.errors import CorruptFileError
+from sinref_app.errors import CorruptFileError, IntrinsicsError
+from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.transforms import check_T
 from sinref_app.io.atomic import atomic_write_json, backup_existing, to_json_text
 from sinref_app.io.bop import load_json
@@ -105,13 +106,13 @@ def validate_record(rec: Any, source: str) -> dict:
         cam = res.get("camera")
         if not isinstance(cam, dict) or not all(k in cam for k in ("fx", "fy", "cx", "cy", "width", "height")):
             raise CalibrationFileError(f"{source}: intrinsics result needs camera fx, fy, cx, cy, width, height")
-        from sinref_app.calibration.camera_model import camera_from_dict
-        from sinref_app.errors import IntrinsicsError
-
         try:  # the numbers themselves: finite, positive focal lengths, a size the principal point fits
-            camera_from_dict(cam, f"{source} camera")
+            CameraIntrinsics(float(cam["fx"]), float(cam["fy"]), float(cam["cx"]), float(cam["cy"]),
+                             int(cam["width"]), int(cam["height"]))
         except IntrinsicsError as e:
-            raise CalibrationFileError(str(e)) from e
+            raise CalibrationFileError(f"{source} camera: {e}") from e
+        except (TypeError, ValueError, OverflowError) as e:
+            raise CalibrationFileError(f"{source} camera: bad intrinsics ({e})") from e
     else:
         required = REQUIRED_TRANSFORMS[kind]
     for name in required:
