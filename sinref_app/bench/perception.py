@@ -100,7 +100,8 @@ def bench_frames(dataset: BopDataset, references: dict[int, ReferenceRecord], fr
             infos = scene.gt_info(im)
             present = set()
             for gi, inst in enumerate(scene.gt(im)):
-                if infos and gi < len(infos) and float(infos[gi].get("visib_fract", 1.0)) < min_visib:
+                vis = float(infos[gi].get("visib_fract", 1.0)) if infos and gi < len(infos) else 1.0
+                if vis < min_visib:
                     continue
                 gt = scene.load_mask_visib(im, gi) > 0
                 if not gt.any():
@@ -113,7 +114,7 @@ def bench_frames(dataset: BopDataset, references: dict[int, ReferenceRecord], fr
                 f = found[str(inst.obj_id)]
                 iou = mask_iou(f.mask, gt) if f.mask is not None else 0.0
                 id_ious.append(iou)
-                records.append({"scene_id": sid, "im_id": im, "gt_index": gi, "obj_id": inst.obj_id,
+                records.append({"scene_id": sid, "im_id": im, "gt_index": gi, "obj_id": inst.obj_id, "visib_fract": vis,
                                 "best_iou": best, "identified_iou": iou, "loss": loss_category(best, iou)})
                 if estimator is not None and (target_keys is None or (sid, im, gi) in target_keys):
                     if f.estimate is not None and f.estimate.ok:

@@ -116,7 +116,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"auto - gt: {d:+.1f} points (target: within 5)")
         n_none = rows["auto"]["mean"]["targets"] - rows["auto"]["mean"]["estimated"]
         reasons = perc["no_estimate_reasons"]
-        print(f"auto masks, targets without an estimate: {n_none}" + (
+        est_keys = {(r.scene_id, r.im_id, r.obj_id) for r in auto_results}
+        n_none_30 = sum(1 for o in perc["objects"] if (o["scene_id"], o["im_id"], o["gt_index"]) in tk
+                        and o.get("visib_fract", 1.0) >= 0.3 and (o["scene_id"], o["im_id"], o["obj_id"]) not in est_keys)
+        report["no_estimate_visible_30"] = n_none_30
+        print(f"auto masks, targets without an estimate: {n_none} ({n_none_30} of them at least 30 % visible; target 0)" + (
             " (" + "; ".join(f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:5]) + ")" if reasons else ""))
         tkl = sorted(tk)
         gp, ap = target_passes(dataset, gt_results, tkl, args.split), target_passes(dataset, auto_results, tkl, args.split)
