@@ -52,13 +52,13 @@ def plot_gap(runs: dict[str, dict], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
-    for label, run in runs.items():
+    for i, (label, run) in enumerate(runs.items()):
         rows = [r for r in gap_table(run) if r["centre_deg"] is not None and r["objects"]]
         x = [r["centre_deg"] for r in rows]
         y = [100.0 * r["pick_rate"] for r in rows]
         line, = ax.plot(x, y, marker="o", label=label)
         for r, xi, yi in zip(rows, x, y):
-            ax.annotate(f"{r['picked']}/{r['objects']}", (xi, yi), textcoords="offset points", xytext=(4, 6),
+            ax.annotate(f"{r['picked']}/{r['objects']}", (xi, yi), textcoords="offset points", xytext=(4, 6 - 14 * i),
                         fontsize=8, color=line.get_color())
     ax.set_xlabel("viewpoint gap of the first estimate (deg, object frame)")
     ax.set_ylabel("objects picked (%)")
