@@ -76,13 +76,13 @@ class FitOutcome:
     pose_s: float = 0.0
 
 
-def open_pairs(S: np.ndarray, thr: np.ndarray, assigned: list[tuple[int, int]], cfg: FitConfig,
-               done: set[tuple[int, int]]) -> list[tuple[int, int]]:
+def open_pairs(S: np.ndarray, thr: np.ndarray, assigned: list[tuple[int, int]], open_ratio: float,
+               done: set[tuple[int, int]], budget: int) -> list[tuple[int, int]]:
     """The rivals of the assigned pairs that look leaves open (see module docstring), most
-    similar first, not already in ``done``, at most ``cfg.max_extra_poses``."""
+    similar first, not already in ``done``, at most ``budget``."""
     out: dict[tuple[int, int], float] = {}
     for i, j in assigned:
-        bar = cfg.open_ratio * S[i, j]
+        bar = open_ratio * S[i, j]
         for i2 in range(S.shape[0]):  # another object for this proposal
             if i2 != i and S[i2, j] >= max(thr[j], bar):
                 out[(i2, j)] = max(out.get((i2, j), 0.0), float(S[i2, j]))
@@ -90,7 +90,7 @@ def open_pairs(S: np.ndarray, thr: np.ndarray, assigned: list[tuple[int, int]], 
             if j2 != j and S[i, j2] >= max(thr[j2], bar):
                 out[(i, j2)] = max(out.get((i, j2), 0.0), float(S[i, j2]))
     ranked = sorted((k for k in out if k not in done), key=lambda k: -out[k])
-    return ranked[: cfg.max_extra_poses]
+    return ranked[: max(0, budget)]
 
 
 def identify_by_fit(names: list[str], refs: list[ReferenceRecord], S: np.ndarray, thr: np.ndarray,
@@ -135,8 +135,7 @@ def identify_by_fit(names: list[str], refs: list[ReferenceRecord], S: np.ndarray
     for _ in range(cfg.rounds):
         assigned = [(names.index(d.name), d.proposal) for d in ids if d.proposal is not None]
         todo = [p for p in assigned if p not in pairs]
-        rivals = open_pairs(S, thr, assigned, FitConfig(**{**cfg.__dict__, "max_extra_poses": cfg.max_extra_poses - extra}),
-                            set(pairs) | set(todo))
+        rivals = open_pairs(S, thr, assigned, cfg.open_ratio, set(pairs) | set(todo), cfg.max_extra_poses - extra)
         if not todo and not rivals:
             break
         for i, j in todo + rivals:

@@ -81,3 +81,21 @@ def test_the_assignment_never_gives_two_objects_one_region():
             for b in range(a + 1, len(used)):
                 assert not (used[a] & used[b]), (used, S)
         assert all(d.proposal is None or S[names.index(d.name), d.proposal] >= 0.2 for d in ids)
+
+
+def test_only_the_pairs_look_leaves_open_are_posed():
+    from sinref_app.perception.fit_assign import open_pairs
+
+    thr = np.full(3, 0.16)
+    # reference 0 is clearly candidate 0; reference 1 has candidate 1 and a look-alike candidate 2;
+    # reference 2 looks a little like candidate 1 too
+    S = np.array([[0.90, 0.10, 0.05],
+                  [0.05, 0.80, 0.70],
+                  [0.02, 0.45, 0.10]])
+    assigned = [(0, 0), (1, 1)]
+    rivals = open_pairs(S, thr, assigned, 0.5, set(assigned), budget=6)
+    assert rivals == [(1, 2), (2, 1)]  # the most similar first; nothing for the clear-cut pair
+    assert open_pairs(S, thr, assigned, 0.5, set(assigned), budget=1) == [(1, 2)]
+    assert open_pairs(S, thr, assigned, 0.5, set(assigned) | {(1, 2)}, budget=6) == [(2, 1)]
+    # below the look threshold a pair is never open
+    assert open_pairs(S, np.full(3, 0.5), assigned, 0.5, set(assigned), budget=6) == [(1, 2)]
