@@ -169,7 +169,8 @@ def find_objects(
         thr = np.array([icfg.min_similarity_piece if p.piece else icfg.min_similarity for p in proposals])
         atoms = [p.atoms or frozenset([("own", j)]) for j, p in enumerate(proposals)]
         report("identify by fit", 0.3)
-        out = settle([s.name for s in sigs], [references[n] for n in names], S, thr, atoms, proposals, rgb, depth_m,
+        # the caller's keys (unique), not the records' own names
+        out = settle(names, [references[n] for n in names], S, thr, atoms, proposals, rgb, depth_m,
                      intrinsics, estimator, fit_config, _POINTS, cancel)
         ids = out.identifications
         for k, ident in enumerate(ids):
