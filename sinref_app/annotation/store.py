@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import errno
 import json
+import logging
 import os
 import shutil
 import uuid
@@ -29,11 +30,33 @@ from pathlib import Path
 import numpy as np
 
 from sinref_app.annotation.session import AnnotationSession, frame_fingerprint
-from sinref_app.errors import AutosaveMismatchError, CorruptFileError, MissingFileError, OutputNotWritableError
+from sinref_app.errors import (
+    AutosaveMismatchError,
+    CorruptFileError,
+    MissingFileError,
+    OutputNotWritableError,
+    SinrefError,
+)
 from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.io.atomic import atomic_write_image, atomic_write_json, backup_name
 from sinref_app.io.images import read_depth_raw, read_rgb
 from sinref_app.io.reference import DEPTH_SCALE_M, ReferenceRecord, load_reference, save_reference
+
+log = logging.getLogger(__name__)
+
+
+def prepare_for_estimation(record: ReferenceRecord) -> None:
+    """Compute the default (geometric) estimator's reference side now (features, keypoints,
+    downsampled cloud, normals: :meth:`GeometricEstimator.prepare_reference`), so the record is
+    saved with it (``precomputed.npz``) and the first find after onboarding does not pay for it.
+    A cache only: when it cannot be computed the record is saved without it (and prepared on its
+    first query)."""
+    from sinref_app.estimation.geometric import GeometricEstimator  # heavy: only when a record is saved
+
+    try:
+        GeometricEstimator().prepare_reference(record)
+    except (SinrefError, ValueError) as e:
+        log.warning("reference not prepared for estimation (it will be on first use): %s", e)
 
 WIP_SUFFIX = ".annotation-wip"
 
@@ -199,6 +222,7 @@ def save_annotation(session: AnnotationSession, out: str | os.PathLike, *, extra
     if extra:
         history.update(extra)
     check_writable(out)
+    prepare_for_estimation(record)
     try:
         save_reference(record, out, extra=_annotation_files(history, out / "views" if keep_views else None))
     except OSError as e:

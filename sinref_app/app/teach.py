@@ -27,6 +27,7 @@ import logging
 
 import numpy as np
 
+from sinref_app.annotation.store import prepare_for_estimation
 from sinref_app.app.cell import CellSession
 from sinref_app.errors import DeviceFaultError, SafetyViolation, SinrefError
 
@@ -280,6 +281,7 @@ def teach_object(session: CellSession, name: str, *, board=None, operator=None, 
             result.reason = "the annotation was abandoned"
             return result
         result.record = rec
+        prepare_for_estimation(rec)
         result.path = save_reference(rec, out_dir / name)
         say(0.9, f"teach {name}: saved")
         if staging is not None:

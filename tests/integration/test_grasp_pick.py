@@ -202,3 +202,15 @@ def test_an_unattended_run_clears_a_refusal_left_latched_and_picks(taught):
     report = run_grasp_all(session, refs, planner="pose")
     assert report.objects[0].outcome == "placed", report.to_json()
     assert session.robot.fault is None
+
+
+def test_a_taught_record_carries_the_estimators_reference_side(taught, tmp_path):
+    """Teaching prepares the geometric estimator's reference side and saves it with the record, so
+    the first find does not compute it."""
+    from sinref_app.io.reference import PRECOMPUTED_FILE, load_reference
+
+    session, refs, _ = taught
+    name = next(iter(refs))
+    folder = tmp_path / "refs" / name
+    assert (folder / PRECOMPUTED_FILE).is_file()
+    assert load_reference(folder).precomputed  # read back: not empty
