@@ -131,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {k:<15} {v['targets']:>4} targets  {v['gt_ok']:>4} -> {v['auto_ok']:<4} {v['points']:+6.1f}")
         report["per_object"] = _per_object(perc, rows)
         _print_per_object(report["per_object"])
-        report["find_frame"] = _find_frame_timing(dataset, references, keys, estimator, args, rows["gt"], fit)
+        if args.find_frames > 0:
+            report["find_frame"] = _find_frame_timing(dataset, references, keys, estimator, args, rows["gt"], fit)
 
     if args.scale_frames > 0:
         frames = frames_of(keys)
