@@ -37,6 +37,7 @@ import numpy as np
 
 from sinref_app.calibration.boards import BoardSpec, load_board
 from sinref_app.calibration.camera_model import CameraModel
+from sinref_app.calibration.handeye import HandEyeResult
 from sinref_app.errors import CalibrationError, DeviceFaultError, SafetyViolation, SinrefError
 
 #: the board the simulated cell lies on the table (5 x 7 squares of 40 mm, DICT_6X6_250)
@@ -113,7 +114,7 @@ class HandEyeRun:
     T_flange2base: list[np.ndarray] = field(default_factory=list)
     views: list[BoardView] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
-    result: object | None = None  # HandEyeResult
+    result: HandEyeResult | None = None
     record: dict | None = None
     cancelled: bool = False
 

@@ -228,7 +228,7 @@ class CellSession:
         self.robot.move_linear(T_flange2base, speed, ACCEL)
         self.check_stopped()
 
-    def go_to_view(self, T_view: np.ndarray, *, joint_speed: float = None) -> None:
+    def go_to_view(self, T_view: np.ndarray, *, joint_speed: float | None = None) -> None:
         """Move to a view pose from anywhere: first straight up (clear of the parts), then, where the
         arm model solves the view's joints, by a joint move (a straight line between far-apart wrist
         orientations can leave the arm's reachable set), else on a straight line."""

@@ -20,6 +20,7 @@ import numpy as np
 
 from sinref_app.app.cell import CellSession
 from sinref_app.app.estimators import DEFAULT_ESTIMATOR
+from sinref_app.geometry.camera import CameraIntrinsics
 from sinref_app.geometry.transforms import apply_T
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, confidence_gate, obj2base
 
@@ -61,7 +62,7 @@ class FindReport:
 
     rgb: np.ndarray
     depth_m: np.ndarray
-    intrinsics: object
+    intrinsics: CameraIntrinsics
     T_flange2base: np.ndarray
     T_cam2base: np.ndarray
     objects: list[FoundPose] = field(default_factory=list)
@@ -73,6 +74,13 @@ class FindReport:
 
     def get(self, name: str) -> FoundPose | None:
         return next((o for o in self.objects if o.name == name), None)
+
+    def found(self, name: str) -> FoundPose:
+        """The outcome of reference ``name`` (every reference asked for has one; KeyError if not asked for)."""
+        fo = self.get(name)
+        if fo is None:
+            raise KeyError(f"{name!r} was not among this find's references")
+        return fo
 
     @property
     def accepted(self) -> list[FoundPose]:

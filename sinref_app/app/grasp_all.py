@@ -52,6 +52,7 @@ from sinref_app.errors import (
     SinrefError,
     WorkspaceViolation,
 )
+from sinref_app.geometry.fusion import backproject
 from sinref_app.grasping.chain import DEFAULT_MIN_SCORE, flange_target
 from sinref_app.grasping.planners import (
     GraspPlan,
@@ -127,22 +128,14 @@ class GraspAllReport:
 def gripper_model(session: CellSession | None) -> GripperModel:
     if session is None:
         return GripperModel()
-    return GripperModel(stroke_m=session.stroke_m, finger_axis_tcp=tuple(float(v) for v in session.finger_axis_tcp))
+    fx, fy, fz = (float(v) for v in session.finger_axis_tcp)
+    return GripperModel(stroke_m=session.stroke_m, finger_axis_tcp=(fx, fy, fz))
 
 
 def _points_base(report: FindReport, mask: np.ndarray | None, stride: int = 2) -> np.ndarray:
     """Depth points (base frame, m) of the frame, or of a mask, subsampled by ``stride``."""
-    K = report.intrinsics
-    d = report.depth_m
-    sel = np.zeros_like(d, dtype=bool)
-    sel[::stride, ::stride] = True
-    sel &= d > 0
-    if mask is not None:
-        sel &= mask.astype(bool)
-    v, u = np.nonzero(sel)
-    z = d[v, u]
-    P = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
-    return P @ report.T_cam2base[:3, :3].T + report.T_cam2base[:3, 3]
+    depth = report.depth_m if mask is None else np.where(np.asarray(mask, bool), report.depth_m, 0.0)
+    return backproject(depth, report.intrinsics, report.T_cam2base, stride)
 
 
 def plan_grasps(find_report: FindReport, references: dict, *, planner: str = "paper",
@@ -300,7 +293,7 @@ class _GraspAllRun:
                     raise
                 if session.robot.fault is not None:
                     session.recover_fault()
-                first = fr.get(name)
+                first = fr.found(name)
                 self.report.looks.append(LookRecord(name, why, gap_before_deg=first.gap_deg, score_before=first.score,
                                                     kept="first", reason=f"look failed: {e}"))
                 continue
@@ -315,7 +308,7 @@ class _GraspAllRun:
                 self.on_find(fr2)
             if record.kept != "second":
                 continue
-            self.outcomes[name].score = fr2.get(name).score
+            self.outcomes[name].score = fr2.found(name).score
             p2s = plan_grasps(fr2, {name: todo[name]}, planner=self.planner, session=session,
                               scene_points=self.scene_points())
             if p2s and p2s[0].ok:
@@ -401,7 +394,8 @@ class _GraspAllRun:
         """Execute one planned pick and record it; returns the outcome."""
         out = self.outcomes[plan.name]
         out.plan = plan.to_json()
-        out.T_obj2base = np.round(fr.get(plan.name).T_obj2base, 6).tolist()
+        T_obj2base = fr.found(plan.name).T_obj2base
+        out.T_obj2base = None if T_obj2base is None else np.round(T_obj2base, 6).tolist()
         out.view = fr.view
         self.attempts[plan.name] += 1
         out.attempts = self.attempts[plan.name]

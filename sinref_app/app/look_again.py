@@ -20,6 +20,7 @@ import numpy as np
 
 from sinref_app.app.cell import CellSession
 from sinref_app.app.find import FindReport, FoundPose, find_all
+from sinref_app.geometry.fusion import backproject
 from sinref_app.geometry.transforms import invert_T, rotation_error_deg
 from sinref_app.grasping.viewpoint import (
     SphereView,
@@ -112,14 +113,7 @@ def why_look_again(fo: FoundPose | None, policy: LookAgainPolicy) -> str | None:
 
 def scene_points_base(report: FindReport, stride: int = 4) -> np.ndarray:
     """Depth points of the find frame in the base frame (m), subsampled."""
-    K = report.intrinsics
-    d = report.depth_m[::stride, ::stride]
-    v, u = np.nonzero(d > 0)
-    z = d[v, u]
-    u = u * stride
-    v = v * stride
-    P = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
-    return P @ report.T_cam2base[:3, :3].T + report.T_cam2base[:3, 3]
+    return backproject(report.depth_m, report.intrinsics, report.T_cam2base, stride)
 
 
 def choose_view(session: CellSession, fo: FoundPose, rec, scene_points: np.ndarray | None,
@@ -146,11 +140,12 @@ def choose_view(session: CellSession, fo: FoundPose, rec, scene_points: np.ndarr
     return best, best.T_cam2base @ T_flange_of_cam
 
 
-def _apart(a: FoundPose, b: FoundPose, rec) -> tuple[float, float]:
+def _apart(T_a: np.ndarray, T_b: np.ndarray, rec) -> tuple[float, float]:
+    """How far two estimates of one object are apart: box centres (mm) and rotation (deg)."""
     c = np.asarray(rec.box_center_m, float)
-    pa = a.T_obj2base[:3, :3] @ c + a.T_obj2base[:3, 3]
-    pb = b.T_obj2base[:3, :3] @ c + b.T_obj2base[:3, 3]
-    return float(np.linalg.norm(pa - pb)) * 1000.0, rotation_error_deg(a.T_obj2base[:3, :3], b.T_obj2base[:3, :3])
+    pa = T_a[:3, :3] @ c + T_a[:3, 3]
+    pb = T_b[:3, :3] @ c + T_b[:3, 3]
+    return float(np.linalg.norm(pa - pb)) * 1000.0, rotation_error_deg(T_a[:3, :3], T_b[:3, :3])
 
 
 def pick_estimate(first: FoundPose, second: FoundPose | None, rec, policy: LookAgainPolicy, record: LookRecord) -> str:
@@ -160,15 +155,15 @@ def pick_estimate(first: FoundPose, second: FoundPose | None, rec, policy: LookA
     the object closer to the reference's viewpoint than the first did is preferred; when the two
     agree either is fine (the second, being the nearer view); the first is kept when the second
     is missing, rejected, or seen from even further off."""
-    if second is not None and second.T_obj2base is not None:
+    apart = None
+    if second is not None and second.T_obj2base is not None and first.T_obj2base is not None:
         record.gap_after_deg, record.score_after = second.gap_deg, second.score
-        record.apart_mm, record.apart_deg = _apart(first, second, rec)
-    second_ok = second is not None and second.accepted
-    if not second_ok:
+        apart = record.apart_mm, record.apart_deg = _apart(first.T_obj2base, second.T_obj2base, rec)
+    if second is None or not second.accepted:
         return "first" if first.accepted else "none"
     if not first.accepted:
         return "second"
-    if record.apart_mm is not None and record.apart_mm <= policy.agree_m * 1000 and record.apart_deg <= policy.agree_deg:
+    if apart is not None and apart[0] <= policy.agree_m * 1000 and apart[1] <= policy.agree_deg:
         return "second"
     g1 = first.gap_deg if first.gap_deg is not None else 180.0
     g2 = second.gap_deg if second.gap_deg is not None else 180.0
@@ -183,7 +178,7 @@ def look_again(session: CellSession, first_report: FindReport, name: str, refere
     """Look again at ``name`` (see module docstring): returns the record and the new find report
     (None when no view was acceptable). ``references``: what the new find looks for (every object
     still to pick: the one-to-one assignment keeps a neighbour from being taken for this one)."""
-    fo = first_report.get(name)
+    fo = first_report.found(name)
     rec = references[name]
     record = LookRecord(name, why, gap_before_deg=fo.gap_deg, score_before=fo.score)
     chosen = choose_view(session, fo, rec, scene_points_base(first_report), policy)

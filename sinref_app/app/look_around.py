@@ -40,7 +40,8 @@ class CycleFusion:
         self.looked: list[np.ndarray] = []  # centroids already looked at in this cycle
 
     def reset(self) -> None:
-        self.__init__()
+        self.fusion = SceneFusion()
+        self.looked = []
 
     def add(self, report: FindReport) -> None:
         self.fusion.integrate(report.rgb, report.depth_m, report.intrinsics, report.T_cam2base, stride=2)

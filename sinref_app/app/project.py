@@ -153,7 +153,8 @@ class Project:
             folder = self.references_dir / name
             try:
                 meta = load_json(folder / "record.json")
-                box = tuple(float(v) for v in meta.get("box_size_m", (0, 0, 0)))
+                bx, by, bz = (float(v) for v in meta.get("box_size_m", (0, 0, 0)))
+                box = (bx, by, bz)
                 created = str(meta.get("created", ""))
             except (CorruptFileError, TypeError, ValueError):
                 box, created = (0.0, 0.0, 0.0), "unreadable record.json"

@@ -126,8 +126,9 @@ class AppSettings:
         if set(lim) - lim_known:
             raise ValueError(f"unknown limits {sorted(set(lim) - lim_known)}")
         try:
-            limits = LimitSettings(**{k: (tuple(float(x) for x in v) if k.startswith("workspace") else float(v))
-                                      for k, v in lim.items()})
+            values: dict[str, Any] = {k: (tuple(float(x) for x in v) if k.startswith("workspace") else float(v))
+                                      for k, v in lim.items()}
+            limits = LimitSettings(**values)
         except (TypeError, ValueError) as e:
             raise ValueError(f"limits: {e}") from e
         kw = {k: d[k] for k in ("camera_url", "robot_url", "gripper_url", "estimator", "last_project",

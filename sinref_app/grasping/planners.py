@@ -276,7 +276,7 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
     # axis (y, then z) that fits and closes roughly horizontally is used, said in the notes
     def usable(i: int, approach: np.ndarray) -> bool:
         v = R[:, i] - np.dot(R[:, i], approach) * approach
-        return g.fits(box[i]) and np.linalg.norm(v) > 0.2 and abs(unit(v)[2]) < 0.7
+        return bool(g.fits(box[i]) and np.linalg.norm(v) > 0.2 and abs(unit(v)[2]) < 0.7)
 
     # fallback (not in the paper): when no side across the z approach fits (a glue stick standing on
     # its narrow edge, whose only narrow side is its z), the approach runs along the other box axis
@@ -291,7 +291,7 @@ def plan_paper(name: str, T_obj2base, box_size_m, box_center_m, visible_points_b
             if k != 2:
                 plan.notes.append(f"no side across the object's z fits: approach along its {'xyz'[k]} axis instead")
             break
-    if axis is None:
+    if axis is None or approach is None:
         plan.reason = (f"no side of the box ({', '.join(f'{s * 1000:.0f}' for s in box)} mm) fits the "
                        f"{g.stroke_m * 1000:.0f} mm stroke (at most {g.max_width_m * 1000:.0f} mm) and closes horizontally")
         return plan
@@ -359,7 +359,7 @@ def _canonical(T_tcp: np.ndarray, finger_axis_tcp) -> np.ndarray:
     return T_tcp @ make_T(B, [0.0, 0.0, 0.0])
 
 
-def collision_points(T_tcp: np.ndarray, g: GripperModel, opening_m: float, scene_points: np.ndarray) -> int:
+def collision_points(T_tcp: np.ndarray, g: GripperModel, opening_m: float, scene_points: np.ndarray | None) -> int:
     """How many scene points lie inside the open fingers' and the palm's volumes at ``T_tcp``."""
     if scene_points is None or len(scene_points) == 0:
         return 0
