@@ -98,7 +98,7 @@ def point_to_plane_steps(groups: ArrayLike, n_groups: int, src: ArrayLike, dst: 
     b = -G[:, :6, 6]  # -sum w J r
     if point_weight > 0:
         _add_point_terms(A, b, G, point_weight)
-    if anchors is not None and len(anchors[0]):
+    if anchors is not None and np.size(anchors[0]):
         ga = np.asarray(anchors[0], dtype=np.int64).ravel()
         Xa = np.asarray(anchors[1], dtype=np.float64).reshape(-1, 3) - c[ga]
         Ya = np.asarray(anchors[2], dtype=np.float64).reshape(-1, 3) - c[ga]

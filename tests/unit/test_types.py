@@ -1,5 +1,5 @@
-"""The type checker (mypy) passes on the packages that are held to it: the flows (``app``) and the
-grasp planning (``grasping``). More packages join as they are cleaned; the settings live in
+"""The type checker (mypy) passes on the packages that are held to it: the flows (``app``), the
+grasp planning (``grasping``) and the geometry under both (``geometry``). More packages join as they are cleaned; the settings live in
 pyproject.toml's ``[tool.mypy]``."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 #: packages the type checker must pass on
-TYPE_CHECKED = ("sinref_app.app", "sinref_app.grasping")
+TYPE_CHECKED = ("sinref_app.app", "sinref_app.grasping", "sinref_app.geometry")
 
 ROOT = Path(__file__).resolve().parents[2]
 
