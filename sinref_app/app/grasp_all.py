@@ -240,6 +240,11 @@ class _GraspAllRun:
 
     def find(self, todo: dict, **where) -> FindReport:
         fr = find_all(self.session, todo, estimator=self.est, min_score=self.min_score, cancel=self.cancel, **where)
+        self.note_find(fr)
+        return fr
+
+    def note_find(self, fr: FindReport) -> None:
+        """A find of this run (also a look again's): into the cycle's fusion, the report, ``on_find``."""
         self.cycle_reports.append(fr)
         if self.cycle is not None:
             self.cycle.add(fr)
@@ -249,7 +254,6 @@ class _GraspAllRun:
         for s_ in fr.stand_ins:
             if s_ not in self.report.stand_ins:
                 self.report.stand_ins.append(s_)
-        return fr
 
     def take_plan(self, fr: FindReport, todo: dict):
         """Plan every accepted pose of a find; the first feasible plan (None if none)."""
@@ -300,12 +304,7 @@ class _GraspAllRun:
             self.report.looks.append(record)
             if fr2 is None:
                 continue
-            self.cycle_reports.append(fr2)
-            if self.cycle is not None:
-                self.cycle.add(fr2)
-            self.report.finds += 1
-            if self.on_find is not None:
-                self.on_find(fr2)
+            self.note_find(fr2)
             if record.kept != "second":
                 continue
             self.outcomes[name].score = fr2.found(name).score

@@ -171,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--dataset (or --render-far) is required")
     out = check_output_path(args.out, folder=True, what="--out")
     out.mkdir(parents=True, exist_ok=True)
+    out = out.resolve()  # the anchor runs in its own folder: hand it absolute paths
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     references = build_references(dataset, refs, args.split)
     targets = limit_per_object_targets(list(iter_targets(dataset, args.split, set(references), refs, args.min_visib)), args.limit)
