@@ -18,7 +18,7 @@ import numpy as np
 
 from sinref_app.app.cell import CellSession
 from sinref_app.app.find import FindReport
-from sinref_app.geometry.fusion import FusedPart, SceneFusion, best_view_of, fused_parts
+from sinref_app.geometry.fusion import FusedPart, SceneFusion, best_view_of, fused_parts, voxel_unique
 from sinref_app.geometry.transforms import invert_T
 from sinref_app.grasping.viewpoint import camera_clearance_ok
 
@@ -51,10 +51,7 @@ class CycleFusion:
         (one view: the planner uses that frame itself)."""
         if self.fusion.frames < 2:
             return None
-        P = self.fusion.points_base()
-        keys = np.floor(P / PLANNER_VOXEL_M).astype(np.int64)
-        _, idx = np.unique(keys, axis=0, return_index=True)
-        return P[np.sort(idx)]
+        return voxel_unique(self.fusion.points_base(), PLANNER_VOXEL_M)
 
 
 def _inside_boxes(P: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from sinref_app.cli.common import add_estimator_option
+
 
 def register_bench(bsub: argparse._SubParsersAction) -> None:
     p = bsub.add_parser("annotate", help="annotator: proposal error, simulated presses, time per press/proposal, pose recall")
@@ -12,7 +14,7 @@ def register_bench(bsub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
     p.add_argument("--queries", type=int, default=2, help="query views per object and seed for the pose recall")
     p.add_argument("--scale", type=float, default=1.0, help="image scale of the sim camera (1.0 = 640x480)")
-    p.add_argument("--estimator", default="geometric")
+    add_estimator_option(p)
     p.add_argument("--preview", action="store_true", help="also time the Open3D 3-D preview render per press")
     p.add_argument("--widget", action="store_true",
                    help="send the presses as key events to the annotator widget (offscreen Qt): press time = key to"

@@ -22,7 +22,6 @@ One run, the same targets for every row:
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import time
@@ -30,13 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
+from sinref_app.bench.anchor_view import anchor_view
+from sinref_app.cli.common import add_estimator_option
+
 
 def register_bench(bsub) -> None:
     p = bsub.add_parser("perception", help="proposal recall, identification, pose recall with found vs GT masks")
     p.add_argument("--dataset", required=True, help="BOP root with refs.json, e.g. `sinref synth --preset bench` output")
     p.add_argument("--split", default="test")
     p.add_argument("--refs", default=None)
-    p.add_argument("--estimator", default="geometric")
+    add_estimator_option(p)
     p.add_argument("--limit", type=int, default=None, help="at most this many queries per object")
     p.add_argument("--min-visib", type=float, default=0.1)
     p.add_argument("--no-pose", action="store_true", help="perception numbers only (no pose recall)")
@@ -68,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     out = check_output_path(args.out, folder=True, what="--out")
     dataset, refs = open_dataset_with_refs(args.dataset, args.refs)
     out.mkdir(parents=True, exist_ok=True)
+    out = out.resolve()  # the anchor runs in its own folder: hand it absolute paths
     references = build_references(dataset, refs, args.split)
     targets = limit_per_object_targets(list(iter_targets(dataset, args.split, set(references), refs, args.min_visib)), args.limit)
     keys = [(s.scene_id, im, gi) for s, im, gi, _ in targets]
@@ -253,19 +256,9 @@ def _anchor_speed(args, dataset, targets, out: Path, gt_report: dict) -> dict:
     from sinref_app.paths import shared_data_root
 
     script = Path(args.anchor_script) if args.anchor_script else shared_data_root().parent / "bench" / "baseline_kp.py"
-    view = out / "anchor_view"
-    view.mkdir(exist_ok=True)
-    for name in ("models", args.split, "refs.json"):
-        link = view / name
-        if not link.exists():
-            link.symlink_to((Path(dataset.root) / name).resolve())
-    counts: dict[tuple, int] = {}
-    for s, im, _, inst in targets:
-        counts[(s.scene_id, im, inst.obj_id)] = counts.get((s.scene_id, im, inst.obj_id), 0) + 1
-    (view / "test_targets_bop19.json").write_text(json.dumps(
-        [{"scene_id": s, "im_id": i, "obj_id": o, "inst_count": n} for (s, i, o), n in counts.items()]))
+    view, n_targets = anchor_view(dataset, targets, args.split, out)
     csv = out / "results_anchor_kp.csv"
-    print(f"\nanchor: {script} on the same {len(counts)} targets ...", file=sys.stderr)
+    print(f"\nanchor: {script} on the same {n_targets} targets ...", file=sys.stderr)
     from tqdm import tqdm
 
     t0 = time.perf_counter()
@@ -273,7 +266,7 @@ def _anchor_speed(args, dataset, targets, out: Path, gt_report: dict) -> dict:
     proc = subprocess.Popen([sys.executable, str(script), "--data", str(view), "--out", str(csv), "--split", args.split],
                             cwd=script.parent, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        with tqdm(total=len(counts), desc="anchor [baseline_kp]", unit="query") as bar:
+        with tqdm(total=n_targets, desc="anchor [baseline_kp]", unit="query") as bar:
             for line in proc.stdout:  # one line per target
                 tail = (tail + [line.rstrip()])[-5:]
                 if line.startswith("scene "):

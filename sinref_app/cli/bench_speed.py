@@ -23,7 +23,6 @@ bench preset with the query camera 0.5-0.9 m from the objects (the preset's quer
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -31,6 +30,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from sinref_app.bench.anchor_view import anchor_view
+from sinref_app.cli.common import add_estimator_option
 
 #: the issue's target and aim for the ratio of median times per pose (estimator / anchor)
 TARGET_RATIO = 1.3
@@ -44,7 +46,7 @@ def register_bench(bsub) -> None:
     p.add_argument("--dataset", default=None, help="BOP root with refs.json (e.g. `sinref synth --preset bench --out data/bench`)")
     p.add_argument("--split", default="test")
     p.add_argument("--refs", default=None)
-    p.add_argument("--estimator", default="geometric")
+    add_estimator_option(p)
     p.add_argument("--limit", type=int, default=3, help="at most this many queries per object [3]")
     p.add_argument("--rounds", type=int, default=3, help="rounds of each (at least 3 for a spread) [3]")
     p.add_argument("--min-visib", type=float, default=0.1)
@@ -83,22 +85,6 @@ def render_far_set(out: str | os.PathLike, seed: int = 2027, frames: int = 4) ->
 
 def _load_avg() -> float:
     return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-
-
-def _anchor_view(dataset, targets, split: str, out: Path) -> Path:
-    """A dataset view (symlinks) whose test_targets_bop19.json lists exactly ``targets``."""
-    view = out / "anchor_view"
-    view.mkdir(parents=True, exist_ok=True)
-    for name in ("models", split, "refs.json"):
-        link = view / name
-        if not link.exists():
-            link.symlink_to((Path(dataset.root) / name).resolve())
-    counts: dict[tuple, int] = {}
-    for s, im, _, inst in targets:
-        counts[(s.scene_id, im, inst.obj_id)] = counts.get((s.scene_id, im, inst.obj_id), 0) + 1
-    (view / "test_targets_bop19.json").write_text(json.dumps(
-        [{"scene_id": s, "im_id": i, "obj_id": o, "inst_count": n} for (s, i, o), n in counts.items()]))
-    return view
 
 
 def _run_anchor(script: Path, view: Path, csv: Path, split: str) -> tuple[list, float]:
@@ -181,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
                        scene.camera(im_id).intrinsics, scene.load_mask_visib(im_id, gi)))
     keys = {(s.scene_id, im, gi) for s, im, gi, _ in targets}
     script = Path(args.anchor_script) if args.anchor_script else shared_data_root().parent / "bench" / "baseline_kp.py"
-    view = _anchor_view(dataset, targets, args.split, out)
+    view, _ = anchor_view(dataset, targets, args.split, out)
     estimator = make_estimator(args.estimator, None)
     # warm-up outside the rounds: one pose per object prepares its reference (what onboarding
     # stores in the record; the anchor reports its own apart) and loads the libraries

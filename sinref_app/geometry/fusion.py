@@ -87,7 +87,7 @@ class SceneFusion:
             through = inside & np.isfinite(d) & (d > 0) & (d > z + self.carve_m)
             old = old[~through]
         new = backproject(depth, K, T_cam2base, stride)
-        self._points = _voxel_unique(np.concatenate([old, new]), self.voxel_m)
+        self._points = voxel_unique(np.concatenate([old, new]), self.voxel_m)
         self.frames += 1
 
     def points_base(self) -> np.ndarray:
@@ -95,7 +95,7 @@ class SceneFusion:
         return self._points
 
 
-def _voxel_unique(P: np.ndarray, voxel_m: float) -> np.ndarray:
+def voxel_unique(P: np.ndarray, voxel_m: float) -> np.ndarray:
     """One point per occupied voxel (the first one in ``P``'s order)."""
     if not len(P):
         return P
@@ -197,4 +197,4 @@ def _zbuffer(points_base: np.ndarray, K: CameraIntrinsics, T_cam2base: np.ndarra
     return depth
 
 
-__all__ = ["FusedPart", "SceneFusion", "best_view_of", "fused_parts", "visible_fraction"]
+__all__ = ["FusedPart", "SceneFusion", "backproject", "best_view_of", "fused_parts", "visible_fraction", "voxel_unique"]
