@@ -192,9 +192,10 @@ def look_policy_from(args: argparse.Namespace):
 
 
 def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, estimator, vertices: dict,
-              look_policy="default", fuse_views: bool = True) -> dict:
+              look_policy, fuse_views: bool = True) -> dict:
     """One trial scene with one planner; returns its scored record (ground truth from the cell's
-    control channel; the flow never sees it)."""
+    control channel; the flow never sees it). ``look_policy``: the flow's look-again policy (None:
+    never look again, ``--look-again off``)."""
     from sinref_app.app.grasp_all import run_grasp_all
     from sinref_app.drivers.sim.trials import box_pose_error, classify
     from sinref_app.metrics.masks import mask_iou
@@ -228,9 +229,8 @@ def run_trial(session, scene, trial, refs: dict, ref2model: dict, planner: str, 
     if session.robot.fault is not None:  # whatever the last trial left latched is cleared first
         session.recover_fault()
     t = time.perf_counter()
-    kw = {} if look_policy == "default" else {"look_policy": look_policy}  # "default": the flow's own policy
-    kw["fuse_views"] = fuse_views
-    report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find, **kw)
+    report = run_grasp_all(session, trefs, planner=planner, estimator=estimator, on_find=on_find,
+                           look_policy=look_policy, fuse_views=fuse_views)
     seconds = time.perf_counter() - t
     present = set(scene.object_names())
     others_in_bin = any(scene.in_bin(o.name) for o in trial.objects if o.role != "target" and o.name in present)
